@@ -1,0 +1,1 @@
+"""MuJoCo navigation envs (scenes, embodiments, task suite, expert, LeRobot EnvConfig)."""

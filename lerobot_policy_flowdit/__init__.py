@@ -1,0 +1,10 @@
+"""LeRobot plugin entry point.
+
+LeRobot's plugin discovery imports the module named exactly like the distribution; importing it
+registers the `flowdit` policy and the `actionnav` navigation env with LeRobot's config registries.
+"""
+
+import lerobot_flowdit.envs  # noqa: F401  (registers EnvConfig "actionnav")
+from lerobot_flowdit.configuration_flowdit import FlowDiTConfig  # registers PreTrainedConfig "flowdit"
+
+__all__ = ["FlowDiTConfig"]
