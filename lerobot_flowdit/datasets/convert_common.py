@@ -230,12 +230,14 @@ def build_episode(
     task: str,
     lateral: bool,
     info: dict[str, Any],
+    offset: int = 0,
 ) -> tuple[Episode | None, int]:
     """Resample one contiguous segment to `spec.fps`; returns (episode or None if too short, clipped count).
 
     Frames: nearest source frame. Pose: linear interpolation. Commands: zero-order hold (a command
     stays in force until the next one). Without commands, velocities come from the resampled poses,
-    so they are consistent with the output rate.
+    so they are consistent with the output rate. `offset` is the segment's first index in its source
+    recording; frame i of the segment is `load_frame(i)`.
     """
     t_out = output_times(float(t[0]), float(t[-1]), spec.fps)
     if len(t_out) < spec.min_frames:
@@ -248,7 +250,7 @@ def build_episode(
     action, clipped = normalise_velocities(vel, limits)
     idx = nearest_index(t, t_out)
     frames = np.stack([square_frame(load_frame(int(i)), spec.image_size, spec.resize) for i in idx])
-    info = {**info, "source_start_s": round(float(t[0]), 6), "source_frames": [int(idx[0]), int(idx[-1])]}
+    info = {**info, "source_start_s": round(float(t[0]), 6), "source_frames": [offset + int(idx[0]), offset + int(idx[-1])]}
     return Episode(frames, state.astype(np.float32), action, task, info), clipped
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -150,7 +151,7 @@ def convert_recon_file(job: ReconJob) -> SourceResult:
                     t[a:b], pose[a:b], None if velocities is None else velocities[a:b],
                     lambda i, a=a: load(a + i), job.spec, job.limits, job.instruction, lateral=False,
                     info={"segment": k, "clock": clock,
-                          "velocity_source": "commands" if has_cmd else "odometry"},
+                          "velocity_source": "commands" if has_cmd else "odometry"}, offset=a,
                 )
                 if episode is None:
                     result.notes.append(f"segment {k} [{a}:{b}) shorter than {job.spec.min_frames} frames, dropped")
@@ -190,6 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints a config banner per episode otherwise
     src, out = Path(args.src), Path(args.out)
     limits = VelocityLimits(args.vx_max, 0.0, args.omega_max)
     spec = ResampleSpec(fps=args.fps, resize=args.resize, min_frames=args.min_frames)
