@@ -1,0 +1,215 @@
+"""Configuration of FlowDiT, the flow-constrained diffusion transformer of Stage II (paper III-C)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import NormalizationMode, PreTrainedConfig
+from lerobot.optim import AdamWConfig, DiffuserSchedulerConfig
+
+from lerobot_flowdit import schema
+
+# Named model sizes: (blocks, hidden, heads). "paper" is Table I; the others are for CPU demos and tests.
+MODEL_PRESETS: dict[str, tuple[int, int, int]] = {
+    "paper": (8, 512, 8),
+    "small": (4, 256, 4),
+    "tiny": (2, 64, 2),
+}
+# Learned flow CNN widths per preset: the paper's ~5.2M-parameter encoder and smaller ones.
+FLOW_PRESETS: dict[str, tuple[int, ...]] = {
+    "paper": (64, 128, 256, 512),
+    "small": (32, 64, 128, 256),
+    "tiny": (8, 16, 32, 64),
+}
+
+
+@PreTrainedConfig.register_subclass("flowdit")
+@dataclass
+class FlowDiTConfig(PreTrainedConfig):
+    """FlowDiT: (V_goal, [I_t], L) -> a block of H velocity commands (vx, vy, omega) in [-1, 1].
+
+    Condition c = goal vision (frozen DINOv2 on the reference window) || goal flow (learned CNN on
+    consecutive window frame pairs) || observation vision (DINOv2 on the live frame, or on the
+    reference's time-aligned frame in open loop) || language (frozen CLIP text). With the default
+    backbones that is 768 + 256 + 768 + 512 = 2304.
+
+    Args:
+        horizon: actions predicted per call (H).
+        n_action_steps: actions executed before re-planning; 1 is the paper's receding horizon.
+        reference_offsets: frames of the reference video, relative to the current position along it,
+            that form the goal window; consecutive offsets form the flow CNN's frame pairs.
+        vision_backbone / text_encoder: `from_pretrained` names or local paths of the frozen encoders.
+        model_preset: DiT and flow-CNN size ("paper", "small", "tiny"); `n_layers`, `hidden_dim`,
+            `n_heads` override it when set.
+        closed_loop: condition on the live camera frame (`observation.images.front`).
+        track_progress: in closed loop, estimate where along the reference the robot is from the live
+            frame instead of trusting the clock.
+        use_goal_vision / use_goal_flow / use_obs_vision / use_language: modality switches; a switched
+            off modality is zeroed in the condition, so one checkpoint runs the whole ablation table.
+        cache_reference_features: encode a fixed reference video once per episode, not once per step.
+        ema_alpha / yaw_scale / action_limit: post-processing of executed commands (EMA smoothing
+            weight on the previous command, omega gain, clamp in normalised units).
+    """
+
+    n_obs_steps: int = 1
+    horizon: int = 8
+    n_action_steps: int = 1
+    reference_offsets: tuple[int, ...] = (0, 2, 4, 6, 8)
+
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.IDENTITY,  # images are normalised for the backbone by our own step
+            "STATE": NormalizationMode.MIN_MAX,
+            "ACTION": NormalizationMode.MIN_MAX,
+        }
+    )
+
+    # Frozen encoders.
+    vision_backbone: str = "facebook/dinov2-base"
+    text_encoder: str = "openai/clip-vit-base-patch32"
+    tokenizer_max_length: int = 77
+    image_size: int = schema.IMAGE_SIZE
+    flow_image_size: int = 112
+    encoder_batch_size: int = 32
+
+    # Learned parts.
+    model_preset: str = "paper"
+    n_layers: int | None = None
+    hidden_dim: int | None = None
+    n_heads: int | None = None
+    mlp_ratio: float = 4.0
+    dropout: float = 0.0
+    flow_dim: int = 256
+
+    # Diffusion (DDPM training, DDIM inference).
+    num_train_timesteps: int = 100
+    beta_start: float = 1e-4
+    beta_end: float = 2e-2
+    beta_schedule: str = "linear"
+    prediction_type: str = "epsilon"
+    num_inference_steps: int = 10
+    clip_sample: bool = True
+    clip_sample_range: float = 1.0
+    do_mask_loss_for_padding: bool = True
+
+    # Execution modes.
+    closed_loop: bool = False
+    track_progress: bool = True
+    progress_search: int = 6
+    use_goal_vision: bool = True
+    use_goal_flow: bool = True
+    use_obs_vision: bool = True
+    use_language: bool = True
+    cache_reference_features: bool = True
+    inference_dtype: str = "float32"
+
+    # Post-processing of executed commands.
+    ema_alpha: float = 0.25
+    yaw_scale: float = 1.0
+    action_limit: float = 1.0
+
+    # Optimiser (Table I: AdamW, lr 1e-4).
+    optimizer_lr: float = 1e-4
+    optimizer_betas: tuple[float, float] = (0.9, 0.999)
+    optimizer_eps: float = 1e-8
+    optimizer_weight_decay: float = 1e-4
+    optimizer_grad_clip_norm: float = 1.0
+    scheduler_name: str = "cosine"
+    scheduler_warmup_steps: int = 100
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.model_preset not in MODEL_PRESETS:
+            raise ValueError(
+                f"model_preset={self.model_preset!r} is unknown; choose one of {sorted(MODEL_PRESETS)}."
+            )
+        layers, hidden, heads = MODEL_PRESETS[self.model_preset]
+        self.n_layers = self.n_layers or layers
+        self.hidden_dim = self.hidden_dim or hidden
+        self.n_heads = self.n_heads or heads
+        if self.hidden_dim % self.n_heads:
+            raise ValueError(
+                f"hidden_dim={self.hidden_dim} is not divisible by n_heads={self.n_heads}; "
+                "pick n_heads that divides hidden_dim."
+            )
+        if not 1 <= self.n_action_steps <= self.horizon:
+            raise ValueError(
+                f"n_action_steps={self.n_action_steps} must be in [1, horizon={self.horizon}]; "
+                "lower n_action_steps or raise horizon."
+            )
+        offsets = tuple(self.reference_offsets)
+        if len(offsets) < 2 or list(offsets) != sorted(set(offsets)) or offsets[0] < 0:
+            raise ValueError(
+                f"reference_offsets={offsets} must be at least two distinct, increasing, non-negative "
+                "frame offsets (the flow CNN needs consecutive pairs), e.g. (0, 2, 4, 6, 8)."
+            )
+        self.reference_offsets = offsets
+        if not 0 < self.beta_start < self.beta_end < 1:
+            raise ValueError(
+                f"beta_start={self.beta_start}, beta_end={self.beta_end}: need 0 < beta_start < beta_end < 1."
+            )
+        if self.prediction_type != "epsilon":
+            raise ValueError(f"prediction_type={self.prediction_type!r}: FlowDiT predicts 'epsilon' only.")
+        if not 1 <= self.num_inference_steps <= self.num_train_timesteps:
+            raise ValueError(
+                f"num_inference_steps={self.num_inference_steps} must be in [1, num_train_timesteps="
+                f"{self.num_train_timesteps}]."
+            )
+        if not any((self.use_goal_vision, self.use_goal_flow, self.use_obs_vision, self.use_language)):
+            raise ValueError(
+                "All modality switches (use_goal_vision, use_goal_flow, use_obs_vision, use_language) are "
+                "off, so the policy would be unconditioned; turn at least one on."
+            )
+        if not 0.0 <= self.ema_alpha < 1.0:
+            raise ValueError(f"ema_alpha={self.ema_alpha} must be in [0, 1); 0 disables smoothing.")
+        if not 0.0 < self.action_limit <= 1.0:
+            raise ValueError(f"action_limit={self.action_limit} must be in (0, 1] (normalised units).")
+        if self.inference_dtype not in ("float32", "bfloat16"):
+            raise ValueError(f"inference_dtype={self.inference_dtype!r}: use 'float32' or 'bfloat16'.")
+        if self.flow_image_size > self.image_size:
+            raise ValueError(
+                f"flow_image_size={self.flow_image_size} exceeds image_size={self.image_size}; lower it."
+            )
+
+    @property
+    def flow_channels(self) -> tuple[int, ...]:
+        return FLOW_PRESETS[self.model_preset]
+
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(
+            lr=self.optimizer_lr,
+            betas=self.optimizer_betas,
+            eps=self.optimizer_eps,
+            weight_decay=self.optimizer_weight_decay,
+            grad_clip_norm=self.optimizer_grad_clip_norm,
+        )
+
+    def get_scheduler_preset(self) -> DiffuserSchedulerConfig:
+        return DiffuserSchedulerConfig(name=self.scheduler_name, num_warmup_steps=self.scheduler_warmup_steps)
+
+    def validate_features(self) -> None:
+        if schema.REFERENCE_IMAGE not in self.input_features:
+            raise ValueError(
+                f"FlowDiT needs the reference video as input feature {schema.REFERENCE_IMAGE!r}; the dataset "
+                "has " + ", ".join(sorted(self.input_features)) + ". Build it with "
+                "`python -m lerobot_flowdit.datasets.build_sim` or one of the converters."
+            )
+        if self.closed_loop and schema.LIVE_IMAGE not in self.input_features:
+            raise ValueError(
+                f"closed_loop=True needs the live camera {schema.LIVE_IMAGE!r} among the input features; "
+                "set --policy.closed_loop=false for open-loop execution."
+            )
+        if schema.ACTION not in self.output_features:
+            raise ValueError(f"FlowDiT predicts {schema.ACTION!r}; it is missing from the output features.")
+
+    @property
+    def observation_delta_indices(self) -> list[int]:
+        return list(self.reference_offsets)
+
+    @property
+    def action_delta_indices(self) -> list[int]:
+        return list(range(self.horizon))
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None

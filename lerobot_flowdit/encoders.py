@@ -1,0 +1,129 @@
+"""Encoders behind FlowDiT's condition: frozen DINOv2 and CLIP text, and the learned flow CNN."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import Tensor, nn
+from transformers import AutoModel, CLIPTextModelWithProjection
+
+# DINOv2 was trained on ImageNet-normalised inputs.
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+def prepare_frames(frames: Tensor, size: int) -> Tensor:
+    """Any (..., 3, H, W) in [0, 1] or (..., H, W, 3) in [0, 255] -> (..., 3, size, size), ImageNet-normalised.
+
+    The env hands the reference video over channel-last in 0..255 (LeRobot passes extra observation
+    arrays through as float); datasets give channel-first frames in [0, 1].
+    """
+    if frames.shape[-1] == 3 and frames.shape[-3] != 3:
+        frames = frames.movedim(-1, -3) / 255.0
+    lead = frames.shape[:-3]
+    x = frames.reshape(-1, *frames.shape[-3:]).float()  # (N, 3, H, W)
+    if x.shape[-2:] != (size, size):
+        x = F.interpolate(x, size=(size, size), mode="bilinear", align_corners=False, antialias=True)
+    mean = x.new_tensor(IMAGENET_MEAN).view(1, 3, 1, 1)
+    std = x.new_tensor(IMAGENET_STD).view(1, 3, 1, 1)
+    return ((x - mean) / std).reshape(*lead, 3, size, size)
+
+
+class FrozenEncoders:
+    """DINOv2 (images) and CLIP (text), loaded by name with `from_pretrained` and never trained.
+
+    Deliberately not an `nn.Module`: the encoders stay out of `parameters()` (so no optimizer ever
+    sees them) and out of `state_dict()` (checkpoints hold only the trainable 43M parameters).
+    The owning module forwards `.to()` here.
+    """
+
+    def __init__(self, vision_name: str, text_name: str, batch_size: int = 32) -> None:
+        try:
+            self.vision = AutoModel.from_pretrained(vision_name)
+        except OSError as err:
+            raise OSError(
+                f"Could not load the vision backbone {vision_name!r} (--policy.vision_backbone): {err}. "
+                "Give a Hub name that is in your cache or a local directory saved with save_pretrained."
+            ) from err
+        try:
+            self.text = CLIPTextModelWithProjection.from_pretrained(text_name)
+        except OSError as err:
+            raise OSError(
+                f"Could not load the CLIP text encoder {text_name!r} (--policy.text_encoder): {err}. "
+                "Give a Hub name that is in your cache or a local directory saved with save_pretrained."
+            ) from err
+        for model in (self.vision, self.text):
+            model.eval().requires_grad_(False)
+        self.batch_size = batch_size
+
+    @property
+    def vision_dim(self) -> int:
+        return int(self.vision.config.hidden_size)
+
+    @property
+    def text_dim(self) -> int:
+        return int(self.text.config.projection_dim)
+
+    def apply(self, fn) -> None:
+        """Mirror `nn.Module._apply` (device/dtype moves) onto the frozen models."""
+        self.vision._apply(fn)
+        self.text._apply(fn)
+
+    @torch.no_grad()
+    def encode_images(self, images: Tensor) -> Tensor:
+        """(..., 3, S, S) normalised -> (..., vision_dim) CLS features, in chunks to bound memory."""
+        lead = images.shape[:-3]
+        flat = images.reshape(-1, *images.shape[-3:])
+        dtype = next(self.vision.parameters()).dtype
+        feats = []
+        for chunk in flat.split(self.batch_size):
+            out = self.vision(pixel_values=chunk.to(dtype))
+            pooled = getattr(out, "pooler_output", None)
+            feats.append((pooled if pooled is not None else out.last_hidden_state[:, 0]).float())
+        return torch.cat(feats).reshape(*lead, -1)
+
+    @torch.no_grad()
+    def encode_text(self, input_ids: Tensor, attention_mask: Tensor | None) -> Tensor:
+        """Token ids (B, L) -> (B, text_dim) projected CLIP text embeddings."""
+        out = self.text(input_ids=input_ids.long(), attention_mask=attention_mask)
+        return out.text_embeds.float()
+
+
+class FlowEncoder(nn.Module):
+    """Learned ego-motion encoder: a 6-channel CNN on stacked frame pairs, mean-pooled over time.
+
+    A pair (I_k, I_k+1) is stacked along channels so that the first convolutions can compare the
+    two frames pixel by pixel, which is what optical flow needs and a per-frame encoder cannot do.
+    """
+
+    def __init__(self, channels: tuple[int, ...], out_dim: int) -> None:
+        super().__init__()
+
+        def conv(c_in: int, c_out: int, k: int, stride: int) -> nn.Sequential:
+            return nn.Sequential(
+                nn.Conv2d(c_in, c_out, k, stride=stride, padding=k // 2, bias=False),
+                nn.GroupNorm(min(8, c_out), c_out),
+                nn.SiLU(),
+            )
+
+        layers = [conv(6, channels[0], 7, 2)]
+        for c_in, c_out in zip(channels[:-1], channels[1:], strict=True):
+            layers += [conv(c_in, c_out, 3, 2), conv(c_out, c_out, 3, 1)]
+        self.cnn = nn.Sequential(*layers, nn.AdaptiveAvgPool2d(1), nn.Flatten())
+        self.head = nn.Sequential(nn.Linear(channels[-1], channels[-1]), nn.SiLU(), nn.Linear(channels[-1], out_dim))
+        self.pair_dim = channels[-1]
+
+    def pair_features(self, first: Tensor, second: Tensor) -> Tensor:
+        """(N, 3, h, w) x 2 -> (N, pair_dim) motion features of each pair (before temporal pooling)."""
+        return self.cnn(torch.cat([first, second], dim=1))
+
+    def pool(self, pair_feats: Tensor) -> Tensor:
+        """(B, P, pair_dim) -> (B, out_dim): temporal mean pooling then projection."""
+        return self.head(pair_feats.mean(dim=1))
+
+    def forward(self, frames: Tensor) -> Tensor:
+        """(B, K, 3, h, w) window -> (B, out_dim) from its K-1 consecutive pairs."""
+        b, k = frames.shape[:2]
+        first = frames[:, :-1].reshape(b * (k - 1), *frames.shape[2:])
+        second = frames[:, 1:].reshape(b * (k - 1), *frames.shape[2:])
+        return self.pool(self.pair_features(first, second).view(b, k - 1, -1))

@@ -1,0 +1,277 @@
+"""FlowDiT policy: a thin LeRobot policy over the model that holds conditioning, sampling and loss."""
+
+from __future__ import annotations
+
+import contextlib
+from collections import deque
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from diffusers.schedulers.scheduling_ddim import DDIMScheduler
+from diffusers.schedulers.scheduling_ddpm import DDPMScheduler
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import ACTION, OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS
+from torch import Tensor, nn
+
+from lerobot_flowdit import schema
+from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
+from lerobot_flowdit.dit import ActionDiT
+from lerobot_flowdit.encoders import FlowEncoder, FrozenEncoders, prepare_frames
+from lerobot_flowdit.postprocess import VelocityPostProcess
+
+
+@dataclass
+class ReferenceFeatures:
+    """Everything FlowDiT needs from one reference video, computed once per episode.
+
+    vision: (B, T, Dv) DINOv2 features of every frame.
+    pairs: gap -> (B, T, Dp) flow-CNN features of the pair (frame i, frame min(i + gap, length - 1)).
+    length: (B,) number of real frames.
+    language: (B, Dt) CLIP embedding of the instruction.
+    """
+
+    vision: Tensor
+    pairs: dict[int, Tensor]
+    length: Tensor
+    language: Tensor
+
+
+class FlowDiTModel(nn.Module):
+    """Condition assembly, DDPM loss and DDIM sampling around the action DiT."""
+
+    def __init__(self, config: FlowDiTConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.encoders = FrozenEncoders(config.vision_backbone, config.text_encoder, config.encoder_batch_size)
+        self.flow = FlowEncoder(config.flow_channels, config.flow_dim)
+        self.cond_dim = 2 * self.encoders.vision_dim + config.flow_dim + self.encoders.text_dim
+        action_dim = config.output_features[ACTION].shape[0]
+        self.dit = ActionDiT(
+            action_dim=action_dim,
+            horizon=config.horizon,
+            cond_dim=self.cond_dim,
+            hidden_dim=config.hidden_dim,
+            n_layers=config.n_layers,
+            n_heads=config.n_heads,
+            mlp_ratio=config.mlp_ratio,
+            dropout=config.dropout,
+        )
+        scheduler_kwargs = dict(
+            num_train_timesteps=config.num_train_timesteps,
+            beta_start=config.beta_start,
+            beta_end=config.beta_end,
+            beta_schedule=config.beta_schedule,
+            clip_sample=config.clip_sample,
+            clip_sample_range=config.clip_sample_range,
+            prediction_type=config.prediction_type,
+        )
+        self.train_scheduler = DDPMScheduler(**scheduler_kwargs)
+        self.sample_scheduler = DDIMScheduler(**scheduler_kwargs)
+        self.sample_scheduler.set_timesteps(config.num_inference_steps)
+        gaps = {b - a for a, b in zip(config.reference_offsets[:-1], config.reference_offsets[1:], strict=True)}
+        self.pair_gaps = sorted(gaps)
+
+    def _apply(self, fn, recurse: bool = True):
+        super()._apply(fn, recurse)
+        self.encoders.apply(fn)
+        return self
+
+    # ---- condition -----------------------------------------------------------------------------
+    def _flow_frames(self, frames: Tensor) -> Tensor:
+        """(..., 3, S, S) normalised -> (..., 3, f, f) at the flow CNN's resolution."""
+        size = self.config.flow_image_size
+        if frames.shape[-1] == size:
+            return frames
+        lead = frames.shape[:-3]
+        small = F.interpolate(frames.reshape(-1, *frames.shape[-3:]), size=(size, size), mode="area")
+        return small.reshape(*lead, 3, size, size)
+
+    def assemble(self, goal_vision: Tensor, goal_flow: Tensor, obs_vision: Tensor, language: Tensor) -> Tensor:
+        """Concatenate the four parts into c (B, 2304 by default), zeroing the switched-off ones."""
+        cfg = self.config
+        parts = (
+            (goal_vision, cfg.use_goal_vision),
+            (goal_flow, cfg.use_goal_flow),
+            (obs_vision, cfg.use_obs_vision),
+            (language, cfg.use_language),
+        )
+        return torch.cat([p if on else torch.zeros_like(p) for p, on in parts], dim=-1)
+
+    def encode_language(self, batch: dict[str, Tensor]) -> Tensor:
+        if OBS_LANGUAGE_TOKENS not in batch:
+            raise KeyError(
+                f"{OBS_LANGUAGE_TOKENS!r} missing: run the batch through FlowDiT's preprocessor "
+                "(make_flowdit_pre_post_processors), which tokenises the task string."
+            )
+        return self.encoders.encode_text(batch[OBS_LANGUAGE_TOKENS], batch.get(OBS_LANGUAGE_ATTENTION_MASK))
+
+    def encode_live(self, batch: dict[str, Tensor]) -> Tensor:
+        live = batch[schema.LIVE_IMAGE]
+        if live.ndim == 5:  # (B, K, 3, S, S) from a dataset window: the live frame is the first
+            live = live[:, 0]
+        return self.encoders.encode_images(live)  # (B, Dv)
+
+    def condition_from_window(self, batch: dict[str, Tensor]) -> Tensor:
+        """Condition from a dataset batch whose reference window is (B, K, 3, S, S)."""
+        window = batch[schema.REFERENCE_IMAGE]
+        if window.ndim != 5 or window.shape[1] != len(self.config.reference_offsets):
+            raise ValueError(
+                f"{schema.REFERENCE_IMAGE} must be (B, {len(self.config.reference_offsets)}, 3, H, W) "
+                f"(one frame per reference offset), got {tuple(window.shape)}; load the dataset with the "
+                "policy's delta timestamps (lerobot-train does)."
+            )
+        vision = self.encoders.encode_images(window)  # (B, K, Dv)
+        flow = self.flow(self._flow_frames(window))  # (B, flow_dim)
+        obs = self.encode_live(batch) if self.config.closed_loop else vision[:, 0]
+        return self.assemble(vision.mean(dim=1), flow, obs, self.encode_language(batch))
+
+    def encode_reference(self, video: Tensor, length: Tensor, language: Tensor) -> ReferenceFeatures:
+        """(B, T, ...) whole reference video -> per-frame and per-pair features (once per episode)."""
+        frames = prepare_frames(video, self.config.image_size)  # (B, T, 3, S, S)
+        b, t = frames.shape[:2]
+        length = length.reshape(b).long().clamp(1, t)
+        vision = self.encoders.encode_images(frames)  # (B, T, Dv)
+        small = self._flow_frames(frames)  # (B, T, 3, f, f)
+        steps = torch.arange(t, device=frames.device)
+        pairs = {}
+        for gap in self.pair_gaps:
+            partner = torch.minimum(steps[None] + gap, (length - 1)[:, None])  # (B, T)
+            second = small[torch.arange(b, device=frames.device)[:, None], partner]  # (B, T, 3, f, f)
+            feats = self.flow.pair_features(small.flatten(0, 1), second.flatten(0, 1))
+            pairs[gap] = feats.view(b, t, -1)
+        return ReferenceFeatures(vision=vision, pairs=pairs, length=length, language=language)
+
+    def condition_at(self, ref: ReferenceFeatures, position: Tensor, obs_vision: Tensor | None) -> Tensor:
+        """Condition for the reference window starting at `position` (B,) along the cached video."""
+        offsets = torch.tensor(self.config.reference_offsets, device=position.device)
+        idx = torch.minimum(position[:, None] + offsets[None], (ref.length - 1)[:, None])  # (B, K)
+        rows = torch.arange(idx.shape[0], device=idx.device)[:, None]
+        vision = ref.vision[rows, idx]  # (B, K, Dv)
+        pair_feats = torch.stack(
+            [ref.pairs[int(b - a)][rows[:, 0], idx[:, k]] for k, (a, b) in enumerate(
+                zip(self.config.reference_offsets[:-1], self.config.reference_offsets[1:], strict=True))],
+            dim=1,
+        )  # (B, K-1, Dp)
+        obs = vision[:, 0] if obs_vision is None else obs_vision
+        return self.assemble(vision.mean(dim=1), self.flow.pool(pair_feats), obs, ref.language)
+
+    # ---- diffusion -----------------------------------------------------------------------------
+    def compute_loss(self, batch: dict[str, Tensor]) -> Tensor:
+        """Epsilon-prediction MSE; steps padded past the episode end do not count."""
+        cond = self.condition_from_window(batch)
+        actions = batch[ACTION]  # (B, H, A)
+        noise = torch.randn_like(actions)
+        t = torch.randint(0, self.config.num_train_timesteps, (actions.shape[0],), device=actions.device)
+        noisy = self.train_scheduler.add_noise(actions, noise, t)
+        loss = F.mse_loss(self.dit(noisy, t, cond), noise, reduction="none")  # (B, H, A)
+        pad = batch.get("action_is_pad")
+        if self.config.do_mask_loss_for_padding and pad is not None:
+            valid = (~pad).unsqueeze(-1).to(loss.dtype)  # (B, H, 1)
+            return (loss * valid).sum() / (valid.sum() * loss.shape[-1]).clamp_min(1.0)
+        return loss.mean()
+
+    def _autocast(self):
+        if self.config.inference_dtype == "bfloat16":
+            return torch.autocast(device_type=next(self.dit.parameters()).device.type, dtype=torch.bfloat16)
+        return contextlib.nullcontext()
+
+    @torch.no_grad()
+    def sample(self, cond: Tensor, noise: Tensor | None = None) -> Tensor:
+        """Deterministic DDIM from N(0, I) to an action block (B, H, A) in normalised units.
+
+        The adaLN modulations of all DDIM steps are computed in one batched pass up front.
+        """
+        b = cond.shape[0]
+        action_dim = self.dit.final.linear.out_features
+        x = noise if noise is not None else torch.randn(b, self.config.horizon, action_dim, device=cond.device)
+        scheduler = self.sample_scheduler
+        timesteps = scheduler.timesteps.to(cond.device)
+        n = len(timesteps)
+        with self._autocast():
+            cond_emb = self.dit.embed_condition(cond)  # (B, D)
+            mods = self.dit.modulations(cond_emb.repeat(n, 1), timesteps.repeat_interleave(b))
+            mods = [m.view(n, b, *m.shape[1:]) for m in mods]  # each (S, B, 6|2, D)
+            for k, t in enumerate(timesteps):
+                eps = self.dit.denoise(x.to(cond_emb.dtype), [m[k] for m in mods]).float()
+                x = scheduler.step(eps, t, x).prev_sample
+        return x
+
+
+class FlowDiTPolicy(PreTrainedPolicy):
+    """LeRobot plumbing for FlowDiT: action queue, per-episode reference cache, receding horizon."""
+
+    config_class = FlowDiTConfig
+    name = "flowdit"
+    # FSDP wraps each DiT block on its own (accelerate reads `_no_split_modules`).
+    _no_split_modules = ["DiTBlock"]
+
+    def __init__(self, config: FlowDiTConfig, **kwargs) -> None:
+        super().__init__(config)
+        config.validate_features()
+        self.config = config
+        self.model = FlowDiTModel(config)
+        self.postprocess = VelocityPostProcess(config.ema_alpha, config.yaw_scale, config.action_limit)
+        self.reset()
+
+    def get_optim_params(self) -> list[nn.Parameter]:
+        return [p for p in self.parameters() if p.requires_grad]
+
+    def reset(self) -> None:
+        """Forget the episode: queued actions, the reference cache, the clock and the smoother."""
+        self._actions: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
+        self._reference: ReferenceFeatures | None = None
+        self._step = 0
+        self._position: Tensor | None = None
+        self.postprocess.reset()
+
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        loss = self.model.compute_loss(batch)
+        return loss, {"loss": loss.item()}
+
+    def _reference_for(self, batch: dict[str, Tensor]) -> ReferenceFeatures:
+        if self._reference is not None and self.config.cache_reference_features:
+            return self._reference
+        video = batch[schema.REFERENCE_VIDEO]
+        length = batch.get(schema.REFERENCE_LENGTH)
+        if length is None:
+            length = torch.full((video.shape[0],), video.shape[1], device=video.device)
+        self._reference = self.model.encode_reference(video, length, self.model.encode_language(batch))
+        return self._reference
+
+    def _position_for(self, ref: ReferenceFeatures, live: Tensor | None) -> Tensor:
+        """Index into the reference where the window starts: the clock, or tracked progress."""
+        clock = torch.full_like(ref.length, self._step)
+        if live is None or not self.config.track_progress:
+            return torch.minimum(clock, ref.length - 1)
+        if self._position is None:
+            self._position = torch.zeros_like(ref.length)
+        # Search forward from the last estimate for the reference frame the live view resembles most.
+        span = torch.arange(self.config.progress_search + 1, device=live.device)
+        cand = torch.minimum(self._position[:, None] + span[None], (ref.length - 1)[:, None])  # (B, S)
+        rows = torch.arange(cand.shape[0], device=live.device)[:, None]
+        sims = F.cosine_similarity(ref.vision[rows, cand], live[:, None], dim=-1)  # (B, S)
+        self._position = cand[rows[:, 0], sims.argmax(dim=1)]
+        return self._position
+
+    def _condition(self, batch: dict[str, Tensor]) -> Tensor:
+        if schema.REFERENCE_VIDEO not in batch:
+            return self.model.condition_from_window(batch)
+        ref = self._reference_for(batch)
+        live = self.model.encode_live(batch) if self.config.closed_loop else None
+        return self.model.condition_at(ref, self._position_for(ref, live), live)
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
+        """(B, H, A) normalised action block for the current step (no post-processing)."""
+        return self.model.sample(self._condition(batch), noise=noise)
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
+        """Receding horizon: plan H steps, execute the first n_action_steps, then re-plan."""
+        batch = {k: v for k, v in batch.items() if k != ACTION}
+        if not self._actions:
+            chunk = self.predict_action_chunk(batch, noise=noise)
+            self._actions.extend(chunk[:, : self.config.n_action_steps].transpose(0, 1))
+        self._step += 1
+        return self.postprocess(self._actions.popleft())

@@ -1,0 +1,28 @@
+"""Shared fixtures: tiny local backbones and a tiny navigation LeRobotDataset, built once per session."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("WANDB_MODE", "disabled")
+
+import pytest  # noqa: E402
+
+from tests.helpers import write_toy_dataset  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def tiny_backbones(tmp_path_factory):
+    from lerobot_flowdit.tiny_backbones import save_tiny_backbones
+
+    return save_tiny_backbones(tmp_path_factory.mktemp("backbones"))
+
+
+@pytest.fixture(scope="session")
+def toy_dataset(tmp_path_factory):
+    """(repo_id, root) of a 3-episode dataset with the navigation schema."""
+    root = tmp_path_factory.mktemp("toy") / "toy_nav"
+    write_toy_dataset(root, episodes=3, frames=16)
+    return "local/toy_nav", root

@@ -1,0 +1,218 @@
+"""FlowDiT model behaviour: loss, sampling, determinism, caching, modality switches, frozen encoders."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+
+from lerobot_flowdit import schema
+from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
+from lerobot_flowdit.modeling_flowdit import FlowDiTPolicy
+from lerobot_flowdit.params import parameter_table
+from tests.helpers import policy_features, tiny_config, toy_frames, window_batch
+
+
+def test_paper_preset_parameter_budget():
+    table = parameter_table(FlowDiTConfig(device="cpu"))
+    assert table["condition dim"] == 768 + 256 + 768 + 512
+    assert abs(table["total trainable"] - 43e6) <= 3e6
+    assert abs(table["flow CNN"] - 5.2e6) <= 0.5e6
+
+
+def test_paper_defaults():
+    cfg = FlowDiTConfig(device="cpu")
+    assert (cfg.horizon, cfg.n_layers, cfg.hidden_dim, cfg.n_heads) == (8, 8, 512, 8)
+    assert (cfg.num_train_timesteps, cfg.beta_start, cfg.beta_end, cfg.num_inference_steps) == (100, 1e-4, 2e-2, 10)
+    assert cfg.get_optimizer_preset().lr == 1e-4
+    assert cfg.vision_backbone == "facebook/dinov2-base"
+    assert cfg.image_size == 224
+
+
+@pytest.mark.parametrize(
+    ("overrides", "field"),
+    [
+        ({"n_action_steps": 9}, "n_action_steps"),
+        ({"hidden_dim": 100, "n_heads": 8}, "hidden_dim"),
+        ({"reference_offsets": (0,)}, "reference_offsets"),
+        ({"reference_offsets": (4, 2)}, "reference_offsets"),
+        ({"model_preset": "huge"}, "model_preset"),
+        ({"num_inference_steps": 500}, "num_inference_steps"),
+        ({"beta_start": 0.1, "beta_end": 0.01}, "beta_start"),
+        ({"prediction_type": "sample"}, "prediction_type"),
+        (dict(use_goal_vision=False, use_goal_flow=False, use_obs_vision=False, use_language=False), "switch"),
+    ],
+)
+def test_invalid_config_names_the_field(overrides, field):
+    with pytest.raises(ValueError, match=field):
+        FlowDiTConfig(device="cpu", **overrides)
+
+
+def test_closed_loop_needs_live_camera(tiny_backbones):
+    cfg = tiny_config(tiny_backbones, closed_loop=True)
+    cfg.input_features.pop(schema.LIVE_IMAGE)
+    with pytest.raises(ValueError, match="closed_loop"):
+        cfg.validate_features()
+
+
+@pytest.fixture(scope="module")
+def policy(tiny_backbones):
+    torch.manual_seed(0)
+    return FlowDiTPolicy(tiny_config(tiny_backbones))
+
+
+def test_frozen_encoders_are_not_trainable(policy):
+    names = [n for n, _ in policy.named_parameters()]
+    assert names and not any("encoders" in n for n in names)
+    assert not any(k.startswith("model.encoders") for k in policy.state_dict())
+    assert all(not p.requires_grad for p in policy.model.encoders.vision.parameters())
+    trainable = {id(p) for p in policy.get_optim_params()}
+    assert not trainable & {id(p) for p in policy.model.encoders.text.parameters()}
+
+
+def test_sample_shape_finite_and_seeded(policy):
+    policy.eval()
+    batch = window_batch()
+    torch.manual_seed(3)
+    a = policy.predict_action_chunk(batch)
+    torch.manual_seed(3)
+    b = policy.predict_action_chunk(batch)
+    assert a.shape == (2, 8, 3)
+    assert torch.isfinite(a).all() and a.abs().max() <= 1.0
+    assert torch.equal(a, b)
+
+
+def test_overfitting_a_tiny_batch_lowers_the_loss(tiny_backbones):
+    torch.manual_seed(0)
+    policy = FlowDiTPolicy(tiny_config(tiny_backbones))
+    batch = window_batch(batch_size=4)
+    opt = torch.optim.AdamW(policy.get_optim_params(), lr=3e-3)
+
+    def eval_loss() -> float:
+        torch.manual_seed(123)  # same noise and timesteps for both measurements
+        with torch.no_grad():
+            return policy.forward(batch)[0].item()
+
+    before = eval_loss()
+    for _ in range(150):
+        loss, _ = policy.forward(batch)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert eval_loss() < 0.6 * before
+
+
+def test_padded_steps_do_not_count(policy):
+    batch = window_batch()
+    batch["action_is_pad"][:, 4:] = True
+    other = dict(batch, **{schema.ACTION: batch[schema.ACTION].clone()})
+    other[schema.ACTION][:, 4:] = 0.9  # changes only padded steps
+    torch.manual_seed(0)
+    a = policy.forward(batch)[0]
+    torch.manual_seed(0)
+    b = policy.forward(other)[0]
+    assert torch.allclose(a, b)
+
+
+def test_each_modality_switch_changes_the_condition(tiny_backbones):
+    batch = window_batch()
+    torch.manual_seed(0)
+    full = FlowDiTPolicy(tiny_config(tiny_backbones))
+    reference = full.model.condition_from_window(batch)
+    dims = full.model.encoders.vision_dim, 256, full.model.encoders.vision_dim, full.model.encoders.text_dim
+    bounds = torch.tensor((0, *dims)).cumsum(0).tolist()
+    for i, switch in enumerate(("use_goal_vision", "use_goal_flow", "use_obs_vision", "use_language")):
+        full.model.config = dataclasses.replace(full.config, **{switch: False})
+        cond = full.model.condition_from_window(batch)
+        lo, hi = bounds[i], bounds[i + 1]
+        assert not torch.allclose(cond, reference)
+        assert torch.count_nonzero(cond[:, lo:hi]) == 0
+        assert torch.allclose(torch.cat([cond[:, :lo], cond[:, hi:]], 1), torch.cat([reference[:, :lo], reference[:, hi:]], 1))
+    full.model.config = full.config
+
+
+def _env_batch(policy, length: int = 20, padded: int = 24) -> dict[str, torch.Tensor]:
+    video = torch.from_numpy(toy_frames(length))
+    video = torch.cat([video, video[-1:].expand(padded - length, -1, -1, -1)]).float()[None]  # (1, T, H, W, 3)
+    return {
+        schema.REFERENCE_VIDEO: video,
+        schema.REFERENCE_LENGTH: torch.tensor([[float(length)]]),
+        schema.LIVE_IMAGE: torch.rand(1, 3, 224, 224),
+        "observation.language.tokens": torch.randint(4, 60, (1, 77), generator=torch.Generator().manual_seed(1)),
+        "observation.language.attention_mask": torch.ones(1, 77, dtype=torch.long),
+    }
+
+
+def test_reference_cache_matches_window_path(policy):
+    """The per-episode cache gives the condition a dataset window of the same frames gives."""
+    from lerobot_flowdit.encoders import prepare_frames
+
+    batch = _env_batch(policy)
+    policy.reset()
+    ref = policy.model.encode_reference(batch[schema.REFERENCE_VIDEO], batch[schema.REFERENCE_LENGTH],
+                                        policy.model.encode_language(batch))
+    for start in (0, 7, 17):
+        idx = [min(start + o, 19) for o in policy.config.reference_offsets]
+        window = prepare_frames(batch[schema.REFERENCE_VIDEO][:, idx], 224)
+        win_batch = {**batch, schema.REFERENCE_IMAGE: window}
+        expected = policy.model.condition_from_window(win_batch)
+        got = policy.model.condition_at(ref, torch.tensor([start]), None)
+        assert torch.allclose(got, expected, atol=1e-5)
+
+
+def test_cached_and_uncached_select_action_agree_and_encode_once(tiny_backbones, monkeypatch):
+    torch.manual_seed(0)
+    cached = FlowDiTPolicy(tiny_config(tiny_backbones))
+    uncached = FlowDiTPolicy(tiny_config(tiny_backbones, cache_reference_features=False))
+    uncached.load_state_dict(cached.state_dict())
+    batch = _env_batch(cached)
+    calls = []
+    real = cached.model.encode_reference
+    monkeypatch.setattr(cached.model, "encode_reference", lambda *a: calls.append(1) or real(*a))
+    for policy in (cached, uncached):
+        policy.eval()
+        policy.reset()
+    for step in range(6):
+        noise = torch.randn(1, 8, 3, generator=torch.Generator().manual_seed(step))
+        a = cached.select_action(batch, noise=noise.clone())
+        b = uncached.select_action(batch, noise=noise.clone())
+        assert a.shape == (1, 3) and torch.isfinite(a).all()
+        assert torch.allclose(a, b, atol=1e-5)
+    assert len(calls) == 1  # features computed once per episode
+    cached.reset()
+    cached.select_action(batch)
+    assert len(calls) == 2  # and again after reset, for the next episode
+
+
+def test_closed_loop_progress_tracking_moves_forward(tiny_backbones):
+    torch.manual_seed(0)
+    policy = FlowDiTPolicy(tiny_config(tiny_backbones, closed_loop=True))
+    policy.eval()
+    batch = _env_batch(policy)
+    video = batch[schema.REFERENCE_VIDEO]
+    positions = []
+    for step in (0, 3, 6, 9):
+        live = (video[:, step].permute(0, 3, 1, 2) / 255.0)
+        from lerobot_flowdit.encoders import prepare_frames
+
+        policy.select_action({**batch, schema.LIVE_IMAGE: prepare_frames(live, 224)})
+        positions.append(int(policy._position))
+    assert positions == sorted(positions) and positions[-1] > positions[0]
+
+
+def test_post_processing_bounds_and_smooths(policy):
+    from lerobot_flowdit.postprocess import VelocityPostProcess
+
+    post = VelocityPostProcess(ema_alpha=0.5, yaw_scale=2.0, limit=1.0)
+    first = post(torch.tensor([[0.2, float("nan"), 0.3]]))
+    assert torch.allclose(first, torch.tensor([[0.2, 0.0, 0.6]]))
+    second = post(torch.tensor([[1.0, 0.0, 5.0]]))
+    assert torch.allclose(second, torch.tensor([[0.6, 0.0, 1.0]]))
+    post.reset()
+    assert torch.allclose(post(torch.tensor([[1.0, 0.0, 0.0]])), torch.tensor([[1.0, 0.0, 0.0]]))
+
+
+def test_policy_features_roundtrip():
+    inputs, outputs = policy_features()
+    assert schema.REFERENCE_IMAGE in inputs and schema.ACTION in outputs
