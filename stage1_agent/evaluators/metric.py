@@ -1,0 +1,181 @@
+"""Offline judge that measures instead of guessing.
+
+PA compares the ego-motion measured with optical flow (turn sign and magnitude, direction of
+translation, lateral motion, stopping) with what the instruction asks. PP checks the rehearsal's
+collisions when the clip comes from the simulator, the embodiment's kinematic limits, looming
+without stopping, zoom-like motion without parallax, and sideways motion of a differential drive.
+VQ measures temporal coherence (flow-warp residual, flicker, jitter) and sharpness. Every penalty
+names a failure mode, so the orchestrator can target it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from stage1_agent.flow import measure_clip
+from stage1_agent.intent import parse_instruction
+from stage1_agent.kinematics import limits_for
+from stage1_agent.records import Critique, Evaluation, Prompt, Scores, Task, Video
+
+
+@dataclass(frozen=True)
+class MetricThresholds:
+    active_px: float = 0.25  # flow magnitude (px/frame at 128 px width) that counts as moving
+    forward_min: float = 0.15  # summed expansion that counts as translating forward
+    zoom_spread_max: float = 0.5  # expansion spread below this = uniform expansion (zoom, no parallax)
+    turn_tolerance: float = 0.3  # |log2(measured / asked)| accepted without penalty
+    stop_ratio: float = 0.2  # end-of-clip motion / peak motion above this = did not stop
+    kinematic_margin: float = 1.2  # yaw rate above margin * omega_max = kinematic violation
+    ttc_loom_s: float = 1.2  # time-to-contact with what is straight ahead at the end of motion
+    ttc_collision_s: float = 0.4
+    lateral_px: float = 15.0  # summed floor-vs-horizon parallax counting as sideways motion
+    residual_ok: float = 4.0  # mean photometric error after flow warping (0..255)
+    sharpness_ratio_ok: float = 0.3
+    jitter_deg_ok: float = 0.5
+
+
+def _clip01(x: float) -> float:
+    return float(np.clip(x, 0.0, 100.0))
+
+
+class MetricEvaluator:
+    """Deterministic PA/PP/VQ from flow measurements and (when present) the rehearsal's physics facts.
+
+    `use_sim_facts=False` judges from pixels alone, which is how its verdicts are checked against the
+    simulator's ground truth without the answer leaking in.
+    """
+
+    name = "metric"
+
+    def __init__(self, use_sim_facts: bool = True, thresholds: MetricThresholds | None = None) -> None:
+        self.use_sim_facts = use_sim_facts
+        self.th = thresholds or MetricThresholds()
+
+    def evaluate(self, task: Task, video: Video, prompt: Prompt) -> Evaluation:
+        th = self.th
+        intent = parse_instruction(task.instruction)
+        lim = limits_for(task.embodiment)
+        clip = measure_clip(video.frames, video.fps, lim.fovy_deg)
+        yaw = clip.series("yaw")
+        exp = clip.series("expansion")
+        mag = clip.series("magnitude")
+        spread = clip.series("expansion_spread")
+        center = clip.series("center_expansion")
+        lat = clip.series("lateral_parallax")
+        active = mag > th.active_px
+        modes: dict[str, float] = {}  # failure mode -> penalty
+        pa = pp = vq = 100.0
+
+        turn = float(np.rad2deg(yaw.sum()))
+        moved_fwd = float(exp.sum())
+        lateral = float(lat.sum())
+        m: dict[str, float] = {"turn_deg": round(turn, 2), "expansion_sum": round(moved_fwd, 4), "lateral": round(lateral, 2)}
+
+        # --- prompt adherence -----------------------------------------------------------------
+        if intent.turn_sign:
+            asked = intent.turn_deg or 90.0
+            if np.sign(turn) != intent.turn_sign and abs(turn) > 10.0:
+                modes["wrong_turn"] = 65.0
+            elif abs(turn) < 0.2 * asked:
+                modes["missing_turn"] = 55.0
+            else:
+                ratio = np.log2(max(abs(turn), 1e-3) / asked)
+                if abs(ratio) > th.turn_tolerance:
+                    modes["under_turn" if ratio < 0 else "over_turn"] = min(45.0, 50.0 * (abs(ratio) - th.turn_tolerance) + 12.0)
+        elif abs(turn) > 25.0:
+            modes["unwanted_turn"] = min(45.0, 0.6 * (abs(turn) - 25.0) + 15.0)
+        if intent.forward == 1 and not intent.lateral:
+            if moved_fwd < -th.forward_min:
+                modes["wrong_direction"] = 60.0
+            elif moved_fwd < th.forward_min:
+                modes["missing_translation"] = 45.0
+        elif intent.forward == -1:
+            if moved_fwd > th.forward_min:
+                modes["wrong_direction"] = 60.0
+            elif moved_fwd > -th.forward_min:
+                modes["missing_translation"] = 45.0
+        elif intent.forward == 0 and not intent.lateral and abs(moved_fwd) > 2.5 * th.forward_min:
+            modes["unwanted_translation"] = 25.0
+        if intent.lateral:
+            if np.sign(lateral) != intent.lateral or abs(lateral) < th.lateral_px:
+                modes["wrong_direction" if abs(lateral) >= th.lateral_px else "missing_translation"] = 50.0
+        peak = float(mag.max()) if mag.size else 0.0
+        tail = max(2, int(round(0.08 * len(mag))))
+        end_motion = float(mag[-tail:].mean()) if mag.size else 0.0
+        m["end_motion_ratio"] = round(end_motion / max(peak, 1e-6), 3)
+        if intent.stop and peak > th.active_px and end_motion > th.stop_ratio * peak:
+            modes["no_stop"] = 25.0
+        if not active.any():
+            modes["static_video"] = 70.0
+
+        # --- physical plausibility -------------------------------------------------------------
+        fwd_pairs = active & (exp > 0.003)
+        zoomness = float(np.median(spread[fwd_pairs])) if fwd_pairs.sum() >= 3 else None
+        m["expansion_spread"] = None if zoomness is None else round(zoomness, 3)
+        if zoomness is not None and moved_fwd > th.forward_min and zoomness < th.zoom_spread_max:
+            modes["zoom_no_parallax"] = 40.0
+        yaw_rate = np.abs(np.convolve(yaw, np.ones(3) / 3, mode="same")) * video.fps
+        m["max_yaw_rate"] = round(float(yaw_rate.max()) if yaw_rate.size else 0.0, 3)
+        if yaw_rate.size and yaw_rate.max() > th.kinematic_margin * lim.omega_max:
+            modes["kinematic_limit"] = min(40.0, 20.0 + 20.0 * (yaw_rate.max() / (th.kinematic_margin * lim.omega_max) - 1.0))
+        moving_idx = np.flatnonzero(active)
+        if moving_idx.size:
+            ttc = 1.0 / np.maximum(center * video.fps, 1e-6)
+            min_ttc = float(ttc[active & (center > 0)].min()) if np.any(active & (center > 0)) else np.inf
+            last = moving_idx[-min(3, moving_idx.size):]
+            end_ttc = float(np.median(ttc[last]))
+            m["min_ttc_s"], m["end_ttc_s"] = round(min(min_ttc, 99.0), 3), round(min(end_ttc, 99.0), 3)
+            if min_ttc < th.ttc_collision_s:
+                modes["near_collision"] = 30.0
+            if end_ttc < th.ttc_loom_s and "no_stop" in modes:
+                modes["looming_without_stopping"] = 25.0
+            elif end_ttc < th.ttc_loom_s:
+                modes["obstacle_fixation"] = 15.0
+        if task.embodiment == "wheeled" and abs(lateral) > th.lateral_px and not intent.lateral:
+            modes["nonholonomic_violation"] = 30.0
+        if self.use_sim_facts and "collided" in video.info:
+            if video.info.get("collided"):
+                modes["collision"] = 55.0
+            clearance = video.info.get("min_clearance")
+            if clearance is not None and np.isfinite(clearance) and clearance < 0.12 and not video.info.get("collided"):
+                modes["near_collision"] = max(modes.get("near_collision", 0.0), 25.0)
+            m["sim_min_clearance"] = None if clearance is None else round(float(clearance), 3)
+        speed_limit = video.info.get("max_speed_fraction")
+        if speed_limit is not None and speed_limit > 1.05:
+            modes["kinematic_limit"] = max(modes.get("kinematic_limit", 0.0), 25.0)
+
+        # --- visual quality --------------------------------------------------------------------
+        residual = float(clip.series("residual").mean()) if clip.pairs else 0.0
+        bright = clip.series("brightness")
+        flicker = float(np.std(np.diff(bright, n=2))) if bright.size > 3 else 0.0
+        sharp = clip.series("sharpness")
+        sharp_ratio = float(sharp.min() / max(sharp[0], 1e-6)) if sharp.size else 1.0
+        jitter = float(np.median(np.abs(np.diff(np.rad2deg(yaw), n=2)))) if yaw.size > 3 else 0.0
+        m.update(residual=round(residual, 3), flicker=round(flicker, 3), sharpness_ratio=round(sharp_ratio, 3), jitter_deg=round(jitter, 3))
+        if residual > th.residual_ok:
+            modes["temporal_incoherence"] = min(45.0, 6.0 * (residual - th.residual_ok) + 10.0)
+        if flicker > 2.0:
+            modes["flicker"] = min(40.0, 8.0 * (flicker - 2.0) + 10.0)
+        if jitter > th.jitter_deg_ok:
+            modes["jitter"] = min(35.0, 25.0 * (jitter - th.jitter_deg_ok) + 10.0)
+        if sharp_ratio < th.sharpness_ratio_ok:
+            modes["low_sharpness"] = min(35.0, 100.0 * (th.sharpness_ratio_ok - sharp_ratio) + 8.0)
+
+        pa_modes = {"wrong_turn", "missing_turn", "under_turn", "over_turn", "unwanted_turn", "wrong_direction",
+                    "missing_translation", "unwanted_translation", "no_stop", "static_video"}
+        vq_modes = {"temporal_incoherence", "flicker", "jitter", "low_sharpness"}
+        for mode, pen in modes.items():
+            if mode in pa_modes:
+                pa -= pen
+            elif mode in vq_modes:
+                vq -= pen
+            else:
+                pp -= pen
+        if "zoom_no_parallax" in modes:
+            pa -= 15.0
+        scores = Scores(_clip01(pa), _clip01(pp), _clip01(vq))
+        ordered = sorted(modes, key=lambda k: -modes[k])
+        notes = "; ".join(f"{k} (-{modes[k]:.0f})" for k in ordered) or "no failure mode detected"
+        return Evaluation(scores=scores, critique=Critique(ordered, notes, m), raw="")

@@ -1,0 +1,110 @@
+"""Ego-motion measured from a clip with dense optical flow (OpenCV Farneback).
+
+For each frame pair the flow is split into the parts a moving camera produces: yaw (near-uniform
+horizontal flow, the same at every depth), expansion (radial flow ~ forward speed / depth, which
+differs between near floor and far wall: parallax), lateral parallax and residual incoherence.
+A zoom has expansion too but the same at every pixel, which is how it is told apart from walking.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+WORK_WIDTH = 128
+
+
+@dataclass
+class PairMotion:
+    yaw: float  # rad per frame, + = camera turns left
+    expansion: float  # median radial rate (1/frames), + = moving forward
+    expansion_spread: float  # robust spread of per-pixel expansion / |median|: ~0 for a zoom
+    center_expansion: float  # expansion of the central window (what lies straight ahead)
+    lateral_parallax: float  # horizontal flow difference near floor vs. horizon band (px), + = camera moves left
+    climb: float  # mean vertical flow of the horizon band (px), + = camera rises
+    magnitude: float  # mean flow magnitude (px per frame at WORK_WIDTH)
+    residual: float  # mean abs photometric error after flow warping (0..255)
+    brightness: float  # mean intensity of the later frame
+    sharpness: float  # variance of the Laplacian of the later frame
+    valid_fraction: float
+
+
+@dataclass
+class ClipMotion:
+    pairs: list[PairMotion] = field(default_factory=list)
+    focal: float = 0.0
+    fps: int = 10
+
+    def series(self, name: str) -> np.ndarray:
+        return np.array([getattr(p, name) for p in self.pairs], dtype=np.float64)
+
+
+def _gray(frame: np.ndarray, width: int) -> np.ndarray:
+    h, w = frame.shape[:2]
+    g = cv2.cvtColor(frame, cv2.COLOR_RGB2GRAY)
+    return cv2.resize(g, (width, max(8, int(round(h * width / w)))), interpolation=cv2.INTER_AREA)
+
+
+def _flow(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 3, 15, 3, 5, 1.2, 0)
+
+
+def measure_clip(frames: np.ndarray, fps: int, fovy_deg: float, width: int = WORK_WIDTH) -> ClipMotion:
+    """Per-pair motion statistics of a (T, H, W, 3) uint8 clip; fovy sets the focal length in pixels."""
+    grays = [_gray(f, width) for f in frames]
+    h, w = grays[0].shape
+    focal = (h / 2) / np.tan(np.deg2rad(fovy_deg) / 2)
+    cx, cy = (w - 1) / 2, (h - 1) / 2
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    xn, yn = (xs - cx) / focal, (ys - cy) / focal
+    border = np.zeros((h, w), bool)
+    bh, bw = max(2, h // 16), max(2, w // 16)
+    border[bh:-bh, bw:-bw] = True
+    horizon_band = np.abs(ys - cy) < h * 0.12
+    floor_band = ys > cy + h * 0.28
+    center = (np.abs(xs - cx) < w * 0.18) & (np.abs(ys - cy) < h * 0.18)
+    clip = ClipMotion(focal=float(focal), fps=fps)
+    for a, b in zip(grays[:-1], grays[1:], strict=True):
+        fwd = _flow(a, b)
+        bwd = _flow(b, a)
+        # Forward-backward consistency rejects flow on textureless or occluded pixels.
+        mx, my = xs + fwd[..., 0], ys + fwd[..., 1]
+        back = cv2.remap(bwd, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=1e3)
+        consistent = np.hypot(fwd[..., 0] + back[..., 0], fwd[..., 1] + back[..., 1]) < 0.7
+        grad = cv2.magnitude(cv2.Sobel(a, cv2.CV_32F, 1, 0), cv2.Sobel(a, cv2.CV_32F, 0, 1))
+        valid = consistent & border & (grad > 8.0)
+        u, v = fwd[..., 0], fwd[..., 1]
+        warped = cv2.remap(b, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        residual = float(np.mean(np.abs(warped.astype(np.float32) - a.astype(np.float32))[border]))
+        lap = float(cv2.Laplacian(b, cv2.CV_64F).var())
+        frac = float(valid.mean() / max(border.mean(), 1e-6))
+        if valid.sum() < 30:
+            clip.pairs.append(PairMotion(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, float(np.hypot(u, v)[border].mean()),
+                                         residual, float(b.mean()), lap, frac))
+            continue
+        # Yaw: horizontal flow of a pure rotation is focal * omega * (1 + x^2) at every depth.
+        yaw_samples = u[valid] / (focal * (1.0 + xn[valid] ** 2))
+        yaw = float(np.median(yaw_samples))
+        # Radial flow after removing the rotation, per unit radius = forward speed / depth.
+        ur = u - yaw * focal * (1.0 + xn**2)
+        vr = v - yaw * focal * xn * yn
+        r2 = xn**2 + yn**2
+        radial_ok = valid & (r2 > 0.02)
+        e = (ur * xn + vr * yn) / np.maximum(r2, 1e-6) / focal
+        ev = e[radial_ok]
+        exp_med = float(np.median(ev)) if ev.size else 0.0
+        spread = float((np.percentile(ev, 80) - np.percentile(ev, 20)) / max(abs(exp_med), 1e-4)) if ev.size > 20 else 0.0
+        cen = valid & center
+        ce = e[cen & (r2 > 0.002)]
+        center_e = float(np.median(ce)) if ce.size > 10 else exp_med
+        fl, hz = valid & floor_band, valid & horizon_band
+        lat = float(np.median(ur[fl]) - np.median(ur[hz])) if fl.sum() > 10 and hz.sum() > 10 else 0.0
+        climb = float(np.median(vr[hz])) if hz.sum() > 10 else 0.0
+        clip.pairs.append(PairMotion(
+            yaw=yaw, expansion=exp_med, expansion_spread=spread, center_expansion=center_e,
+            lateral_parallax=lat, climb=climb, magnitude=float(np.hypot(u, v)[valid].mean()),
+            residual=residual, brightness=float(b.mean()), sharpness=lap, valid_fraction=frac,
+        ))
+    return clip

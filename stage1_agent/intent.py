@@ -1,0 +1,131 @@
+"""What an instruction asks of the ego-motion, parsed with plain rules.
+
+The offline prompt VLM, the offline judge and the rule orchestrator all need the same reading of the
+instruction; one deterministic parser keeps them consistent (a judge that read the instruction
+differently from the prompter would make refinements chase noise).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+_NUMBER_WORDS = {"one": 1, "two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7, "eight": 8,
+                 "nine": 9, "ten": 10, "half": 0.5, "a": 1}
+
+
+@dataclass(frozen=True)
+class Intent:
+    forward: int = 1  # +1 forward, -1 backward, 0 no translation along the view axis
+    lateral: int = 0  # +1 left, -1 right, 0 none
+    turn_sign: int = 0  # +1 left, -1 right, 0 no turn
+    turn_deg: float = 0.0  # unsigned magnitude
+    stop: bool = True  # the instruction ends at rest (goal, "stop", "halt")
+    avoid: bool = False  # obstacle to pass around
+    follow_path: bool = False  # corridor / path / aisle following
+    climb: int = 0  # +1 up, -1 down (drone)
+    distance_m: float | None = None
+    target: str = ""  # landmark named in the instruction, if any
+    turn_phase: str = "middle"  # start | middle | end | throughout
+
+    @property
+    def kind(self) -> str:
+        """Coarse task kind, used as the long-term-memory key next to the embodiment."""
+        if self.turn_sign and self.forward == 0:
+            return "turning"
+        if self.avoid:
+            return "obstacle"
+        if self.turn_sign or self.follow_path:
+            return "path"
+        return "straight"
+
+
+def _number(token: str) -> float | None:
+    token = token.lower()
+    if token in _NUMBER_WORDS:
+        return float(_NUMBER_WORDS[token])
+    try:
+        return float(token)
+    except ValueError:
+        return None
+
+
+def parse_instruction(text: str) -> Intent:
+    """Read direction, turn, stopping, avoidance and distance from an English instruction."""
+    s = " " + text.lower().replace("-", " ") + " "
+    turn_sign = 0
+    turn_deg = 0.0
+    m = re.search(r"\b(turn|rotate|yaw|bank|veer|curve|bear|pivot|spin)\w*\b[^.,;]*?\b(left|right|around)\b", s)
+    if m is None:
+        m = re.search(r"\b(left|right)\s+(turn|rotation)\b", s)
+        if m is not None:
+            m = re.search(r"\b(left|right)\b", s)
+    if m is not None:
+        word = m.group(m.lastindex or 0) if m.lastindex else m.group(0)
+        if "around" in m.group(0):
+            turn_sign, turn_deg = 1, 180.0
+        else:
+            turn_sign = 1 if "left" in word else -1
+            turn_deg = 90.0
+            if re.search(r"\b(slight|slightly|a bit|a little|gentle|gently)\b", s):
+                turn_deg = 30.0
+        deg = re.search(r"(\d+(?:\.\d+)?)\s*(?:degrees|degree|deg|°)", s)
+        if deg:
+            turn_deg = float(deg.group(1))
+        if re.search(r"\b(half a turn|180)\b", s):
+            turn_deg = 180.0
+    elif re.search(r"\b(go|head|walk|move|drive|fly|continue|take)\b[^.,;]*\b(left|right)\b", s) and not re.search(
+        r"\b(sideways|strafe|step (left|right)|shift)\b", s
+    ):
+        side = re.search(r"\b(left|right)\b", s)
+        assert side is not None
+        turn_sign = 1 if side.group(1) == "left" else -1
+        turn_deg = 30.0 if re.search(r"\b(slight|slightly|a bit|a little|gentle|gently)\b", s) else 90.0
+    lateral = 0
+    lat = re.search(r"\b(strafe|sideways|sidestep|step|shift|slide)\b[^.,;]*?\b(left|right)\b", s)
+    if lat is not None and not re.search(r"\bturn", lat.group(0)):
+        lateral = 1 if lat.group(2) == "left" else -1
+        if turn_sign and re.search(r"\b(strafe|sideways|sidestep|shift|slide)\b", s) and "turn" not in s:
+            turn_sign, turn_deg = 0, 0.0
+    forward = 1
+    if re.search(r"\b(back up|backward|backwards|reverse|back away)\b", s):
+        forward = -1
+    elif (turn_sign or lateral) and not re.search(
+        r"\b(forward|ahead|straight|walk|go|head|move|drive|fly|proceed|continue|toward|towards|to the|down|through|along|into|then|follow|take|enter|cross)\b",
+        s.replace("turn", ""),
+    ):
+        forward = 0
+    if re.search(r"\b(turn in place|rotate in place|on the spot|in place)\b", s):
+        forward = 0
+    climb = 0
+    if re.search(r"\b(ascend|climb|rise|up to|fly up|go up|gain altitude|higher)\b", s):
+        climb = 1
+    elif re.search(r"\b(descend|lower|fly down|go down|lose altitude|land)\b", s):
+        climb = -1
+    avoid = bool(re.search(r"\b(avoid\w*|around|past|bypass\w*|obstacles?|without hitting|dodg\w*|circumvent\w*|weav\w*)\b", s)) and not (
+        turn_deg == 180.0 and "obstacle" not in s and "avoid" not in s and "around the" not in s and "past" not in s
+    )
+    follow = bool(re.search(r"\b(follow|along|corridor|aisle|hallway|path|route|down the)\b", s))
+    stop = not bool(re.search(r"\b(keep going|keep moving|without stopping|continue on|don't stop|do not stop)\b", s))
+    distance = None
+    d = re.search(r"\b(\d+(?:\.\d+)?|one|two|three|four|five|six|seven|eight|nine|ten|half|a)\s*(?:m|meter|meters|metre|metres)\b", s)
+    if d:
+        distance = _number(d.group(1))
+    phase = "middle"
+    if turn_sign and forward == 0:
+        phase = "throughout"
+    elif turn_sign:
+        turn_at = re.search(r"\b(turn|rotate|yaw|bank|veer|curve|bear|pivot|left|right)", s)
+        move_at = re.search(r"\b(forward|ahead|straight|walk|go|head|move|drive|fly|proceed|continue|follow|down|along)\b", s)
+        if re.search(r"\b(at the end|finally|then turn|and turn|before turning)\b", s):
+            phase = "end"
+        elif turn_at and move_at and turn_at.start() < move_at.start():
+            phase = "start"
+    target = ""
+    t = re.search(r"\b(?:to|toward|towards|reach|at|near|until|before|in front of)\s+(?:the\s+)?([a-z]+(?:\s+[a-z]+)?)", s)
+    if t:
+        target = t.group(1).strip()
+    return Intent(
+        forward=forward, lateral=lateral, turn_sign=turn_sign, turn_deg=turn_deg, stop=stop, avoid=avoid,
+        follow_path=follow, climb=climb, distance_m=distance, target=target, turn_phase=phase,
+    )

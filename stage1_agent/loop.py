@@ -1,0 +1,141 @@
+"""Algorithm 1: route, prompt, generate, evaluate, accept or refine the bottleneck, at most K_max times."""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+
+from stage1_agent.intent import parse_instruction
+from stage1_agent.memory import LongTermMemory, MemoryView, ShortTermEntry, ShortTermMemory, load_rules
+from stage1_agent.protocols import Evaluator, Orchestrator, PromptVLM, VideoGenerator
+from stage1_agent.records import Critique, Evaluation, IterationRecord, LoopResult, Prompt, Task
+from stage1_agent.refinements import BY_KEY, SWITCH_PREFIX, apply_refinement
+from stage1_agent.routing import route
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    tau: float = 80.0  # accept when mean(PA, PP, VQ) >= tau
+    k_max: int = 5
+    seed: int = 0
+    use_long_term_memory: bool = True  # False = every task starts from an empty memory
+    evaluator_retries: int = 2  # extra evaluations when the judge's reply does not parse
+    max_primed_edits: int = 3  # long-term strategies applied up-front to the first attempt
+
+
+def prime_from_memory(prompt: Prompt, task: Task, memory: MemoryView, limit: int) -> Prompt:
+    """Apply the recovery strategies that most often rescued this (embodiment, kind, generator)."""
+    intent = parse_instruction(task.instruction)
+    kind = task.category or intent.kind
+    for key, wins, tries in memory.long_term.strategies(task.embodiment, kind, prompt.generator)[:limit]:
+        if key in BY_KEY and BY_KEY[key].primable and wins >= 1 and wins * 2 >= tries:
+            prompt = apply_refinement(prompt, key, intent)
+    return prompt
+
+
+class ImaginationLoop:
+    """One instance serves many tasks; long-term memory persists across them, short-term does not."""
+
+    def __init__(
+        self,
+        generators: Mapping[str, VideoGenerator],
+        vlm: PromptVLM,
+        evaluator: Evaluator,
+        orchestrator: Orchestrator,
+        long_term: LongTermMemory | None = None,
+        rules: str | None = None,
+        config: LoopConfig = LoopConfig(),
+    ) -> None:
+        if not generators:
+            raise ValueError("at least one generator is required")
+        self.generators = dict(generators)
+        self.vlm, self.evaluator, self.orchestrator = vlm, evaluator, orchestrator
+        self.long_term = long_term if long_term is not None else LongTermMemory(None)
+        self.rules = rules if rules is not None else load_rules()
+        self.config = config
+
+    def _evaluate(self, task: Task, video, prompt: Prompt) -> Evaluation:
+        ev = self.evaluator.evaluate(task, video, prompt)
+        for _ in range(self.config.evaluator_retries):
+            if not ev.missing:
+                break
+            log.warning("evaluator reply for %s did not parse; retrying", task.task_id)
+            ev = self.evaluator.evaluate(task, video, prompt)
+        return ev
+
+    def run(self, task: Task) -> LoopResult:
+        cfg = self.config
+        long_term = self.long_term if cfg.use_long_term_memory else LongTermMemory(None)
+        memory = MemoryView(rules=self.rules, long_term=long_term, short_term=ShortTermMemory())
+        intent = parse_instruction(task.instruction)
+        usable = tuple(n for n, g in self.generators.items() if g.supports(task))
+        generator = route(task, self.generators, long_term if cfg.use_long_term_memory else None)
+        prompt = replace(self.vlm.build_prompt(task, generator, memory), generator=generator)
+        if cfg.use_long_term_memory:
+            prompt = prime_from_memory(prompt, task, memory, cfg.max_primed_edits)
+
+        records: list[IterationRecord] = []
+        best: tuple[float, int, Prompt, Evaluation] | None = None
+        best_video = None
+        passed = False
+        for iteration in range(1, cfg.k_max + 1):
+            start = time.perf_counter()
+            gen = self.generators[prompt.generator]
+            video = gen.generate(task, prompt, seed=cfg.seed + prompt.motion.seed)
+            ev = self._evaluate(task, video, prompt)
+            record = IterationRecord(iteration, prompt, prompt.generator, ev.scores, ev.critique, None, None, 0.0, False)
+            records.append(record)
+            if ev.scores is None:
+                # A missing verdict is never turned into a score; move on with a new seed.
+                record.critique = Critique(["evaluator_missing"], ev.critique.notes)
+                prompt = apply_refinement(prompt, "reseed", intent)
+                record.refinement = "reseed"
+                record.seconds = time.perf_counter() - start
+                continue
+            memory.short_term.resolve_last(ev.scores.as_dict())
+            if best is None or ev.scores.mean > best[0]:
+                best, best_video = (ev.scores.mean, iteration, prompt, ev), video
+            if ev.scores.mean >= cfg.tau:
+                record.accepted = passed = True
+                record.seconds = time.perf_counter() - start
+                break
+            # Bottleneck-first greedy step from the best prompt so far (a failed edit is rolled back).
+            _, _, base_prompt, base_ev = best
+            assert base_ev.scores is not None
+            bottleneck = base_ev.scores.lowest()
+            record.bottleneck = bottleneck
+            if iteration < cfg.k_max:
+                step = self.orchestrator.refine(task, base_prompt, bottleneck, base_ev, memory, usable)
+                if step is None:
+                    record.seconds = time.perf_counter() - start
+                    log.info("%s: no untried refinement left after iteration %d", task.task_id, iteration)
+                    break
+                prompt, key = step
+                record.refinement = key
+                memory.short_term.add(ShortTermEntry(iteration, key, bottleneck, float(base_ev.scores.as_dict()[bottleneck])))
+            record.seconds = time.perf_counter() - start
+
+        result = LoopResult(
+            task_id=task.task_id,
+            passed=passed,
+            best_video=best_video,
+            best_scores=None if best is None else best[3].scores,
+            best_iteration=None if best is None else best[1],
+            iterations=records,
+        )
+        final_prompt = best[2] if best is not None else prompt
+        long_term.record_task(
+            embodiment=task.embodiment,
+            kind=task.category or intent.kind,
+            generator=final_prompt.generator,
+            passed=passed,
+            accepted_edits=tuple(e for e in final_prompt.edits if not e.startswith(SWITCH_PREFIX)),
+            tried_edits=tuple(sorted(memory.short_term.tried())),
+            negative=final_prompt.negative,
+        )
+        long_term.flush()
+        return result

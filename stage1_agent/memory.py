@@ -1,0 +1,215 @@
+"""The three memories of Algorithm 1: static rules, persistent long-term memory, per-task short-term memory."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+try:  # POSIX advisory locks; on other platforms atomic replace alone still prevents corruption
+    import fcntl
+except ImportError:  # pragma: no cover
+    fcntl = None  # type: ignore[assignment]
+
+LTM_VERSION = 1
+
+
+def load_rules(path: str | Path | None = None) -> str:
+    """The constitution (`rules.md`): shipped in the package, loaded on every run; a path overrides it."""
+    if path is not None:
+        return Path(path).read_text(encoding="utf-8")
+    return resources.files("stage1_agent").joinpath("rules.md").read_text(encoding="utf-8")
+
+
+def _empty() -> dict[str, Any]:
+    return {"version": LTM_VERSION, "pairings": {}, "strategies": {}, "negatives": {}, "tasks": 0}
+
+
+def _add_counts(into: dict[str, Any], delta: dict[str, Any]) -> None:
+    """Sum nested count dicts in place: merging is addition, so shard order never matters."""
+    for key, value in delta.items():
+        if isinstance(value, dict):
+            _add_counts(into.setdefault(key, {}), value)
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            into[key] = into.get(key, 0) + value
+        else:
+            into[key] = value
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    if not path.exists():
+        return _empty()
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"long-term memory {path} is not valid JSON: {err}") from err
+    if not isinstance(data, dict) or data.get("version") != LTM_VERSION:
+        raise ValueError(f"long-term memory {path} has an unknown format")
+    base = _empty()
+    _add_counts(base, {k: v for k, v in data.items() if k != "version"})
+    return base
+
+
+def atomic_write_json(path: Path, data: Any) -> None:
+    """Write through a temp file in the same folder and `os.replace`, so readers never see half a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(data, fh, indent=1, sort_keys=True)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+@contextlib.contextmanager
+def _locked(path: Path) -> Iterator[None]:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_name(path.name + ".lock"), "a+") as lock:
+        if fcntl is not None:
+            fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            if fcntl is not None:
+                fcntl.flock(lock.fileno(), fcntl.LOCK_UN)
+
+
+class LongTermMemory:
+    """Counts of what worked, across tasks and runs: generator/embodiment pairings, negative-prompt
+    templates, and recovery strategies (refinements that led to acceptance) per embodiment/task kind.
+
+    Everything is a count, and a process only ever adds its own delta on `flush`, after re-reading the
+    file under a lock: concurrent suite shards sharing one file lose nothing, and the temp-file +
+    `os.replace` write means a crash leaves either the old or the new file, never a torn one.
+    `path=None` keeps it in memory only (the "no memory" ablation uses a fresh one per task).
+    """
+
+    def __init__(self, path: str | Path | None = None) -> None:
+        self.path = None if path is None else Path(path)
+        self._base = _read_json(self.path) if self.path is not None else _empty()
+        self._delta: dict[str, Any] = {}
+
+    # -- reading -------------------------------------------------------------------------------
+    def snapshot(self) -> dict[str, Any]:
+        merged = json.loads(json.dumps(self._base))
+        _add_counts(merged, self._delta)
+        return merged
+
+    def generator_stats(self, embodiment: str) -> dict[str, tuple[int, int]]:
+        """generator -> (passes, attempts) for this embodiment."""
+        pairs = self.snapshot()["pairings"].get(embodiment, {})
+        return {g: (int(v.get("passes", 0)), int(v.get("attempts", 0))) for g, v in pairs.items()}
+
+    def strategies(self, embodiment: str, kind: str, generator: str) -> list[tuple[str, int, int]]:
+        """Recovery strategies for (embodiment, kind, generator): (refinement key, wins, tries), best first."""
+        table = self.snapshot()["strategies"].get(f"{embodiment}/{kind}/{generator}", {})
+        rows = [(k, int(v.get("wins", 0)), int(v.get("tries", 0))) for k, v in table.items()]
+        return sorted(rows, key=lambda r: (-r[1] / max(r[2], 1), -r[1], r[0]))
+
+    def negatives(self, embodiment: str) -> list[str]:
+        """Negative-prompt phrases seen in accepted prompts, most used first."""
+        table = self.snapshot()["negatives"].get(embodiment, {})
+        return [k for k, _ in sorted(table.items(), key=lambda kv: (-kv[1], kv[0]))]
+
+    # -- writing -------------------------------------------------------------------------------
+    def record_task(
+        self,
+        *,
+        embodiment: str,
+        kind: str,
+        generator: str,
+        passed: bool,
+        accepted_edits: tuple[str, ...],
+        tried_edits: tuple[str, ...],
+        negative: str,
+    ) -> None:
+        """Record one finished task: the pairing outcome, which edits were tried and which won."""
+        delta: dict[str, Any] = {"tasks": 1, "pairings": {embodiment: {generator: {"attempts": 1, "passes": int(passed)}}}}
+        strat: dict[str, Any] = {}
+        for edit in tried_edits:
+            strat.setdefault(edit, {"tries": 0, "wins": 0})["tries"] += 1
+        if passed:
+            for edit in accepted_edits:
+                strat.setdefault(edit, {"tries": 0, "wins": 0})["wins"] += 1
+            phrases = [p.strip() for p in negative.split(",") if p.strip()]
+            if phrases:
+                delta["negatives"] = {embodiment: {p: 1 for p in phrases}}
+        if strat:
+            delta["strategies"] = {f"{embodiment}/{kind}/{generator}": strat}
+        _add_counts(self._delta, delta)
+
+    def flush(self) -> None:
+        """Merge this process's delta into the file (lock, re-read, add, atomic replace)."""
+        if self.path is None or not self._delta:
+            return
+        with _locked(self.path):
+            merged = _read_json(self.path)
+            _add_counts(merged, self._delta)
+            atomic_write_json(self.path, merged)
+        self._base, self._delta = merged, {}
+
+    @staticmethod
+    def merge_files(paths: list[Path], out: Path) -> None:
+        """Combine long-term memories written by separate machines (sum of counts)."""
+        merged = _empty()
+        for p in paths:
+            data = _read_json(p)
+            _add_counts(merged, {k: v for k, v in data.items() if k != "version"})
+        atomic_write_json(out, merged)
+
+
+@dataclass
+class ShortTermEntry:
+    iteration: int
+    refinement: str
+    bottleneck: str
+    score_before: float
+    score_after: float | None = None  # bottleneck score of the clip the refinement produced
+
+    @property
+    def failed(self) -> bool:
+        return self.score_after is not None and self.score_after <= self.score_before
+
+
+@dataclass
+class ShortTermMemory:
+    """Per-task history: which refinements were tried for which bottleneck and whether they helped."""
+
+    entries: list[ShortTermEntry] = field(default_factory=list)
+
+    def add(self, entry: ShortTermEntry) -> None:
+        self.entries.append(entry)
+
+    def resolve_last(self, scores: dict[str, float]) -> None:
+        """Fill in the outcome of the latest refinement once its clip has been scored."""
+        if self.entries and self.entries[-1].score_after is None:
+            self.entries[-1].score_after = float(scores[self.entries[-1].bottleneck])
+
+    def tried(self) -> set[str]:
+        return {e.refinement for e in self.entries}
+
+    def failed(self) -> set[str]:
+        return {e.refinement for e in self.entries if e.failed}
+
+    def to_list(self) -> list[dict[str, Any]]:
+        return [e.__dict__ | {"failed": e.failed} for e in self.entries]
+
+
+@dataclass
+class MemoryView:
+    """What a backend may read: the rules text, long-term memory and this task's short-term memory."""
+
+    rules: str
+    long_term: LongTermMemory
+    short_term: ShortTermMemory

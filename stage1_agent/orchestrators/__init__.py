@@ -1,0 +1,1 @@
+"""Orchestrator backends: choose the next refinement of the prompt or pipeline."""

@@ -1,0 +1,48 @@
+"""Which refinements are still allowed for a bottleneck, shared by every orchestrator backend."""
+
+from __future__ import annotations
+
+from stage1_agent.intent import Intent
+from stage1_agent.memory import MemoryView
+from stage1_agent.records import Prompt, Task
+from stage1_agent.refinements import CATALOGUE, SWITCH_PREFIX, Refinement
+
+
+def _applicable(ref: Refinement, prompt: Prompt, task: Task, intent: Intent) -> bool:
+    m = prompt.motion
+    if ref.key == "no_lateral":
+        return task.embodiment == "wheeled" and m.lateral != 0.0
+    if ref.key in ("turn_more", "turn_less", "spread_turn"):
+        return m.turn_deg != 0.0 and not (ref.key == "spread_turn" and m.turn_phase == "throughout")
+    if ref.key == "fix_turn_direction":
+        return intent.turn_sign != 0 and (m.turn_deg == 0.0 or (m.turn_deg > 0) != (intent.turn_sign > 0)) or (
+            intent.turn_sign == 0 and m.turn_deg != 0.0
+        )
+    if ref.key == "fix_translation":
+        return (m.forward, m.lateral) != (float(intent.forward), float(intent.lateral))
+    if ref.key == "add_stop":
+        return intent.stop
+    return True
+
+
+def allowed(task: Task, prompt: Prompt, bottleneck: str, memory: MemoryView, intent: Intent) -> list[Refinement]:
+    """Catalogue edits aimed at `bottleneck` that short-term memory has not seen fail (or, if not
+    repeatable, seen at all), in catalogue order."""
+    failed = memory.short_term.failed()
+    tried = memory.short_term.tried()
+    out = []
+    for ref in CATALOGUE:
+        if bottleneck not in ref.targets or ref.key in failed:
+            continue
+        if ref.key in tried and not ref.repeatable:
+            continue
+        if sum(e.refinement == ref.key for e in memory.short_term.entries) >= 3:
+            continue
+        if _applicable(ref, prompt, task, intent):
+            out.append(ref)
+    return out
+
+
+def switch_options(prompt: Prompt, memory: MemoryView, generators: tuple[str, ...]) -> list[str]:
+    tried = memory.short_term.tried()
+    return [SWITCH_PREFIX + g for g in generators if g != prompt.generator and SWITCH_PREFIX + g not in tried]

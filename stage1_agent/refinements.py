@@ -1,0 +1,157 @@
+"""The catalogue of discrete prompt/pipeline edits the loop searches over (paper: motion descriptors,
+camera dynamics, negative prompts, generator switch).
+
+Each edit is a pure function of (prompt, intent) with a stable key, so short-term memory can say
+"this already failed" and long-term memory can count how often it rescued a task.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+from stage1_agent.intent import Intent
+from stage1_agent.records import Prompt
+
+SWITCH_PREFIX = "switch:"
+
+
+def _with_descriptor(prompt: Prompt, text: str) -> tuple[str, ...]:
+    return prompt.descriptors if text in prompt.descriptors else (*prompt.descriptors, text)
+
+
+def _with_negative(prompt: Prompt, phrases: str) -> str:
+    have = [p.strip() for p in prompt.negative.split(",") if p.strip()]
+    for phrase in (p.strip() for p in phrases.split(",")):
+        if phrase and phrase not in have:
+            have.append(phrase)
+    return ", ".join(have)
+
+
+def _turn_words(deg: float) -> str:
+    side = "left" if deg > 0 else "right"
+    return f"the camera yaws {side} by about {abs(deg):.0f} degrees"
+
+
+def _fix_turn(p: Prompt, it: Intent) -> Prompt:
+    deg = it.turn_sign * (it.turn_deg or 90.0)
+    m = p.motion.with_(turn_deg=deg, turn_phase=it.turn_phase)
+    return replace(p, motion=m, descriptors=_with_descriptor(p, _turn_words(deg)))
+
+
+def _scale_turn(factor: float) -> Callable[[Prompt, Intent], Prompt]:
+    def apply(p: Prompt, it: Intent) -> Prompt:
+        deg = p.motion.turn_deg * factor
+        return replace(p, motion=p.motion.with_(turn_deg=deg), descriptors=_with_descriptor(p, _turn_words(deg)))
+    return apply
+
+
+def _fix_translation(p: Prompt, it: Intent) -> Prompt:
+    m = p.motion.with_(forward=float(it.forward), lateral=float(it.lateral))
+    word = {1: "moves steadily forward", -1: "moves backward", 0: "stays in place"}[it.forward]
+    return replace(p, motion=m, descriptors=_with_descriptor(p, f"the camera {word}"))
+
+
+def _add_stop(p: Prompt, it: Intent) -> Prompt:
+    sd = (p.motion.stop_distance_m or 0.5) + 0.3
+    m = p.motion.with_(stop=True, stop_distance_m=sd)
+    return replace(p, motion=m, descriptors=_with_descriptor(p, "it decelerates and comes to a complete stop"))
+
+
+def _scale_distance(factor: float) -> Callable[[Prompt, Intent], Prompt]:
+    def apply(p: Prompt, it: Intent) -> Prompt:
+        return replace(p, motion=p.motion.with_(distance_m=p.motion.distance_m * factor))
+    return apply
+
+
+def _emphasise_motion(p: Prompt, it: Intent) -> Prompt:
+    return replace(p, descriptors=_with_descriptor(p, "true camera translation through the space with strong parallax"),
+                   negative=_with_negative(p, "static camera, zoom only"))
+
+
+def _clearance_up(p: Prompt, it: Intent) -> Prompt:
+    c = (p.motion.clearance_m if p.motion.clearance_m is not None else 0.4) + 0.25
+    return replace(p, motion=p.motion.with_(clearance_m=round(c, 3)),
+                   descriptors=_with_descriptor(p, "it keeps a wide berth around every obstacle"),
+                   negative=_with_negative(p, "passing through objects, clipping into obstacles"))
+
+
+def _stop_earlier(p: Prompt, it: Intent) -> Prompt:
+    sd = (p.motion.stop_distance_m if p.motion.stop_distance_m is not None else 0.5) + 0.35
+    return replace(p, motion=p.motion.with_(stop_distance_m=round(sd, 3), stop=True),
+                   descriptors=_with_descriptor(p, "it stops well before reaching the obstacle ahead"))
+
+
+def _slow_down(p: Prompt, it: Intent) -> Prompt:
+    return replace(p, motion=p.motion.with_(speed_scale=round(p.motion.speed_scale * 0.75, 4)),
+                   descriptors=_with_descriptor(p, "slow, careful walking pace"))
+
+
+def _spread_turn(p: Prompt, it: Intent) -> Prompt:
+    return replace(p, motion=p.motion.with_(turn_phase="throughout"),
+                   descriptors=_with_descriptor(p, "the turn is gradual and smooth"))
+
+
+def _no_lateral(p: Prompt, it: Intent) -> Prompt:
+    return replace(p, motion=p.motion.with_(lateral=0.0), negative=_with_negative(p, "sideways sliding"))
+
+
+def _negative_physics(p: Prompt, it: Intent) -> Prompt:
+    return replace(p, negative=_with_negative(p, "passing through walls, floating, teleporting, impossible motion"))
+
+
+def _camera_steady(p: Prompt, it: Intent) -> Prompt:
+    return replace(p, motion=p.motion.with_(camera="steady"),
+                   descriptors=_with_descriptor(p, "smooth stabilised first-person camera"))
+
+
+def _negative_artifacts(p: Prompt, it: Intent) -> Prompt:
+    return replace(p, negative=_with_negative(p, "flicker, motion blur, warping, distortion, low quality"))
+
+
+def _reseed(p: Prompt, it: Intent) -> Prompt:
+    return replace(p, motion=p.motion.with_(seed=p.motion.seed + 1))
+
+
+@dataclass(frozen=True)
+class Refinement:
+    key: str
+    targets: tuple[str, ...]  # scores it is meant to raise
+    modes: tuple[str, ...]  # failure modes it addresses
+    apply: Callable[[Prompt, Intent], Prompt]
+    repeatable: bool = False  # may be applied again after it helped once
+    primable: bool = True  # may be applied up-front from long-term memory
+
+
+CATALOGUE: tuple[Refinement, ...] = (
+    Refinement("fix_turn_direction", ("PA",), ("wrong_turn", "missing_turn", "unwanted_turn"), _fix_turn),
+    Refinement("fix_translation", ("PA",), ("wrong_direction", "missing_translation", "unwanted_translation"), _fix_translation),
+    Refinement("turn_more", ("PA",), ("under_turn",), _scale_turn(1.3), repeatable=True),
+    Refinement("turn_less", ("PA",), ("over_turn",), _scale_turn(0.75), repeatable=True),
+    Refinement("add_stop", ("PA",), ("no_stop",), _add_stop),
+    Refinement("longer_path", ("PA",), ("scale_mismatch_short", "insufficient_motion"), _scale_distance(1.35), repeatable=True),
+    Refinement("shorter_path", ("PA",), ("scale_mismatch_long", "overshoot"), _scale_distance(0.75), repeatable=True),
+    Refinement("emphasise_motion", ("PA", "PP"), ("static_video", "zoom_no_parallax"), _emphasise_motion),
+    Refinement("clearance_up", ("PP",), ("collision", "near_collision", "obstacle_fixation"), _clearance_up, repeatable=True),
+    Refinement("stop_earlier", ("PP", "PA"), ("looming_without_stopping", "obstacle_fixation", "overshoot"), _stop_earlier, repeatable=True),
+    Refinement("slow_down", ("PP", "VQ"), ("kinematic_limit", "motion_blur", "looming_without_stopping"), _slow_down, repeatable=True),
+    Refinement("spread_turn", ("PP",), ("kinematic_limit", "yaw_rate_limit"), _spread_turn),
+    Refinement("no_lateral", ("PP",), ("nonholonomic_violation",), _no_lateral),
+    Refinement("negative_physics", ("PP",), ("collision", "implausible_motion"), _negative_physics),
+    Refinement("camera_steady", ("VQ",), ("flicker", "jitter", "temporal_incoherence"), _camera_steady),
+    Refinement("negative_artifacts", ("VQ",), ("flicker", "motion_blur", "artifacts", "low_sharpness"), _negative_artifacts),
+    Refinement("reseed", ("VQ", "PA", "PP"), ("artifacts", "temporal_incoherence"), _reseed, repeatable=True, primable=False),
+)
+BY_KEY = {r.key: r for r in CATALOGUE}
+
+
+def switch_generator(prompt: Prompt, generator: str) -> Prompt:
+    return replace(prompt, generator=generator, edits=(*prompt.edits, SWITCH_PREFIX + generator))
+
+
+def apply_refinement(prompt: Prompt, key: str, intent: Intent) -> Prompt:
+    """Apply one catalogue edit (or `switch:<name>`) and append its key to the prompt's edit log."""
+    if key.startswith(SWITCH_PREFIX):
+        return switch_generator(prompt, key[len(SWITCH_PREFIX):])
+    refined = BY_KEY[key].apply(prompt, intent)
+    return replace(refined, edits=(*prompt.edits, key))
