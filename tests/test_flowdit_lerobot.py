@@ -1,0 +1,112 @@
+"""FlowDiT through LeRobot's own tooling: lerobot-train discovery, checkpoints, processors."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from lerobot.policies.factory import make_pre_post_processors
+
+from lerobot_flowdit import schema
+from lerobot_flowdit.modeling_flowdit import FlowDiTPolicy
+from lerobot_flowdit.processor_flowdit import make_flowdit_pre_post_processors
+from tests.helpers import tiny_config, toy_frames
+
+LEROBOT_TRAIN = Path(sys.executable).with_name("lerobot-train")
+
+
+@pytest.fixture(scope="module")
+def trained_checkpoint(toy_dataset, tiny_backbones, tmp_path_factory) -> Path:
+    repo_id, root = toy_dataset
+    vision, text = tiny_backbones
+    out = tmp_path_factory.mktemp("train") / "run"
+    cmd = [
+        str(LEROBOT_TRAIN), "--policy.type=flowdit", f"--dataset.repo_id={repo_id}", f"--dataset.root={root}",
+        f"--policy.vision_backbone={vision}", f"--policy.text_encoder={text}", "--policy.model_preset=tiny",
+        "--policy.flow_image_size=32", "--policy.device=cpu", "--policy.push_to_hub=false",
+        "--wandb.enable=false", "--steps=3", "--batch_size=2", "--save_freq=3", "--num_workers=0",
+        f"--output_dir={out}",
+    ]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    ckpt = out / "checkpoints" / "last" / "pretrained_model"
+    assert (ckpt / "model.safetensors").exists()
+    return ckpt
+
+
+def _observation(length: int = 12) -> dict:
+    """An unbatched env-style observation after LeRobot's preprocess_observation."""
+    video = torch.from_numpy(toy_frames(length)).float()[None]  # (1, T, H, W, 3), 0..255
+    return {
+        schema.LIVE_IMAGE: torch.rand(1, 3, 224, 224),
+        schema.STATE: torch.zeros(1, 4),
+        schema.REFERENCE_VIDEO: video,
+        schema.REFERENCE_LENGTH: torch.tensor([[float(length)]]),
+        "task": ["walk toward the table"],
+    }
+
+
+def _rollout(policy, pre, post, steps: int = 4, seed: int = 0) -> torch.Tensor:
+    policy.eval()
+    policy.reset()
+    torch.manual_seed(seed)
+    return torch.stack([post(policy.select_action(pre(_observation()))) for _ in range(steps)])
+
+
+def test_lerobot_train_checkpoint_reloads_and_runs(trained_checkpoint):
+    policy = FlowDiTPolicy.from_pretrained(trained_checkpoint)
+    assert policy.config.model_preset == "tiny"
+    pre, post = make_pre_post_processors(policy.config, pretrained_path=str(trained_checkpoint))
+    actions = _rollout(policy, pre, post)
+    assert actions.shape == (4, 1, 3)
+    assert torch.isfinite(actions).all() and actions.abs().max() <= 1.0
+    # Same checkpoint, same seed -> same actions, after a fresh load.
+    again = FlowDiTPolicy.from_pretrained(trained_checkpoint)
+    pre2, post2 = make_pre_post_processors(again.config, pretrained_path=str(trained_checkpoint))
+    assert torch.equal(actions, _rollout(again, pre2, post2))
+
+
+def test_save_pretrained_round_trip(tiny_backbones, tmp_path):
+    torch.manual_seed(0)
+    policy = FlowDiTPolicy(tiny_config(tiny_backbones))
+    with torch.no_grad():
+        for p in policy.parameters():
+            p.add_(0.01 * torch.randn_like(p))  # move off the zero init so the comparison means something
+    policy.save_pretrained(tmp_path)
+    loaded = FlowDiTPolicy.from_pretrained(tmp_path)
+    pre, post = make_flowdit_pre_post_processors(policy.config)
+    a = _rollout(policy, pre, post, seed=5)
+    b = _rollout(loaded, pre, post, seed=5)
+    assert torch.equal(a, b)
+    assert a.abs().sum() > 0
+
+
+def test_preprocessor_tokenises_resizes_and_normalises(tiny_backbones):
+    cfg = tiny_config(tiny_backbones)
+    stats = {schema.ACTION: {"min": torch.tensor([-0.5, -0.2, -1.0]), "max": torch.tensor([1.0, 0.2, 1.0])}}
+    pre, post = make_flowdit_pre_post_processors(cfg, dataset_stats=stats)
+    raw = {
+        schema.REFERENCE_IMAGE: torch.rand(1, 5, 3, 96, 128),  # a batched window at another resolution
+        schema.ACTION: torch.tensor([[-0.5, 0.2, 0.0]]),
+        "task": "walk toward the table",
+    }
+    out = pre(raw)
+    assert out[schema.REFERENCE_IMAGE].shape == (1, 5, 3, 224, 224)
+    assert abs(out[schema.REFERENCE_IMAGE].mean().item()) < 2.5  # ImageNet-normalised, not 0..1
+    assert out["observation.language.tokens"].shape == (1, 77)
+    assert torch.allclose(out[schema.ACTION], torch.tensor([[-1.0, 1.0, 0.0]]))  # min-max to [-1, 1]
+    back = post(torch.tensor([[-1.0, 1.0, 0.0]]))
+    assert torch.allclose(back, torch.tensor([[-0.5, 0.2, 0.0]]))
+
+
+def test_postprocessor_never_emits_unsafe_velocities(tiny_backbones):
+    cfg = tiny_config(tiny_backbones)
+    stats = {schema.ACTION: {"min": torch.tensor([-3.0, -3.0, -3.0]), "max": torch.tensor([3.0, 3.0, 3.0])}}
+    _, post = make_flowdit_pre_post_processors(cfg, dataset_stats=stats)
+    out = post(torch.tensor([[float("nan"), 5.0, -float("inf")]]))
+    assert torch.equal(out, torch.tensor([[0.0, 1.0, 0.0]]))
