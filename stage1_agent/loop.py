@@ -15,6 +15,7 @@ from stage1_agent.refinements import BY_KEY, SWITCH_PREFIX, apply_refinement
 from stage1_agent.routing import route
 
 log = logging.getLogger(__name__)
+FACT_KEYS = ("collided", "reached_goal", "success", "min_clearance")
 
 
 @dataclass(frozen=True)
@@ -87,7 +88,8 @@ class ImaginationLoop:
             gen = self.generators[prompt.generator]
             video = gen.generate(task, prompt, seed=cfg.seed + prompt.motion.seed)
             ev = self._evaluate(task, video, prompt)
-            record = IterationRecord(iteration, prompt, prompt.generator, ev.scores, ev.critique, None, None, 0.0, False)
+            facts = {k: video.info[k] for k in FACT_KEYS if k in video.info}
+            record = IterationRecord(iteration, prompt, prompt.generator, ev.scores, ev.critique, None, None, 0.0, False, facts)
             records.append(record)
             if ev.scores is None:
                 # A missing verdict is never turned into a score; move on with a new seed.

@@ -169,6 +169,7 @@ class IterationRecord:
     refinement: str | None
     seconds: float
     accepted: bool
+    facts: dict[str, Any] = field(default_factory=dict)  # generator ground truth (sim: collided, reached_goal)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -182,6 +183,7 @@ class IterationRecord:
             "refinement": self.refinement,
             "seconds": round(self.seconds, 4),
             "accepted": self.accepted,
+            "facts": self.facts,
         }
 
 

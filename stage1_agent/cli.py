@@ -1,0 +1,174 @@
+"""`action-agent imagine | suite | merge | experiment` (wired into the console script by the caller)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from stage1_agent.config import Stage1Config
+from stage1_agent.records import EMBODIMENTS, Task
+
+log = logging.getLogger("stage1_agent.cli")
+
+
+def _backend_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", type=Path, help="Stage I YAML/JSON config (configs/stage1.yaml)")
+    p.add_argument("--generator", action="append", help="generator name(s) forming the pool (repeat or comma-separate)")
+    p.add_argument("--vlm")
+    p.add_argument("--evaluator")
+    p.add_argument("--orchestrator")
+    p.add_argument("--tau", type=float)
+    p.add_argument("--k-max", type=int)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--memory", type=Path, help="long-term memory file (default <out>/long_term_memory.json)")
+    p.add_argument("--no-memory", action="store_true", help="start every task from an empty long-term memory")
+
+
+def _config(args: argparse.Namespace) -> Stage1Config:
+    cfg = Stage1Config.load(args.config) if args.config else Stage1Config()
+    changes: dict = {}
+    if args.generator:
+        changes["generators"] = [g.strip() for item in args.generator for g in item.split(",") if g.strip()]
+    for key in ("vlm", "evaluator", "orchestrator", "tau", "seed"):
+        if getattr(args, key) is not None:
+            changes[key] = getattr(args, key)
+    if args.k_max is not None:
+        changes["k_max"] = args.k_max
+    if args.memory is not None:
+        changes["long_term_memory"] = str(args.memory)
+    if args.no_memory:
+        changes["use_long_term_memory"] = False
+    return replace(cfg, **changes)
+
+
+def _suite_tasks(args: argparse.Namespace) -> list[Task]:
+    from stage1_agent.tasks import load_task_file, sim_suite
+
+    tasks: list[Task] = []
+    if args.tasks:
+        tasks += load_task_file(args.tasks)
+    for emb in (args.sim_suite or "").split(","):
+        if emb.strip():
+            tasks += sim_suite(emb.strip(), args.split)
+    if not tasks:
+        raise SystemExit("give --tasks FILE and/or --sim-suite g1,drone,wheeled")
+    return tasks
+
+
+def cmd_imagine(args: argparse.Namespace) -> int:
+    from stage1_agent.runner import run_task, setup_logging, build_loop
+    from stage1_agent.memory import LongTermMemory
+    from stage1_agent.tasks import _read_image, sim_task_by_id
+
+    cfg = _config(args)
+    if args.task:
+        task = sim_task_by_id(args.task)
+        if args.instruction:
+            task.instruction = args.instruction
+    else:
+        if not (args.instruction and args.image and args.embodiment):
+            raise SystemExit("imagine needs --task TASK_ID, or --instruction, --image and --embodiment")
+        task = Task(task_id=args.task_id or Path(args.image).stem, instruction=args.instruction, embodiment=args.embodiment,
+                    image=_read_image(args.image), goal_image=_read_image(args.goal_image) if args.goal_image else None)
+    out: Path = args.out
+    setup_logging(out)
+    ltm = Path(cfg.long_term_memory) if cfg.long_term_memory else out / "long_term_memory.json"
+    loop = build_loop(cfg, LongTermMemory(ltm if cfg.use_long_term_memory else None))
+    report = run_task(loop, task, out, cfg, resume=False)
+    print(json.dumps({k: report[k] for k in ("task_id", "passed", "iterations", "scores", "generator")}))
+    return 0 if report["passed"] else 2
+
+
+def cmd_suite(args: argparse.Namespace) -> int:
+    from stage1_agent.dataset import build_goal_dataset
+    from stage1_agent.runner import run_suite, setup_logging, task_dir
+    from stage1_agent.tasks import parse_shard, shard
+
+    cfg = _config(args)
+    out: Path = args.out
+    setup_logging(out)
+    index, count = parse_shard(args.shard)
+    tasks = shard(_suite_tasks(args), index, count)
+    log.info("suite shard %d/%d: %d tasks", index, count, len(tasks))
+    outcome = run_suite(cfg, tasks, out, resume=not args.no_resume, progress=not args.quiet)
+    if not args.no_dataset:
+        rows = [(task_dir(out, t), r) for t, r in zip(tasks, outcome.reports, strict=True)]
+        n = build_goal_dataset(rows, out / "dataset", repo_id=args.repo_id)
+        log.info("wrote %d episodes to %s", n, out / "dataset")
+    passed = sum(r["passed"] for r in outcome.reports)
+    print(json.dumps({"tasks": len(outcome.reports), "passed": passed, "skipped_finished": outcome.skipped,
+                      "dataset": None if args.no_dataset else str(out / "dataset")}))
+    return 0
+
+
+def cmd_merge(args: argparse.Namespace) -> int:
+    from stage1_agent.dataset import merge_goal_datasets
+    from stage1_agent.memory import LongTermMemory
+
+    roots = [(p / "dataset") if (p / "dataset" / "meta").exists() else p for p in args.inputs]
+    n = merge_goal_datasets(roots, args.out, repo_id=args.repo_id)
+    memories = [p / "long_term_memory.json" for p in args.inputs if (p / "long_term_memory.json").exists()]
+    if memories:
+        LongTermMemory.merge_files(memories, args.out.parent / f"{args.out.name}_long_term_memory.json")
+    print(json.dumps({"episodes": n, "dataset": str(args.out), "memories_merged": len(memories)}))
+    return 0
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from stage1_agent.experiment import run_experiment
+    from stage1_agent.runner import setup_logging
+
+    cfg = _config(args)
+    setup_logging(args.out, "experiment.log")
+    summary = run_experiment(cfg, _suite_tasks(args), args.out, resume=not args.no_resume, progress=not args.quiet)
+    print(summary["markdown"])
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="action-agent", description="Action Agent Stage I: agentic video imagination")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("imagine", help="run the loop on one task")
+    p.add_argument("--instruction")
+    p.add_argument("--image", type=Path)
+    p.add_argument("--goal-image", type=Path)
+    p.add_argument("--embodiment", choices=EMBODIMENTS)
+    p.add_argument("--task", help="sim task id instead of a photo")
+    p.add_argument("--task-id")
+    p.add_argument("--out", type=Path, required=True)
+    _backend_args(p)
+    p.set_defaults(func=cmd_imagine)
+    for name, func, helptext in (("suite", cmd_suite, "run a task suite, write a goal-video dataset"),
+                                 ("experiment", cmd_experiment, "single-shot vs agentic vs agentic + memory")):
+        p = sub.add_parser(name, help=helptext)
+        p.add_argument("--tasks", type=Path, help="JSONL/YAML task file")
+        p.add_argument("--sim-suite", help="comma-separated embodiments of the sim task suite")
+        p.add_argument("--split", default="train")
+        p.add_argument("--out", type=Path, required=True)
+        p.add_argument("--no-resume", action="store_true")
+        p.add_argument("--quiet", action="store_true")
+        _backend_args(p)
+        if name == "suite":
+            p.add_argument("--shard", help="I/N: run every N-th task starting at I")
+            p.add_argument("--no-dataset", action="store_true")
+            p.add_argument("--repo-id", default="local/stage1_goal_videos")
+        p.set_defaults(func=func)
+    p = sub.add_parser("merge", help="merge shard outputs into one dataset (LeRobot aggregate)")
+    p.add_argument("inputs", nargs="+", type=Path, help="shard output folders or datasets")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--repo-id", default="local/stage1_goal_videos")
+    p.set_defaults(func=cmd_merge)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,27 @@
+"""Device / dtype selection and seeded torch generators shared by the diffusers backends."""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def pick_device(device: str | None) -> str:
+    import torch
+
+    if device:
+        return device
+    return "cuda" if torch.cuda.is_available() else "cpu"
+
+
+def pick_dtype(dtype: str | None, device: str) -> Any:
+    import torch
+
+    if dtype:
+        return getattr(torch, dtype)
+    return torch.bfloat16 if device.startswith("cuda") else torch.float32
+
+
+def seeded(device: str, seed: int) -> Any:
+    import torch
+
+    return torch.Generator(device="cpu" if not device.startswith("cuda") else device).manual_seed(int(seed))

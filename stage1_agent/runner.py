@@ -1,0 +1,129 @@
+"""Running the loop on tasks and writing its outputs: one folder per task (video + report), resumable."""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from stage1_agent import registry
+from stage1_agent.config import Stage1Config
+from stage1_agent.loop import ImaginationLoop
+from stage1_agent.memory import LongTermMemory, atomic_write_json, load_rules
+from stage1_agent.records import LoopResult, Task
+from stage1_agent.video_io import write_mp4
+
+log = logging.getLogger(__name__)
+REPORT = "report.json"
+VIDEO = "video.mp4"
+COMMANDS = "commands.npy"
+
+
+def build_loop(cfg: Stage1Config, long_term: LongTermMemory) -> ImaginationLoop:
+    generators = {name: registry.build("generator", name, cfg.options_for(name, "generator")) for name in cfg.generators}
+    return ImaginationLoop(
+        generators=generators,
+        vlm=registry.build("vlm", cfg.vlm, cfg.options_for(cfg.vlm, "vlm")),
+        evaluator=registry.build("evaluator", cfg.evaluator, cfg.options_for(cfg.evaluator, "evaluator")),
+        orchestrator=registry.build("orchestrator", cfg.orchestrator, cfg.options_for(cfg.orchestrator, "orchestrator")),
+        long_term=long_term,
+        rules=load_rules(cfg.rules),
+        config=cfg.loop_config(),
+    )
+
+
+def safe_name(task_id: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in task_id)
+
+
+def task_dir(out: Path, task: Task) -> Path:
+    return out / "tasks" / safe_name(task.task_id)
+
+
+def is_done(out: Path, task: Task) -> bool:
+    """A task is finished once its report exists (written last, atomically)."""
+    return (task_dir(out, task) / REPORT).exists()
+
+
+def write_result(out: Path, task: Task, result: LoopResult, cfg: Stage1Config, seconds: float) -> dict[str, Any]:
+    folder = task_dir(out, task)
+    folder.mkdir(parents=True, exist_ok=True)
+    video = result.best_video
+    if video is not None:
+        write_mp4(folder / VIDEO, video.frames, video.fps)
+        if video.commands is not None:
+            np.save(folder / COMMANDS, np.asarray(video.commands, dtype=np.float32))
+    best = result.iterations[result.best_iteration - 1] if result.best_iteration else None
+    report = {
+        "task_id": task.task_id,
+        "instruction": task.instruction,
+        "embodiment": task.embodiment,
+        "category": task.category,
+        "passed": result.passed,
+        "iterations": result.num_iterations,
+        "best_iteration": result.best_iteration,
+        "scores": None if result.best_scores is None else result.best_scores.as_dict(),
+        "mean": None if result.best_scores is None else round(result.best_scores.mean, 3),
+        "generator": None if video is None else video.generator,
+        "video": VIDEO if video is not None else None,
+        "fps": None if video is None else video.fps,
+        "facts": {} if best is None else best.facts,
+        "backends": {"generators": cfg.generators, "vlm": cfg.vlm, "evaluator": cfg.evaluator, "orchestrator": cfg.orchestrator},
+        "tau": cfg.tau,
+        "k_max": cfg.k_max,
+        "seconds": round(seconds, 3),
+        "history": [r.to_dict() for r in result.iterations],
+    }
+    atomic_write_json(folder / REPORT, report)
+    return report
+
+
+def run_task(loop: ImaginationLoop, task: Task, out: Path, cfg: Stage1Config, *, resume: bool = True) -> dict[str, Any]:
+    if resume and is_done(out, task):
+        return json.loads((task_dir(out, task) / REPORT).read_text())
+    start = time.perf_counter()
+    result = loop.run(task)
+    report = write_result(out, task, result, cfg, time.perf_counter() - start)
+    log.info("%s: %s after %d iteration(s), scores %s", task.task_id, "PASS" if result.passed else "FAIL",
+             result.num_iterations, report["scores"])
+    return report
+
+
+def setup_logging(out: Path, name: str = "stage1.log") -> logging.Handler:
+    out.mkdir(parents=True, exist_ok=True)
+    handler = logging.FileHandler(out / name)
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    root = logging.getLogger("stage1_agent")
+    root.setLevel(logging.INFO)
+    root.addHandler(handler)
+    return handler
+
+
+@dataclass
+class SuiteOutcome:
+    reports: list[dict[str, Any]]
+    skipped: int
+
+
+def run_suite(cfg: Stage1Config, tasks: list[Task], out: Path, *, resume: bool = True, progress: bool = True) -> SuiteOutcome:
+    """Run every task (skipping finished ones when resuming) with one shared long-term memory."""
+    from tqdm import tqdm
+
+    ltm_path = Path(cfg.long_term_memory) if cfg.long_term_memory else out / "long_term_memory.json"
+    loop = build_loop(cfg, LongTermMemory(ltm_path if cfg.use_long_term_memory else None))
+    reports, skipped = [], 0
+    bar = tqdm(tasks, desc="stage1", unit="task", disable=not progress)
+    for task in bar:
+        if resume and is_done(out, task):
+            skipped += 1
+            reports.append(json.loads((task_dir(out, task) / REPORT).read_text()))
+            continue
+        reports.append(run_task(loop, task, out, cfg, resume=resume))
+        passed = sum(r["passed"] for r in reports)
+        bar.set_postfix(passed=f"{passed}/{len(reports)}")
+    return SuiteOutcome(reports, skipped)

@@ -1,0 +1,117 @@
+"""Where Stage I tasks come from: the sim task suite, or a JSONL/YAML list of photo tasks; plus sharding."""
+
+from __future__ import annotations
+
+import importlib
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from stage1_agent.records import Task
+
+
+def _sim_tasks_module() -> Any:
+    try:
+        return importlib.import_module("lerobot_flowdit.envs.tasks")
+    except ImportError as err:
+        raise RuntimeError("the sim task suite (lerobot_flowdit.envs.tasks) is not available") from err
+
+
+def _read_image(path: str | Path) -> np.ndarray:
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise FileNotFoundError(f"cannot read image {path}")
+    return np.ascontiguousarray(img[..., ::-1])
+
+
+def sim_first_frame(nav_task: Any) -> np.ndarray | None:
+    """The start observation of a sim task (rendered by the rehearsal module), if the API offers it."""
+    try:
+        rehearsal = importlib.import_module("lerobot_flowdit.envs.rehearsal")
+    except ImportError:
+        return None
+    for name in ("render_start", "first_frame", "render_first_frame"):
+        fn = getattr(rehearsal, name, None)
+        if fn is not None:
+            return np.asarray(fn(nav_task), dtype=np.uint8)
+    return None
+
+
+def task_from_nav(nav_task: Any, *, with_image: bool = True) -> Task:
+    return Task(
+        task_id=str(nav_task.task_id),
+        instruction=str(nav_task.instruction),
+        embodiment=str(nav_task.embodiment),
+        image=sim_first_frame(nav_task) if with_image else None,
+        sim_task=nav_task,
+        category=str(getattr(nav_task, "category", "")),
+    )
+
+
+def sim_suite(embodiment: str, split: str = "train") -> list[Task]:
+    return [task_from_nav(t, with_image=False) for t in _sim_tasks_module().make_task_suite(embodiment, split)]
+
+
+def sim_task_by_id(task_id: str) -> Task:
+    mod = _sim_tasks_module()
+    getter = getattr(mod, "get_task", None)
+    if getter is not None:
+        return task_from_nav(getter(task_id))
+    for emb in ("g1", "drone", "wheeled"):
+        for split in ("train", "val", "test"):
+            try:
+                suite = mod.make_task_suite(emb, split)
+            except (ValueError, KeyError):
+                continue
+            for t in suite:
+                if str(t.task_id) == task_id:
+                    return task_from_nav(t)
+    raise KeyError(f"no sim task {task_id!r}")
+
+
+def load_task_file(path: str | Path) -> list[Task]:
+    """JSONL or YAML list of {task_id, instruction, embodiment, image, [goal_image], [category]};
+    image paths are relative to the file."""
+    path = Path(path)
+    text = path.read_text(encoding="utf-8")
+    if path.suffix in (".yaml", ".yml"):
+        import yaml
+
+        rows = yaml.safe_load(text) or []
+        rows = rows.get("tasks", rows) if isinstance(rows, dict) else rows
+    else:
+        rows = [json.loads(line) for line in text.splitlines() if line.strip()]
+    tasks = []
+    for i, row in enumerate(rows):
+        if "sim_task" in row:
+            tasks.append(sim_task_by_id(str(row["sim_task"])))
+            continue
+        image = _read_image(path.parent / row["image"]) if row.get("image") else None
+        goal = _read_image(path.parent / row["goal_image"]) if row.get("goal_image") else None
+        tasks.append(Task(
+            task_id=str(row.get("task_id", f"task_{i:04d}")), instruction=str(row["instruction"]),
+            embodiment=str(row.get("embodiment", "g1")), image=image, goal_image=goal, category=str(row.get("category", "")),
+        ))
+    return tasks
+
+
+def parse_shard(spec: str | None) -> tuple[int, int]:
+    """'I/N' -> (I, N) with 0 <= I < N; None -> (0, 1)."""
+    if not spec:
+        return 0, 1
+    try:
+        i, n = (int(x) for x in spec.split("/"))
+    except ValueError as err:
+        raise ValueError(f"--shard must look like I/N, got {spec!r}") from err
+    if n < 1 or not 0 <= i < n:
+        raise ValueError(f"--shard {spec!r}: need 0 <= I < N")
+    return i, n
+
+
+def shard(tasks: list[Task], index: int, count: int) -> list[Task]:
+    """Round-robin split (task order is stable, so every shard sees a mix of task kinds)."""
+    return [t for k, t in enumerate(tasks) if k % count == index]
