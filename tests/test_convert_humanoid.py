@@ -75,7 +75,7 @@ def test_convert_robomimic(tmp_path: Path) -> None:
     (src / "zz_corrupt.hdf5").write_bytes(b"\x89HDF\r\n\x1a\n" + b"\x00" * 100)  # signature, no body
     out = tmp_path / "out"
     assert convert_humanoid.main(["--src", str(src), "--out", str(out), "--layout", "robomimic",
-                                  "--split", "train"]) == 0
+                                  "--split", "train", "--workers", "2"]) == 0
     summary = json.loads((tmp_path / "out.convert" / "summary.json").read_text())
     reasons = {s["source"]: s["reason"] for s in summary["skipped"]}
     assert set(reasons) == {"g1_demos.hdf5:demo_2", "zz_corrupt.hdf5"}

@@ -33,7 +33,6 @@ from lerobot_flowdit.datasets.convert_common import (
     split_points,
     wrap_angle,
 )
-from lerobot_flowdit.datasets.writer import ConversionOptions, ResumableDatasetWriter
 
 # Unitree G1 velocity-command ranges as commonly used for its Isaac Lab locomotion policies
 # (forward 1.0 m/s, lateral 0.5 m/s, yaw 1.0 rad/s); the hardware walks faster, the policies don't.
@@ -340,6 +339,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # Imported here, not at module level: spawned workers import this module and need no LeRobot.
+    from lerobot_flowdit.datasets.writer import ConversionOptions, ResumableDatasetWriter
+
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints a config banner per episode otherwise

@@ -31,7 +31,6 @@ from lerobot_flowdit.datasets.convert_common import (
     segments,
     split_points,
 )
-from lerobot_flowdit.datasets.writer import ConversionOptions, ResumableDatasetWriter
 
 IMAGES = "images/rgb_left"
 POSITION = "jackal/position"
@@ -189,6 +188,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # Imported here, not at module level: spawned workers import this module and need no LeRobot.
+    from lerobot_flowdit.datasets.writer import ConversionOptions, ResumableDatasetWriter
+
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints a config banner per episode otherwise
