@@ -27,6 +27,8 @@ class Intent:
     distance_m: float | None = None
     target: str = ""  # landmark named in the instruction, if any
     turn_phase: str = "middle"  # start | middle | end | throughout
+    turn_any: bool = False  # a turn of the stated size is needed but either direction will do
+    turn_explicit: bool = False  # magnitude stated (degrees, "around"); else only sign + "some turn" are checked
 
     @property
     def kind(self) -> str:
@@ -92,16 +94,27 @@ def parse_instruction(text: str) -> Intent:
         forward = -1
     elif (turn_sign or lateral) and not re.search(
         r"\b(forward|ahead|straight|walk|go|head|move|drive|fly|proceed|continue|toward|towards|to the|down|through|along|into|then|follow|take|enter|cross)\b",
-        s.replace("turn", ""),
+        re.sub(r"\b(turn|rotate)\w*\s+(left|right)\s+(toward|towards|to face|to look)", " ", s).replace("turn", ""),
     ):
         forward = 0
-    if re.search(r"\b(turn in place|rotate in place|on the spot|in place)\b", s):
+    if re.search(r"\b(turn in place|rotate in place|on the spot|in place|hold still|stay still)\b", s) and not re.search(
+        r"\b(walk|go|head|move|drive|fly|follow)\b", s
+    ):
         forward = 0
+    turn_any = False
+    if re.search(r"\b(behind you|turn back|face back|face the opposite)\b", s) and not turn_sign:
+        turn_sign, turn_deg, turn_any, forward = 1, 180.0, True, 0
+    # "around the pallet on the right" / "steer right around": a passing side, not a net heading change.
+    if turn_sign and re.search(r"\b(around|past)\b[^.,;]*\bon the (left|right)\b|\b(steer|veer|keep|pass)\w*\s+(left|right)\s+(around|of|past)\b", s):
+        turn_sign, turn_deg = 0, 0.0
     climb = 0
     if re.search(r"\b(ascend|climb|rise|up to|fly up|go up|gain altitude|higher)\b", s):
         climb = 1
     elif re.search(r"\b(descend|lower|fly down|go down|lose altitude|land)\b", s):
         climb = -1
+    if climb and not turn_sign and not re.search(r"\b(forward|ahead|straight|toward|towards|to the|along|through)\b", s):
+        forward = 0
+    explicit = bool(re.search(r"(\d+(?:\.\d+)?)\s*(?:degrees|degree|deg|°)|\bturn around\b|\b(half a turn|quarter turn|180)\b", s))
     avoid = bool(re.search(r"\b(avoid\w*|around|past|bypass\w*|obstacles?|without hitting|dodg\w*|circumvent\w*|weav\w*)\b", s)) and not (
         turn_deg == 180.0 and "obstacle" not in s and "avoid" not in s and "around the" not in s and "past" not in s
     )
@@ -127,5 +140,5 @@ def parse_instruction(text: str) -> Intent:
         target = t.group(1).strip()
     return Intent(
         forward=forward, lateral=lateral, turn_sign=turn_sign, turn_deg=turn_deg, stop=stop, avoid=avoid,
-        follow_path=follow, climb=climb, distance_m=distance, target=target, turn_phase=phase,
+        follow_path=follow, climb=climb, distance_m=distance, target=target, turn_phase=phase, turn_explicit=explicit and bool(turn_sign), turn_any=turn_any,
     )

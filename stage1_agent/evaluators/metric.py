@@ -76,15 +76,21 @@ class MetricEvaluator:
         # --- prompt adherence -----------------------------------------------------------------
         if intent.turn_sign:
             asked = intent.turn_deg or 90.0
-            if np.sign(turn) != intent.turn_sign and abs(turn) > 10.0:
+            if intent.turn_any:
+                if abs(turn) < 0.6 * asked:
+                    modes["under_turn"] = 35.0
+            elif np.sign(turn) != intent.turn_sign and abs(turn) > 10.0:
                 modes["wrong_turn"] = 65.0
-            elif abs(turn) < 0.2 * asked:
+            elif abs(turn) < (0.2 * asked if intent.turn_explicit else 15.0):
                 modes["missing_turn"] = 55.0
+            elif not intent.turn_explicit:
+                if abs(turn) > 200.0:
+                    modes["over_turn"] = 30.0
             else:
                 ratio = np.log2(max(abs(turn), 1e-3) / asked)
                 if abs(ratio) > th.turn_tolerance:
                     modes["under_turn" if ratio < 0 else "over_turn"] = min(45.0, 50.0 * (abs(ratio) - th.turn_tolerance) + 12.0)
-        elif abs(turn) > 25.0:
+        elif abs(turn) > (70.0 if intent.avoid or intent.follow_path else 25.0):
             modes["unwanted_turn"] = min(45.0, 0.6 * (abs(turn) - 25.0) + 15.0)
         if intent.forward == 1 and not intent.lateral:
             if moved_fwd < -th.forward_min:

@@ -1,0 +1,48 @@
+"""Cosmos-Reason1 judge through transformers. The checkpoint is a Qwen2.5-VL model, so it loads with
+the Qwen2.5-VL classes (no remote code); it answers `<think>..</think><answer>..</answer>`, and the
+rubric prompt and the tolerant parser are ours."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from stage1_agent.evaluators.frames_sample import sample_frames
+from stage1_agent.records import Evaluation, Prompt, Task, Video
+from stage1_agent.replies import FAILURE_MODES, RUBRIC, parse_judge_reply
+
+
+class CosmosReason1Evaluator:
+    name = "cosmos-reason1"
+
+    def __init__(self, model_id: str = "nvidia/Cosmos-Reason1-7B", device: str | None = None, dtype: str | None = None,
+                 frames: int = 16, max_new_tokens: int = 1024) -> None:
+        self.model_id, self.device_name, self.dtype_name = model_id, device, dtype
+        self.frames, self.max_new_tokens = frames, max_new_tokens
+        self._model: Any = None
+        self._processor: Any = None
+
+    def _load(self) -> None:
+        if self._model is None:
+            from transformers import AutoProcessor, Qwen2_5_VLForConditionalGeneration
+
+            from stage1_agent.generators.diffusers_common import pick_device, pick_dtype
+
+            device = pick_device(self.device_name)
+            self._processor = AutoProcessor.from_pretrained(self.model_id)
+            self._model = Qwen2_5_VLForConditionalGeneration.from_pretrained(
+                self.model_id, dtype=pick_dtype(self.dtype_name, device)).to(device).eval()
+
+    def evaluate(self, task: Task, video: Video, prompt: Prompt) -> Evaluation:
+        import numpy as np
+        import torch
+
+        self._load()
+        text = RUBRIC.format(instruction=task.instruction, embodiment=task.embodiment, modes=", ".join(FAILURE_MODES))
+        messages = [{"role": "user", "content": [{"type": "video"}, {"type": "text", "text": text}]}]
+        chat_text = self._processor.apply_chat_template(messages, add_generation_prompt=True, tokenize=False)
+        clip = np.stack(sample_frames(video.frames, self.frames))
+        inputs = self._processor(text=[chat_text], videos=[clip], return_tensors="pt").to(self._model.device)
+        with torch.no_grad():
+            out = self._model.generate(**inputs, max_new_tokens=self.max_new_tokens, do_sample=False)
+        reply = self._processor.batch_decode(out[:, inputs["input_ids"].shape[1]:], skip_special_tokens=True)[0]
+        return parse_judge_reply(reply)

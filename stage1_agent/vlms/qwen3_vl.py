@@ -1,0 +1,61 @@
+"""Prompt VLM run locally with transformers (default Qwen3-VL-8B-Instruct), loaded by name."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from stage1_agent.intent import parse_instruction
+from stage1_agent.memory import MemoryView
+from stage1_agent.openai_client import ModelReplyError
+from stage1_agent.records import Prompt, Task
+from stage1_agent.replies import parse_prompt_reply
+from stage1_agent.vlms.motion_text import BASE_NEGATIVE, plan_from_intent
+from stage1_agent.vlms.openai import prompt_request
+
+
+class Qwen3VLPrompter:
+    name = "qwen3-vl"
+
+    def __init__(self, model_id: str = "Qwen/Qwen3-VL-8B-Instruct", device: str | None = None, dtype: str | None = None,
+                 max_new_tokens: int = 600, retries: int = 2) -> None:
+        self.model_id, self.device_name, self.dtype_name = model_id, device, dtype
+        self.max_new_tokens, self.retries = max_new_tokens, retries
+        self._model: Any = None
+        self._processor: Any = None
+
+    def _load(self) -> None:
+        if self._model is None:
+            from transformers import AutoModelForImageTextToText, AutoProcessor
+
+            from stage1_agent.generators.diffusers_common import pick_device, pick_dtype
+
+            device = pick_device(self.device_name)
+            self._processor = AutoProcessor.from_pretrained(self.model_id)
+            self._model = AutoModelForImageTextToText.from_pretrained(self.model_id, dtype=pick_dtype(self.dtype_name, device)).to(device).eval()
+
+    def reply(self, text: str, images: list[Any]) -> str:
+        """One greedy generation for a user turn of images followed by text."""
+        import torch
+        from PIL import Image
+
+        self._load()
+        content = [{"type": "image"} for _ in images] + [{"type": "text", "text": text}]
+        chat_text = self._processor.apply_chat_template([{"role": "user", "content": content}], add_generation_prompt=True, tokenize=False)
+        inputs = self._processor(text=[chat_text], images=[Image.fromarray(i) for i in images] or None, return_tensors="pt")
+        inputs = inputs.to(self._model.device)
+        with torch.no_grad():
+            out = self._model.generate(**inputs, max_new_tokens=self.max_new_tokens, do_sample=False)
+        return self._processor.batch_decode(out[:, inputs["input_ids"].shape[1]:], skip_special_tokens=True)[0]
+
+    def build_prompt(self, task: Task, generator: str, memory: MemoryView) -> Prompt:
+        default = plan_from_intent(parse_instruction(task.instruction), task.embodiment)
+        request = prompt_request(task, generator, memory)
+        errors = []
+        for _ in range(self.retries + 1):
+            try:
+                text, negative, plan = parse_prompt_reply(self.reply(request, [task.image] if task.image is not None else []), default)
+            except ValueError as err:
+                errors.append(str(err))
+                continue
+            return Prompt(text=text, negative=negative or BASE_NEGATIVE, motion=plan, generator=generator)
+        raise ModelReplyError(f"{self.model_id} gave no valid prompt JSON after {self.retries + 1} tries: {errors}")
