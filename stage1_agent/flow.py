@@ -27,7 +27,7 @@ class PairMotion:
     magnitude: float  # mean flow magnitude (px per frame at WORK_WIDTH)
     residual: float  # mean abs photometric error after flow warping (0..255)
     brightness: float  # mean intensity of the later frame
-    sharpness: float  # variance of the Laplacian of the later frame
+    sharpness: float  # fine-detail energy of the later frame relative to a blurred copy
     valid_fraction: float
 
 
@@ -74,11 +74,13 @@ def measure_clip(frames: np.ndarray, fps: int, fovy_deg: float, width: int = WOR
         back = cv2.remap(bwd, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=1e3)
         consistent = np.hypot(fwd[..., 0] + back[..., 0], fwd[..., 1] + back[..., 1]) < 0.7
         grad = cv2.magnitude(cv2.Sobel(a, cv2.CV_32F, 1, 0), cv2.Sobel(a, cv2.CV_32F, 0, 1))
-        valid = consistent & border & (grad > 8.0)
+        valid = consistent & border & (grad > max(8.0, float(np.percentile(grad[border], 50))))
         u, v = fwd[..., 0], fwd[..., 1]
         warped = cv2.remap(b, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         residual = float(np.mean(np.abs(warped.astype(np.float32) - a.astype(np.float32))[border]))
-        lap = float(cv2.Laplacian(b, cv2.CV_64F).var())
+        # Fine-detail energy relative to the same image slightly blurred: low for blurry frames, and far less
+        # dependent on what is in view than the raw Laplacian variance.
+        lap = float(cv2.Laplacian(b, cv2.CV_64F).var() / (cv2.Laplacian(cv2.GaussianBlur(b, (0, 0), 1.5), cv2.CV_64F).var() + 1.0))
         frac = float(valid.mean() / max(border.mean(), 1e-6))
         if valid.sum() < 30:
             clip.pairs.append(PairMotion(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, float(np.hypot(u, v)[border].mean()),

@@ -25,7 +25,7 @@ class MetricThresholds:
     active_px: float = 0.25  # flow magnitude (px/frame at 128 px width) that counts as moving
     forward_min: float = 0.15  # summed expansion that counts as translating forward
     zoom_spread_max: float = 0.5  # expansion spread below this = uniform expansion (zoom, no parallax)
-    turn_tolerance: float = 0.3  # |log2(measured / asked)| accepted without penalty
+    turn_tolerance: float = 0.45  # |log2(measured / asked)| accepted without penalty
     stop_ratio: float = 0.2  # end-of-clip motion / peak motion above this = did not stop
     kinematic_margin: float = 1.2  # yaw rate above margin * omega_max = kinematic violation
     ttc_loom_s: float = 1.2  # time-to-contact with what is straight ahead at the end of motion

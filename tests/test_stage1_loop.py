@@ -1,0 +1,188 @@
+"""Loop logic with scripted backends: acceptance, K_max, bottleneck targeting, both memories."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from stage1_agent.loop import ImaginationLoop, LoopConfig
+from stage1_agent.memory import LongTermMemory, MemoryView, ShortTermMemory, load_rules
+from stage1_agent.orchestrators.rule import RuleOrchestrator
+from stage1_agent.records import Critique, Evaluation, Prompt, Scores, Task, Video
+from stage1_agent.routing import route
+
+
+class ScriptedGenerator:
+    def __init__(self, name: str = "scripted") -> None:
+        self.name = name
+        self.calls: list[Prompt] = []
+
+    def supports(self, task: Task) -> bool:
+        return True
+
+    def generate(self, task: Task, prompt: Prompt, *, seed: int) -> Video:
+        self.calls.append(prompt)
+        return Video(np.zeros((3, 8, 8, 3), np.uint8), 10, self.name, info={"edits": prompt.edits})
+
+
+class ScriptedJudge:
+    """Scores depend on which edits the prompt carries: each named edit lifts one score."""
+
+    name = "scripted"
+
+    def __init__(self, base: dict[str, float], lifts: dict[str, tuple[str, float]], modes: dict[str, list[str]]) -> None:
+        self.base, self.lifts, self.modes = base, lifts, modes
+
+    def evaluate(self, task: Task, video: Video, prompt: Prompt) -> Evaluation:
+        s = dict(self.base)
+        for edit in prompt.edits:
+            if edit in self.lifts:
+                key, amount = self.lifts[edit]
+                s[key] = min(100.0, s[key] + amount)
+        scores = Scores(**s)
+        return Evaluation(scores, Critique(self.modes.get(scores.lowest(), [])))
+
+
+class FixedPrompter:
+    name = "fixed"
+
+    def build_prompt(self, task: Task, generator: str, memory: MemoryView) -> Prompt:
+        return Prompt("walk forward", generator=generator)
+
+
+def _task() -> Task:
+    return Task("t0", "Walk forward and stop at the door", "g1", image=np.zeros((8, 8, 3), np.uint8), category="straight")
+
+
+def _loop(judge, ltm=None, k_max=5, generators=None) -> ImaginationLoop:
+    gens = generators or {"scripted": ScriptedGenerator()}
+    return ImaginationLoop(gens, FixedPrompter(), judge, RuleOrchestrator(), long_term=ltm, rules=load_rules(),
+                           config=LoopConfig(k_max=k_max))
+
+
+def test_accepts_at_tau_on_first_iteration():
+    judge = ScriptedJudge({"PA": 80.0, "PP": 80.0, "VQ": 80.0}, {}, {})
+    result = _loop(judge).run(_task())
+    assert result.passed and result.num_iterations == 1 and result.best_iteration == 1
+
+
+def test_rejects_just_below_tau_and_stops_at_k_max():
+    judge = ScriptedJudge({"PA": 79.0, "PP": 79.0, "VQ": 79.9}, {}, {"PA": ["no_stop"]})
+    result = _loop(judge, k_max=5).run(_task())
+    assert not result.passed
+    assert result.num_iterations <= 5
+    assert result.best_video is not None  # the best video found is still returned
+
+
+def test_never_exceeds_k_max_with_endless_options():
+    judge = ScriptedJudge({"PA": 10.0, "PP": 10.0, "VQ": 10.0}, {"clearance_up": ("PP", 1.0)}, {"PP": ["collision"], "PA": ["no_stop"]})
+    result = _loop(judge, k_max=3).run(_task())
+    assert result.num_iterations == 3 and not result.passed
+
+
+def test_refinement_targets_the_lowest_score():
+    judge = ScriptedJudge({"PA": 95.0, "PP": 40.0, "VQ": 90.0}, {"clearance_up": ("PP", 50.0)}, {"PP": ["collision"]})
+    result = _loop(judge).run(_task())
+    first = result.iterations[0]
+    assert first.bottleneck == "PP" and first.refinement == "clearance_up"
+    assert result.passed and result.num_iterations == 2
+
+
+def test_short_term_memory_prevents_repeating_a_failed_refinement():
+    # clearance_up does nothing here: it must be tried at most once, then the loop moves on.
+    judge = ScriptedJudge({"PA": 95.0, "PP": 40.0, "VQ": 90.0}, {"negative_physics": ("PP", 50.0)}, {"PP": ["collision"]})
+    result = _loop(judge).run(_task())
+    refinements = [r.refinement for r in result.iterations if r.refinement]
+    assert refinements.count("clearance_up") == 1
+    assert "negative_physics" in refinements and result.passed
+
+
+def test_failed_edit_is_rolled_back_to_best_prompt():
+    judge = ScriptedJudge({"PA": 95.0, "PP": 40.0, "VQ": 90.0}, {"clearance_up": ("PP", -20.0), "negative_physics": ("PP", 50.0)},
+                          {"PP": ["collision"]})
+    gen = ScriptedGenerator()
+    result = _loop(judge, generators={"scripted": gen}).run(_task())
+    assert result.passed
+    assert "clearance_up" not in gen.calls[-1].edits  # the harmful edit was not kept
+
+
+def test_long_term_memory_changes_later_first_attempts(tmp_path):
+    judge = ScriptedJudge({"PA": 95.0, "PP": 40.0, "VQ": 90.0}, {"clearance_up": ("PP", 50.0)}, {"PP": ["collision"]})
+    ltm = LongTermMemory(tmp_path / "ltm.json")
+    first = _loop(judge, ltm=ltm).run(_task())
+    assert first.num_iterations == 2
+    reloaded = LongTermMemory(tmp_path / "ltm.json")  # persisted across runs
+    second = _loop(judge, ltm=reloaded).run(replace(_task(), task_id="t1"))
+    assert "clearance_up" in second.iterations[0].prompt.edits
+    assert second.passed and second.num_iterations == 1
+    # Without memory the same task needs the refinement again.
+    no_mem = ImaginationLoop({"scripted": ScriptedGenerator()}, FixedPrompter(), judge, RuleOrchestrator(), long_term=reloaded,
+                             config=LoopConfig(use_long_term_memory=False)).run(_task())
+    assert no_mem.num_iterations == 2
+
+
+def test_missing_verdict_is_never_a_score():
+    class Mute:
+        name = "mute"
+
+        def evaluate(self, task, video, prompt):
+            return Evaluation(None, Critique(["evaluator_missing"]))
+
+    result = _loop(Mute(), k_max=2).run(_task())
+    assert not result.passed and result.best_scores is None
+    assert all(r.scores is None for r in result.iterations)
+
+
+def test_routing_by_embodiment_and_memory(tmp_path):
+    gens = {"wan2.2": ScriptedGenerator("wan2.2"), "ltx": ScriptedGenerator("ltx")}
+    img = np.zeros((8, 8, 3), np.uint8)
+    assert route(Task("a", "go", "g1", image=img), gens, None) == "wan2.2"
+    assert route(Task("b", "go", "drone", image=img), gens, None) == "ltx"
+    assert route(Task("c", "go", "wheeled", image=img, goal_image=img), gens, None) == "ltx"
+    ltm = LongTermMemory(None)
+    for _ in range(4):
+        ltm.record_task(embodiment="g1", kind="straight", generator="ltx", passed=True, accepted_edits=(), tried_edits=(), negative="")
+        ltm.record_task(embodiment="g1", kind="straight", generator="wan2.2", passed=False, accepted_edits=(), tried_edits=(), negative="")
+    assert route(Task("d", "go", "g1", image=img), gens, ltm) == "ltx"
+
+
+def _writer(path: str, n: int) -> None:
+    ltm = LongTermMemory(path)
+    for _ in range(n):
+        ltm.record_task(embodiment="g1", kind="obstacle", generator="sim", passed=True, accepted_edits=("clearance_up",),
+                        tried_edits=("clearance_up",), negative="flicker")
+        ltm.flush()
+
+
+def test_long_term_memory_concurrent_shards_lose_nothing(tmp_path):
+    path = str(tmp_path / "ltm.json")
+    ctx = mp.get_context("fork")
+    procs = [ctx.Process(target=_writer, args=(path, 10)) for _ in range(3)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(30)
+    data = json.loads((tmp_path / "ltm.json").read_text())
+    assert data["tasks"] == 30
+    assert data["strategies"]["g1/obstacle/sim"]["clearance_up"]["wins"] == 30
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_long_term_memory_rejects_corrupt_file(tmp_path):
+    bad = tmp_path / "ltm.json"
+    bad.write_text("{not json")
+    with pytest.raises(ValueError):
+        LongTermMemory(bad)
+
+
+def test_short_term_memory_marks_failures():
+    from stage1_agent.memory import ShortTermEntry
+
+    stm = ShortTermMemory()
+    stm.add(ShortTermEntry(1, "slow_down", "PP", 50.0))
+    stm.resolve_last({"PA": 1.0, "PP": 45.0, "VQ": 1.0})
+    assert stm.failed() == {"slow_down"}
