@@ -51,6 +51,32 @@ def _flow(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 3, 15, 3, 5, 1.2, 0)
 
 
+def _fit_yaw(u: np.ndarray, v: np.ndarray, x: np.ndarray, y: np.ndarray, focal: float) -> float:
+    best = (np.inf, 0.0)
+    for y0 in (-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3):
+        dx, dy = x, y - y0
+        r = np.hypot(dx, dy)
+        keep = r > 0.08
+        tx, ty = -dy[keep] / r[keep], dx[keep] / r[keep]
+        obs = u[keep] * tx + v[keep] * ty  # observed tangential flow (px)
+        basis = focal * ((1.0 + x[keep] ** 2) * tx + x[keep] * y[keep] * ty)  # tangential flow per rad of yaw
+        if basis.size < 20 or float(basis @ basis) < 1e-6:
+            continue
+        w = float(obs @ basis / (basis @ basis))
+        for _ in range(2):  # trim the worst 20 % and refit (occlusions, independently moving content)
+            res = np.abs(obs - w * basis)
+            sel = res <= np.percentile(res, 80)
+            if float(basis[sel] @ basis[sel]) < 1e-6:
+                break
+            w = float(obs[sel] @ basis[sel] / (basis[sel] @ basis[sel]))
+        cost = float(np.mean(np.abs(obs - w * basis)))
+        if cost < best[0]:
+            best = (cost, w)
+    if not np.isfinite(best[0]):
+        return float(np.median(u / (focal * (1.0 + x**2))))
+    return best[1]
+
+
 def measure_clip(frames: np.ndarray, fps: int, fovy_deg: float, width: int = WORK_WIDTH) -> ClipMotion:
     """Per-pair motion statistics of a (T, H, W, 3) uint8 clip; fovy sets the focal length in pixels."""
     grays = [_gray(f, width) for f in frames]
@@ -86,9 +112,10 @@ def measure_clip(frames: np.ndarray, fps: int, fovy_deg: float, width: int = WOR
             clip.pairs.append(PairMotion(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, float(np.hypot(u, v)[border].mean()),
                                          residual, float(b.mean()), lap, frac))
             continue
-        # Yaw: horizontal flow of a pure rotation is focal * omega * (1 + x^2) at every depth.
-        yaw_samples = u[valid] / (focal * (1.0 + xn[valid] ** 2))
-        yaw = float(np.median(yaw_samples))
+        # Yaw from the flow component perpendicular to the lines through the focus of expansion: forward
+        # translation moves points along those lines at any depth, so what is left is rotation. The FOE's
+        # height is unknown (camera pitch), so a few candidates are tried and the best least-squares fit wins.
+        yaw = _fit_yaw(u[valid], v[valid], xn[valid], yn[valid], focal)
         # Radial flow after removing the rotation, per unit radius = forward speed / depth.
         ur = u - yaw * focal * (1.0 + xn**2)
         vr = v - yaw * focal * xn * yn

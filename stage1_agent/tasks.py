@@ -34,11 +34,8 @@ def sim_first_frame(nav_task: Any) -> np.ndarray | None:
         rehearsal = importlib.import_module("lerobot_flowdit.envs.rehearsal")
     except ImportError:
         return None
-    for name in ("render_start", "first_frame", "render_first_frame"):
-        fn = getattr(rehearsal, name, None)
-        if fn is not None:
-            return np.asarray(fn(nav_task), dtype=np.uint8)
-    return None
+    render = rehearsal.render_route(nav_task, np.zeros((0, 3), np.float32))  # frame 0 is the start view
+    return np.asarray(render.frames[0], dtype=np.uint8)
 
 
 def task_from_nav(nav_task: Any, *, with_image: bool = True) -> Task:

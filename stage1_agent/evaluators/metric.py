@@ -155,9 +155,13 @@ class MetricEvaluator:
         # --- visual quality --------------------------------------------------------------------
         residual = float(clip.series("residual").mean()) if clip.pairs else 0.0
         bright = clip.series("brightness")
-        flicker = float(np.std(np.diff(bright, n=2))) if bright.size > 3 else 0.0
+        # Flicker = brightness that alternates frame to frame; a steady drift (walking into shade) is not flicker.
+        d = np.diff(bright)
+        flicker = float(np.mean(np.sqrt(np.maximum(0.0, -d[:-1] * d[1:])))) if d.size > 2 else 0.0
         sharp = clip.series("sharpness")
-        sharp_ratio = float(sharp.min() / max(sharp[0], 1e-6)) if sharp.size else 1.0
+        textured = clip.series("valid_fraction") > 0.05  # blank views (a close wall) say nothing about blur
+        ref = sharp[textured] if np.any(textured) else sharp
+        sharp_ratio = float(ref.min() / max(np.median(ref[: max(1, len(ref) // 5)]), 1e-6)) if ref.size else 1.0
         jitter = float(np.median(np.abs(np.diff(np.rad2deg(yaw), n=2)))) if yaw.size > 3 else 0.0
         m.update(residual=round(residual, 3), flicker=round(flicker, 3), sharpness_ratio=round(sharp_ratio, 3), jitter_deg=round(jitter, 3))
         if residual > th.residual_ok:

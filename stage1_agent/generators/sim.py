@@ -30,10 +30,11 @@ def sim_available() -> bool:
 class SimRehearsalGenerator:
     name = "sim"
 
-    def __init__(self, fps: int | None = None) -> None:
+    def __init__(self, fps: int | None = None, hold_s: float = 1.0) -> None:
         from lerobot_flowdit.schema import FPS
 
         self.fps = fps or FPS
+        self.hold_s = hold_s  # rest appended when the plan stops, so the clip shows the stop itself
 
     def supports(self, task: Task) -> bool:
         return task.sim_task is not None and sim_available()
@@ -53,7 +54,9 @@ class SimRehearsalGenerator:
         if rehearsal is None or task.sim_task is None:
             raise RuntimeError("the sim generator needs lerobot_flowdit.envs.rehearsal and a sim task")
         kwargs = self.planner_kwargs(prompt, seed)
-        commands = np.asarray(rehearsal.plan_route(task.sim_task, **kwargs), dtype=np.float32)
+        commands = np.asarray(rehearsal.plan_route(task.sim_task, **kwargs), dtype=np.float32).reshape(-1, 3)
+        if prompt.motion.stop and self.hold_s > 0:
+            commands = np.concatenate([commands, np.zeros((int(round(self.hold_s * self.fps)), 3), np.float32)])
         render = rehearsal.render_route(task.sim_task, commands)
         frames = np.asarray(render.frames, dtype=np.uint8)
         info = {
