@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
 
@@ -31,6 +32,23 @@ class TimestepEmbedder(nn.Module):
         return self.mlp(emb.to(self.mlp[0].weight.dtype))
 
 
+class SelfAttention(nn.Module):
+    """Multi-head self-attention over the H action tokens (fused QKV, PyTorch SDPA kernel)."""
+
+    def __init__(self, hidden_dim: int, n_heads: int, dropout: float) -> None:
+        super().__init__()
+        self.n_heads = n_heads
+        self.dropout = dropout
+        self.qkv = nn.Linear(hidden_dim, 3 * hidden_dim)
+        self.proj = nn.Linear(hidden_dim, hidden_dim)
+
+    def forward(self, x: Tensor) -> Tensor:
+        b, h, d = x.shape
+        q, k, v = self.qkv(x).view(b, h, 3, self.n_heads, d // self.n_heads).permute(2, 0, 3, 1, 4)  # (B, heads, H, d_h)
+        out = F.scaled_dot_product_attention(q, k, v, dropout_p=self.dropout if self.training else 0.0)
+        return self.proj(out.transpose(1, 2).reshape(b, h, d))
+
+
 class DiTBlock(nn.Module):
     """Pre-norm transformer block whose LayerNorms are modulated (shift, scale, gate) by the condition.
 
@@ -40,7 +58,7 @@ class DiTBlock(nn.Module):
     def __init__(self, hidden_dim: int, n_heads: int, mlp_ratio: float, dropout: float) -> None:
         super().__init__()
         self.norm1 = nn.LayerNorm(hidden_dim, elementwise_affine=False, eps=1e-6)
-        self.attn = nn.MultiheadAttention(hidden_dim, n_heads, dropout=dropout, batch_first=True)
+        self.attn = SelfAttention(hidden_dim, n_heads, dropout)
         self.norm2 = nn.LayerNorm(hidden_dim, elementwise_affine=False, eps=1e-6)
         mlp_dim = int(hidden_dim * mlp_ratio)
         self.mlp = nn.Sequential(
@@ -56,7 +74,7 @@ class DiTBlock(nn.Module):
     def forward(self, x: Tensor, mod: Tensor) -> Tensor:
         shift_a, scale_a, gate_a, shift_m, scale_m, gate_m = mod.unbind(1)  # each (B, D)
         h = modulate(self.norm1(x), shift_a, scale_a)  # (B, H, D)
-        x = x + gate_a.unsqueeze(1) * self.attn(h, h, h, need_weights=False)[0]
+        x = x + gate_a.unsqueeze(1) * self.attn(h)
         h = modulate(self.norm2(x), shift_m, scale_m)
         return x + gate_m.unsqueeze(1) * self.mlp(h)
 

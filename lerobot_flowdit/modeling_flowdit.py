@@ -36,6 +36,13 @@ class ReferenceFeatures:
     length: Tensor
     language: Tensor
 
+    def rows(self, index: Tensor) -> ReferenceFeatures:
+        """The features of the batch rows `index` (repeats allowed)."""
+        return ReferenceFeatures(
+            vision=self.vision[index], pairs={g: p[index] for g, p in self.pairs.items()},
+            length=self.length[index], language=self.language[index],
+        )
+
 
 class FlowDiTModel(nn.Module):
     """Condition assembly, DDPM loss and DDIM sampling around the action DiT."""
@@ -265,6 +272,27 @@ class FlowDiTPolicy(PreTrainedPolicy):
     def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
         """(B, H, A) normalised action block for the current step (no post-processing)."""
         return self.model.sample(self._condition(batch), noise=noise)
+
+    @torch.no_grad()
+    def open_loop_commands(self, batch: dict[str, Tensor], chunk: int = 128) -> Tensor:
+        """Whole reference video -> (B, T, A) executed commands, all control steps sampled as one batch.
+
+        Gives what `select_action` would execute step by step in open loop (one plan per step, its first
+        action, then post-processing), but shares the DiT weights across steps, which is much faster.
+        """
+        self.reset()
+        ref = self._reference_for(batch)
+        b, t = ref.vision.shape[:2]
+        positions = torch.arange(t, device=ref.length.device).repeat(b)  # (B*T,)
+        rows = torch.arange(b, device=positions.device).repeat_interleave(t)
+        firsts = []
+        for sl in torch.arange(b * t, device=positions.device).split(chunk):
+            cond = self.model.condition_at(ref.rows(rows[sl]), positions[sl], None)
+            firsts.append(self.model.sample(cond)[:, 0])
+        plan = torch.cat(firsts).view(b, t, -1)  # (B, T, A)
+        executed = torch.stack([self.postprocess(plan[:, i]) for i in range(t)], dim=1)
+        self.reset()
+        return executed
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
