@@ -1,0 +1,114 @@
+"""CLI end to end, offline: imagine on a photo and on a sim task, a sharded suite with resume, the goal
+dataset and its side-car, merging shards with LeRobot's aggregation, and the experiment report."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+
+import cv2
+import numpy as np
+import pytest
+
+from stage1_agent.cli import main
+from stage1_agent.synthetic import render_room
+
+HAS_SIM = importlib.util.find_spec("lerobot_flowdit.envs.rehearsal") is not None
+
+
+@pytest.fixture(scope="module")
+def photo_tasks(tmp_path_factory):
+    root = tmp_path_factory.mktemp("photos")
+    rows = [("straight", "Walk forward three meters and stop", "g1"), ("left", "Stay in place and turn left 90 degrees", "g1"),
+            ("right", "Turn right and walk to the door", "wheeled"), ("climb", "Fly forward and turn left", "drone")]
+    with open(root / "tasks.jsonl", "w") as fh:
+        for i, (tid, instr, emb) in enumerate(rows):
+            cv2.imwrite(str(root / f"{tid}.png"), render_room(i, (96, 96))[..., ::-1])
+            fh.write(json.dumps({"task_id": tid, "instruction": instr, "embodiment": emb, "image": f"{tid}.png"}) + "\n")
+    return root
+
+
+def test_imagine_on_a_photo_writes_video_and_report(tmp_path, photo_tasks):
+    out = tmp_path / "one"
+    rc = main(["imagine", "--instruction", "Walk forward and turn left at the end", "--image", str(photo_tasks / "straight.png"),
+               "--embodiment", "g1", "--out", str(out), "--generator", "egomotion"])
+    folder = out / "tasks" / "straight"
+    report = json.loads((folder / "report.json").read_text())
+    assert rc == (0 if report["passed"] else 2)
+    assert (folder / "video.mp4").stat().st_size > 1000 and (out / "stage1.log").exists()
+    it = report["history"][0]
+    assert {"prompt", "generator", "scores", "critique", "bottleneck", "seconds"} <= set(it)
+    assert report["iterations"] == len(report["history"]) <= 5
+
+
+def test_suite_shards_resume_dataset_and_merge(tmp_path, photo_tasks):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot_flowdit import schema
+
+    outs = []
+    for i in range(2):
+        out = tmp_path / f"shard{i}"
+        assert main(["suite", "--tasks", str(photo_tasks / "tasks.jsonl"), "--out", str(out), "--shard", f"{i}/2", "--quiet",
+                     "--generator", "egomotion"]) == 0
+        outs.append(out)
+    reports = sorted(p.parent.name for o in outs for p in o.glob("tasks/*/report.json"))
+    assert reports == ["climb", "left", "right", "straight"]
+    # Resume: a finished task is not redone (its report is untouched).
+    mtime = (outs[0] / "tasks" / "straight" / "report.json").stat().st_mtime_ns
+    main(["suite", "--tasks", str(photo_tasks / "tasks.jsonl"), "--out", str(outs[0]), "--shard", "0/2", "--quiet", "--generator", "egomotion"])
+    assert (outs[0] / "tasks" / "straight" / "report.json").stat().st_mtime_ns == mtime
+    side = json.loads((outs[0] / "dataset" / schema.SIDECAR_FILE).read_text())
+    assert [e["task_id"] for e in side["episodes"]] == ["straight", "right"]
+    merged = tmp_path / "merged"
+    assert main(["merge", str(outs[0]), str(outs[1]), "--out", str(merged)]) == 0
+    ds = LeRobotDataset("local/stage1_goal_videos", root=merged)
+    assert ds.num_episodes == 4 and ds.fps == schema.FPS
+    item = ds[0]
+    assert tuple(item[schema.REFERENCE_IMAGE].shape) == (3, schema.IMAGE_SIZE, schema.IMAGE_SIZE)
+    assert item[schema.ACTION].shape[-1] == 3 and item[schema.TASK]
+    side = json.loads((merged / schema.SIDECAR_FILE).read_text())
+    assert [e["episode_index"] for e in side["episodes"]] == [0, 1, 2, 3]
+    assert {e["task_id"] for e in side["episodes"]} == {"straight", "left", "right", "climb"}
+    assert all({"embodiment", "passed", "scores"} <= set(e) for e in side["episodes"])
+
+
+@pytest.mark.slow
+def test_experiment_writes_table_and_plot(tmp_path, photo_tasks):
+    out = tmp_path / "exp"
+    assert main(["experiment", "--tasks", str(photo_tasks / "tasks.jsonl"), "--out", str(out), "--quiet", "--generator", "egomotion"]) == 0
+    md = (out / "results.md").read_text()
+    assert "single-shot" in md and "agentic + memory" in md and "| Pass |" in md
+    assert (out / "results.png").exists()
+    res = json.loads((out / "results.json").read_text())
+    assert len(res["curves"]["agentic"]) == 5
+
+
+@pytest.mark.skipif(not HAS_SIM, reason="lerobot_flowdit.envs.rehearsal not available")
+def test_imagine_on_a_sim_task_with_ground_truth(tmp_path):
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from lerobot_flowdit.envs.tasks import make_task_suite
+
+    task = make_task_suite("g1", "train")[0]
+    out = tmp_path / "sim"
+    main(["imagine", "--task", task.task_id, "--out", str(out), "--generator", "sim"])
+    report = json.loads(next(out.glob("tasks/*/report.json")).read_text())
+    assert report["generator"] == "sim" and {"collided", "reached_goal", "success"} <= set(report["facts"])
+    assert (out / "tasks" / task.task_id / "commands.npy").exists()
+    cmds = np.load(out / "tasks" / task.task_id / "commands.npy")
+    assert cmds.shape[1] == 3 and np.abs(cmds).max() <= 1.0
+
+
+@pytest.mark.skipif(not HAS_SIM, reason="lerobot_flowdit.envs.rehearsal not available")
+def test_sim_refinements_change_the_rehearsal():
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from stage1_agent.generators.sim import SimRehearsalGenerator
+    from stage1_agent.records import MotionPlan, Prompt
+    from stage1_agent.tasks import sim_suite
+
+    task = next(t for t in sim_suite("g1") if "obstacle" in t.category)
+    gen = SimRehearsalGenerator()
+    a = gen.generate(task, Prompt("", motion=MotionPlan()), seed=0)
+    b = gen.generate(task, Prompt("", motion=MotionPlan(clearance_m=0.6, speed_scale=0.6)), seed=0)
+    assert len(b.frames) > len(a.frames)  # slower
+    assert b.info["min_clearance"] >= a.info["min_clearance"] - 1e-6

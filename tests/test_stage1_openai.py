@@ -1,0 +1,138 @@
+"""OpenAI-compatible backends against a local HTTP server (127.0.0.1, started per test, bounded)."""
+
+from __future__ import annotations
+
+import json
+import threading
+from collections.abc import Iterator
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+import numpy as np
+import pytest
+
+from stage1_agent.evaluators.openai import OpenAIEvaluator
+from stage1_agent.memory import LongTermMemory, MemoryView, ShortTermMemory, load_rules
+from stage1_agent.openai_client import ModelReplyError
+from stage1_agent.orchestrators.openai import OpenAIOrchestrator
+from stage1_agent.records import Critique, Evaluation, Prompt, Scores, Task, Video
+from stage1_agent.replies import parse_judge_reply
+from stage1_agent.vlms.openai import OpenAIPrompter
+
+SECRET = "sk-test-secret-123"
+
+
+class _Server:
+    def __init__(self, replies: list[str]) -> None:
+        self.replies = list(replies)
+        self.requests: list[dict] = []
+        self.auth: list[str] = []
+        outer = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def do_POST(self) -> None:  # noqa: N802
+                body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
+                outer.requests.append(body)
+                outer.auth.append(self.headers.get("Authorization", ""))
+                text = outer.replies.pop(0) if outer.replies else "no more replies"
+                data = json.dumps({"choices": [{"message": {"role": "assistant", "content": text}}]}).encode()
+                self.send_response(200)
+                self.send_header("Content-Type", "application/json")
+                self.send_header("Content-Length", str(len(data)))
+                self.end_headers()
+                self.wfile.write(data)
+
+            def log_message(self, *args) -> None:
+                pass
+
+        self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.httpd.timeout = 5
+        self.thread = threading.Thread(target=self.httpd.serve_forever, daemon=True)
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.httpd.server_address[1]}/v1"
+
+
+@pytest.fixture
+def server(monkeypatch) -> Iterator[_Server]:
+    srv = _Server([])
+    srv.thread.start()
+    monkeypatch.setenv("ACTION_AGENT_OPENAI_BASE_URL", srv.url)
+    monkeypatch.setenv("ACTION_AGENT_OPENAI_MODEL", "local-test")
+    monkeypatch.setenv("ACTION_AGENT_OPENAI_API_KEY", SECRET)
+    yield srv
+    srv.httpd.shutdown()
+    srv.httpd.server_close()
+    srv.thread.join(5)
+
+
+def _task() -> Task:
+    return Task("o", "Turn left 90 degrees", "g1", image=np.full((32, 32, 3), 100, np.uint8))
+
+
+def _memory() -> MemoryView:
+    return MemoryView(load_rules(), LongTermMemory(None), ShortTermMemory())
+
+
+def test_prompter_parses_validated_json_and_retries(server):
+    server.replies = [
+        "Sure! here is the prompt",  # not JSON -> retried
+        '{"prompt": "x", "motion": {"turn_deg": 999}}',  # out of range -> retried
+        '```json\n{"prompt": "The camera yaws left 90 degrees and stops.", "negative_prompt": "flicker", '
+        '"motion": {"forward": 0, "turn_deg": 90, "turn_phase": "throughout", "stop": true}}\n```',
+    ]
+    p = OpenAIPrompter().build_prompt(_task(), "egomotion", _memory())
+    assert p.motion.turn_deg == 90 and p.motion.forward == 0 and p.negative == "flicker"
+    assert len(server.requests) == 3
+    assert server.auth[0] == f"Bearer {SECRET}"
+    content = server.requests[0]["messages"][0]["content"]
+    assert any(part.get("type") == "image_url" for part in content)
+    assert "rules" in content[0]["text"].lower() or "Bottleneck" in content[0]["text"]
+
+
+def test_prompter_fails_clearly_after_bounded_retries_without_leaking_key(server):
+    server.replies = ["nope"] * 5
+    with pytest.raises(ModelReplyError) as err:
+        OpenAIPrompter(retries=1).build_prompt(_task(), "egomotion", _memory())
+    assert SECRET not in str(err.value) and SECRET not in repr(OpenAIPrompter().endpoint)
+    assert len(server.requests) == 2
+
+
+def test_evaluator_reads_think_answer_and_marks_garbage_missing(server):
+    server.replies = [
+        "<think>the camera turns left smoothly</think><answer>{\"PA\": 91, \"PP\": 84, \"VQ\": 77, "
+        "\"failure_modes\": [\"flicker\", \"made_up_mode\"], \"critique\": \"slight flicker\"}</answer>",
+        "<think>hmm</think><answer>looks fine to me</answer>",
+    ]
+    video = Video(np.zeros((12, 32, 32, 3), np.uint8), 10, "x")
+    ev = OpenAIEvaluator(frames=4).evaluate(_task(), video, Prompt(""))
+    assert ev.scores == Scores(91.0, 84.0, 77.0) and ev.critique.failure_modes == ["flicker"]
+    images = [p for p in server.requests[0]["messages"][0]["content"] if p.get("type") == "image_url"]
+    assert len(images) == 4
+    missing = OpenAIEvaluator().evaluate(_task(), video, Prompt(""))
+    assert missing.missing and missing.scores is None
+
+
+def test_orchestrator_choice_must_be_an_offered_option(server):
+    server.replies = ['{"refinement": "rm -rf /"}', '{"refinement": "fix_turn_direction", "reason": "wrong side"}']
+    ev = Evaluation(Scores(30, 90, 90), Critique(["wrong_turn"]))
+    prompt = Prompt("x", generator="egomotion")
+    out = OpenAIOrchestrator().refine(_task(), prompt, "PA", ev, _memory(), ("egomotion",))
+    assert out is not None and out[1] == "fix_turn_direction" and out[0].motion.turn_deg == 90
+    assert len(server.requests) == 2
+
+
+@pytest.mark.parametrize("text,expected", [
+    ("<answer>{\"PA\": 80, \"PP\": 70, \"VQ\": 60}</answer>", (80, 70, 60)),
+    ("<think>x</think>\nPA: 85\nPP: 75\nVQ = 65", (85, 75, 65)),
+    ("<answer>{\"PA\": \"90/100\", \"PP\": 88, \"VQ\": 70}", (90, 88, 70)),
+    ("<answer>{\"PA\": 120, \"PP\": 88, \"VQ\": 70}</answer>", None),
+    ("<answer>{\"PA\": 80, \"PP\": 88}</answer>", None),
+    ("", None),
+])
+def test_judge_parser_is_tolerant_but_never_invents_scores(text, expected):
+    ev = parse_judge_reply(text)
+    if expected is None:
+        assert ev.missing
+    else:
+        assert ev.scores.as_dict() == dict(zip(("PA", "PP", "VQ"), map(float, expected), strict=True))
