@@ -47,6 +47,8 @@ class FlowDiTConfig(PreTrainedConfig):
         use_goal_vision / use_goal_flow / use_obs_vision / use_language: modality switches; a switched
             off modality is zeroed in the condition, so one checkpoint runs the whole ablation table.
         cache_reference_features: encode a fixed reference video once per episode, not once per step.
+        use_feature_cache: in training, read the frozen encoders' features of every frame and task from
+            a cache beside the dataset (built on first use) instead of running the encoders.
         ema_alpha / yaw_scale / action_limit: post-processing of executed commands (EMA smoothing
             weight on the previous command, omega gain, clamp in normalised units).
     """
@@ -71,6 +73,7 @@ class FlowDiTConfig(PreTrainedConfig):
     image_size: int = schema.IMAGE_SIZE
     flow_image_size: int = 112
     encoder_batch_size: int = 32
+    use_feature_cache: bool = False
 
     # Learned parts.
     model_preset: str = "paper"

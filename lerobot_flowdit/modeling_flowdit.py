@@ -18,6 +18,7 @@ from lerobot_flowdit import schema
 from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
 from lerobot_flowdit.dit import ActionDiT
 from lerobot_flowdit.encoders import FlowEncoder, FrozenEncoders, prepare_frames
+from lerobot_flowdit.feature_cache import FeatureCache, build_cache
 from lerobot_flowdit.postprocess import VelocityPostProcess
 
 
@@ -76,6 +77,7 @@ class FlowDiTModel(nn.Module):
         self.train_scheduler = DDPMScheduler(**scheduler_kwargs)
         self.sample_scheduler = DDIMScheduler(**scheduler_kwargs)
         self.sample_scheduler.set_timesteps(config.num_inference_steps)
+        self.cache: FeatureCache | None = None
         gaps = {b - a for a, b in zip(config.reference_offsets[:-1], config.reference_offsets[1:], strict=True)}
         self.pair_gaps = sorted(gaps)
 
@@ -120,7 +122,11 @@ class FlowDiTModel(nn.Module):
         return self.encoders.encode_images(live)  # (B, Dv)
 
     def condition_from_window(self, batch: dict[str, Tensor]) -> Tensor:
-        """Condition from a dataset batch whose reference window is (B, K, 3, S, S)."""
+        """Condition from a dataset batch whose reference window is (B, K, 3, S, S).
+
+        With a feature cache, the frozen features come from it (looked up by the batch's frame and task
+        indices) and only the learned flow CNN sees pixels.
+        """
         window = batch[schema.REFERENCE_IMAGE]
         if window.ndim != 5 or window.shape[1] != len(self.config.reference_offsets):
             raise ValueError(
@@ -128,10 +134,19 @@ class FlowDiTModel(nn.Module):
                 f"(one frame per reference offset), got {tuple(window.shape)}; load the dataset with the "
                 "policy's delta timestamps (lerobot-train does)."
             )
-        vision = self.encoders.encode_images(window)  # (B, K, Dv)
+        if self.cache is not None and "index" in batch:
+            if self.cache.tasks.device != window.device:
+                self.cache = self.cache.to(window.device)
+            idx = self.cache.window(batch["index"].long(), batch["episode_index"].long(), self.config.reference_offsets)
+            vision = self.cache.frames[schema.REFERENCE_IMAGE][idx]  # (B, K, Dv)
+            language = self.cache.tasks[batch["task_index"].long()]
+            obs = self.cache.frames[schema.LIVE_IMAGE][idx[:, 0]] if self.config.closed_loop else vision[:, 0]
+        else:
+            vision = self.encoders.encode_images(window)  # (B, K, Dv)
+            language = self.encode_language(batch)
+            obs = self.encode_live(batch) if self.config.closed_loop else vision[:, 0]
         flow = self.flow(self._flow_frames(window))  # (B, flow_dim)
-        obs = self.encode_live(batch) if self.config.closed_loop else vision[:, 0]
-        return self.assemble(vision.mean(dim=1), flow, obs, self.encode_language(batch))
+        return self.assemble(vision.mean(dim=1), flow, obs, language)
 
     def encode_reference(self, video: Tensor, length: Tensor, language: Tensor) -> ReferenceFeatures:
         """(B, T, ...) whole reference video -> per-frame and per-pair features (once per episode)."""
@@ -213,11 +228,16 @@ class FlowDiTPolicy(PreTrainedPolicy):
     # FSDP wraps each DiT block on its own (accelerate reads `_no_split_modules`).
     _no_split_modules = ["DiTBlock"]
 
-    def __init__(self, config: FlowDiTConfig, **kwargs) -> None:
+    def __init__(self, config: FlowDiTConfig, dataset_meta=None, **kwargs) -> None:
         super().__init__(config)
         config.validate_features()
         self.config = config
         self.model = FlowDiTModel(config)
+        if config.use_feature_cache and dataset_meta is not None:
+            self.model.cache = build_cache(
+                dataset_meta.root, dataset_meta.repo_id, config.vision_backbone, config.text_encoder,
+                config.image_size, config.encoder_batch_size, config.tokenizer_max_length,
+            )
         self.postprocess = VelocityPostProcess(config.ema_alpha, config.yaw_scale, config.action_limit)
         self.reset()
 

@@ -1,0 +1,72 @@
+"""Frozen-feature cache: same condition as the encoders, keyed invalidation, crash safety."""
+
+from __future__ import annotations
+
+import shutil
+
+import pytest
+import torch
+from lerobot.datasets import LeRobotDataset
+from lerobot.datasets.factory import resolve_delta_timestamps
+
+from lerobot_flowdit import feature_cache as fc
+from lerobot_flowdit.modeling_flowdit import FlowDiTPolicy
+from lerobot_flowdit.processor_flowdit import make_flowdit_pre_post_processors
+from tests.helpers import tiny_config, write_toy_dataset
+
+
+@pytest.fixture()
+def dataset_copy(toy_dataset, tmp_path):
+    repo_id, root = toy_dataset
+    dst = tmp_path / "toy_nav"
+    shutil.copytree(root, dst, ignore=shutil.ignore_patterns(fc.CACHE_DIR))
+    return repo_id, dst
+
+
+def test_cached_features_give_the_same_condition(dataset_copy, tiny_backbones):
+    repo_id, root = dataset_copy
+    cfg = tiny_config(tiny_backbones, use_feature_cache=True)
+    meta = LeRobotDataset(repo_id, root=root).meta
+    dataset = LeRobotDataset(repo_id, root=root, delta_timestamps=resolve_delta_timestamps(cfg, meta))
+    torch.manual_seed(0)
+    cached = FlowDiTPolicy(cfg, dataset_meta=meta)
+    assert cached.model.cache is not None
+    plain = FlowDiTPolicy(tiny_config(tiny_backbones))
+    plain.load_state_dict(cached.state_dict())
+    pre, _ = make_flowdit_pre_post_processors(cfg, dataset_stats=meta.stats)
+    loader = torch.utils.data.DataLoader(dataset, batch_size=6, shuffle=True, generator=torch.Generator().manual_seed(0))
+    batch = pre(next(iter(loader)))
+    assert "index" in batch and "task_index" in batch
+    a = cached.model.condition_from_window(batch)
+    b = plain.model.condition_from_window(batch)
+    assert torch.allclose(a, b, atol=1e-4), (a - b).abs().max()
+
+
+def test_key_changes_with_backbone_and_dataset(dataset_copy, tiny_backbones, tmp_path):
+    repo_id, root = dataset_copy
+    vision, text = (str(p) for p in tiny_backbones)
+    key = fc.CacheKey.for_dataset(root, vision, text, 224)
+    assert fc.CacheKey.for_dataset(root, vision, text, 224) == key
+    assert fc.CacheKey.for_dataset(root, vision, text, 196).digest() != key.digest()
+    assert fc.CacheKey.for_dataset(root, "facebook/dinov2-small", text, 224).digest() != key.digest()
+    other = tmp_path / "other"
+    write_toy_dataset(other, episodes=2, frames=16)
+    assert fc.CacheKey.for_dataset(other, vision, text, 224).dataset != key.dataset
+
+
+def test_interrupted_build_is_never_trusted(dataset_copy, tiny_backbones, monkeypatch):
+    repo_id, root = dataset_copy
+    vision, text = (str(p) for p in tiny_backbones)
+    key = fc.CacheKey.for_dataset(root, vision, text, 224)
+
+    def crash(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(fc, "save_file", crash)
+    with pytest.raises(KeyboardInterrupt):
+        fc.build_cache(root, repo_id, vision, text)
+    assert fc.load_cache(root, key) is None  # nothing half-written is picked up
+    monkeypatch.undo()
+    cache = fc.build_cache(root, repo_id, vision, text)
+    assert cache.frames["observation.images.reference"].shape[0] == 48
+    assert fc.load_cache(root, key) is not None
