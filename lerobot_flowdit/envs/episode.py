@@ -47,10 +47,11 @@ class EpisodeMonitor:
     collided: bool = False
     contact_geom: str | None = None
     stopped_in_goal: int = 0
+    success_step: int | None = None  # first step at which the success rule held (latched)
 
     def start(self, pose: np.ndarray) -> None:
         self.poses = [np.asarray(pose, dtype=np.float64).copy()]
-        self.collided, self.contact_geom, self.stopped_in_goal = False, None, 0
+        self.collided, self.contact_geom, self.stopped_in_goal, self.success_step = False, None, 0, None
 
     def update(self, pose: np.ndarray, body_velocity: np.ndarray, collided: bool, contact_geom: str | None = None) -> None:
         self.poses.append(np.asarray(pose, dtype=np.float64).copy())
@@ -60,10 +61,13 @@ class EpisodeMonitor:
             self.stopped_in_goal += 1
         else:
             self.stopped_in_goal = 0
+        if self.success_step is None and not self.collided and self.stopped_in_goal >= STOP_STEPS:
+            self.success_step = len(self.poses) - 1
 
     @property
     def success(self) -> bool:
-        return not self.collided and self.stopped_in_goal >= STOP_STEPS
+        """The rule held at some step before any collision (an env terminates right there)."""
+        return self.success_step is not None
 
     @property
     def reached_goal(self) -> bool:

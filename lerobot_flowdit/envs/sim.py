@@ -48,6 +48,9 @@ class NavSim:
         jnt = {n: self.model.joint(n).qposadr[0] for n in ("root_x", "root_y", "root_yaw")}
         self._qx, self._qy, self._qyaw = jnt["root_x"], jnt["root_y"], jnt["root_yaw"]
         self._qz = self.model.joint("root_z").qposadr[0] if self._is_drone else None
+        dof = {n: int(self.model.joint(n).dofadr[0]) for n in ("root_x", "root_y", "root_yaw")}
+        self._qx_dof, self._qy_dof, self._qyaw_dof = dof["root_x"], dof["root_y"], dof["root_yaw"]
+        self._qz_dof = int(self.model.joint("root_z").dofadr[0]) if self._is_drone else -1
         self._robot_geom = self.model.geom(ROBOT_GEOM).id
         self._body = self.model.body("robot").id
         self._cam = self.model.camera(CAMERA_NAME).id
@@ -97,22 +100,6 @@ class NavSim:
         yaw = self.data.qpos[self._qyaw]
         vxw, vyw = self.data.qvel[self._qx_dof], self.data.qvel[self._qy_dof]
         return float(-math.sin(yaw) * vxw + math.cos(yaw) * vyw)
-
-    @property
-    def _qx_dof(self) -> int:
-        return int(self.model.joint("root_x").dofadr[0])
-
-    @property
-    def _qy_dof(self) -> int:
-        return int(self.model.joint("root_y").dofadr[0])
-
-    @property
-    def _qz_dof(self) -> int:
-        return int(self.model.joint("root_z").dofadr[0])
-
-    @property
-    def _qyaw_dof(self) -> int:
-        return int(self.model.joint("root_yaw").dofadr[0])
 
     # ------------------------------------------------------------------ dynamics
 

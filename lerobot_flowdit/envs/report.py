@@ -1,0 +1,56 @@
+"""Aggregate per-episode nav metrics (JSON lines written by the envs) into SR / ATE / DA per suite.
+
+    lerobot-eval --policy.path=CKPT --env.type=actionnav --env.metrics_dir=outputs/eval/g1 \
+        --output_dir=outputs/eval/g1 ...
+    python -m lerobot_flowdit.envs.report --eval-dir outputs/eval/g1
+
+Writes `<eval-dir>/actionnav_metrics.json` and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from lerobot_flowdit.envs.gym_env import METRICS_FILE
+from lerobot_flowdit.envs.metrics import aggregate
+
+REPORT_FILE = "actionnav_metrics.json"
+
+
+def load_records(eval_dir: str | Path) -> list[dict[str, Any]]:
+    """Every episode record under `eval_dir` (recursively), in file order."""
+    records: list[dict[str, Any]] = []
+    for path in sorted(Path(eval_dir).rglob(METRICS_FILE)):
+        records += [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    return records
+
+
+def write_report(eval_dir: str | Path, records: list[dict[str, Any]] | None = None) -> dict[str, Any]:
+    records = load_records(eval_dir) if records is None else records
+    if not records:
+        raise SystemExit(f"no {METRICS_FILE} under {eval_dir}: pass --env.metrics_dir to lerobot-eval")
+    report = {"per_suite": aggregate(records), "n_records": len(records)}
+    Path(eval_dir).mkdir(parents=True, exist_ok=True)
+    (Path(eval_dir) / REPORT_FILE).write_text(json.dumps(report, indent=2))
+    return report
+
+
+def format_table(report: dict[str, Any]) -> str:
+    lines = [f"{'suite':32s} {'n':>4s} {'SR%':>6s} {'ATE m':>7s} {'DA%':>6s} {'SPL':>5s} {'nDTW':>5s}"]
+    for k, v in report["per_suite"].items():
+        lines.append(f"{k:32s} {v['n_episodes']:4d} {v['SR']:6.1f} {v['ATE_m']:7.3f} {v['DA']:6.1f} {v['SPL']:5.2f} {v['nDTW']:5.2f}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description="SR / ATE / DA per suite from actionnav episode metrics")
+    ap.add_argument("--eval-dir", required=True, type=Path)
+    a = ap.parse_args(argv)
+    print(format_table(write_report(a.eval_dir)))
+
+
+if __name__ == "__main__":
+    main()

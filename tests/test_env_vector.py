@@ -1,0 +1,80 @@
+"""The LeRobot EnvConfig: registration, features, create_envs (sync batch 1, async batch 2), metrics."""
+
+import json
+
+import numpy as np
+import pytest
+from lerobot.configs import FeatureType
+from lerobot.envs.configs import EnvConfig
+from lerobot.envs.factory import make_env_config
+from lerobot.envs.utils import NEW_ROLLOUT_OPTION, env_to_policy_features, preprocess_observation
+
+from lerobot_flowdit import schema
+from lerobot_flowdit.envs.configuration import ActionNavEnvConfig
+from lerobot_flowdit.envs.report import load_records, write_report
+from lerobot_flowdit.envs.scripted import evaluate
+
+
+def test_registered_with_features():
+    cfg = make_env_config("actionnav", embodiment="wheeled")
+    assert isinstance(cfg, ActionNavEnvConfig) and "actionnav" in EnvConfig.get_known_choices()
+    assert cfg.features[schema.ACTION].type is FeatureType.ACTION and cfg.features[schema.ACTION].shape == (3,)
+    pf = env_to_policy_features(cfg)
+    assert pf[schema.LIVE_IMAGE].shape == (3, 224, 224) and pf[schema.STATE].shape == (4,)
+    assert cfg.gym_kwargs["episode_length"] == cfg.episode_length
+    with pytest.raises(ValueError):
+        ActionNavEnvConfig(embodiment="g1", suite="banking")
+
+
+def _check_obs(obs, n, t_ref):
+    assert obs["pixels"]["front"].shape == (n, 224, 224, 3) and obs["pixels"]["front"].dtype == np.uint8
+    assert obs["agent_pos"].shape == (n, 4)
+    assert obs[schema.ENV_REFERENCE_VIDEO].shape == (n, t_ref, 224, 224, 3)
+    p = preprocess_observation(obs)
+    assert p[schema.LIVE_IMAGE].shape == (n, 3, 224, 224)
+    assert p[schema.REFERENCE_VIDEO].shape == (n, t_ref, 224, 224, 3) and float(p[schema.REFERENCE_VIDEO].max()) > 1.0
+    assert p[schema.REFERENCE_LENGTH].shape == (n, 1) and p[schema.STATE].shape == (n, 4)
+    length = int(p[schema.REFERENCE_LENGTH][0, 0])
+    video = obs[schema.ENV_REFERENCE_VIDEO][0]
+    np.testing.assert_array_equal(video[length - 1], video[-1])  # padded with its last frame
+
+
+@pytest.mark.parametrize("n_envs,use_async", [(1, False), (2, True)])
+def test_short_rollout_through_create_envs(tmp_path, n_envs, use_async):
+    cfg = ActionNavEnvConfig(embodiment="g1", suite="turning", task_ids=[0], metrics_dir=str(tmp_path),
+                             episode_length=60, reference_frames=64)
+    envs = cfg.create_envs(n_envs, use_async)
+    assert list(envs) == ["turning"] and list(envs["turning"]) == [0]
+    env = envs["turning"][0]
+    try:
+        obs, info = env.reset(seed=list(range(n_envs)), options={NEW_ROLLOUT_OPTION: True})
+        _check_obs(obs, n_envs, 64)
+        assert list(env.call("task_description"))[0].endswith(".")
+        assert env.call("_max_episode_steps")[0] <= 60
+        for _ in range(5):
+            obs, reward, term, trunc, info = env.step(np.array([[np.nan, 5.0, -0.3]] * n_envs, dtype=np.float32))
+            assert "is_success" in info
+        assert env.call("render")[0].shape == (224, 224, 3)
+    finally:
+        env.close()
+
+
+def test_expert_replay_and_random_through_vector_envs(tmp_path):
+    cfg = ActionNavEnvConfig(embodiment="wheeled", suite="all", task_ids=[0], metrics_dir=str(tmp_path))
+    expert = evaluate(cfg, "expert")
+    assert expert["per_suite"]["wheeled/all"]["SR"] == 100.0
+    assert expert["per_suite"]["wheeled/all"]["ATE_m"] < 0.05 and expert["per_suite"]["wheeled/all"]["DA"] > 95
+    rand = evaluate(cfg, "random")
+    assert rand["per_suite"]["wheeled/all"]["SR"] <= 25.0
+    records = load_records(tmp_path)
+    assert len(records) == 8 and {"ate", "da", "spl", "ndtw", "suite", "embodiment"} <= set(records[0])
+    report = write_report(tmp_path)
+    assert json.loads((tmp_path / "actionnav_metrics.json").read_text()) == report
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("emb", ["g1", "wheeled", "drone"])
+def test_expert_replay_sr_and_random_sr_full_suites(emb):
+    cfg = ActionNavEnvConfig(embodiment=emb, split="val", episode_length=200)
+    assert evaluate(cfg, "expert")["per_suite"][f"{emb}/all"]["SR"] >= 98.0
+    assert evaluate(cfg, "random")["per_suite"][f"{emb}/all"]["SR"] <= 10.0
