@@ -1,0 +1,12 @@
+# Stage I (paper Algorithm 1) with the offline, embedded backends: runs on a laptop, no GPU or network.
+generators: [sim, egomotion]   # the model pool routing chooses from (sim for sim tasks, egomotion for photos)
+vlm: template
+evaluator: metric
+orchestrator: rule
+tau: 80.0
+k_max: 5
+seed: 0
+use_long_term_memory: true
+long_term_memory: null          # default: <out>/long_term_memory.json
+rules: null                     # default: the rules.md shipped in stage1_agent
+options: {}
