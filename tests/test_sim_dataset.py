@@ -1,0 +1,74 @@
+"""build_sim: a small dataset round-trips through LeRobotDataset, and a killed build resumes cleanly."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from lerobot.datasets import LeRobotDataset
+
+from lerobot_flowdit import schema
+from lerobot_flowdit.datasets.build_sim import BuildConfig, build, parts_dir_for, plan_episodes
+from lerobot_flowdit.datasets.sim_episodes import align_progress
+
+REPO = "local/actionnav_g1_sim"
+
+
+def _load(root: Path) -> tuple[LeRobotDataset, dict]:
+    ds = LeRobotDataset(REPO, root=root, video_backend="pyav")
+    return ds, json.loads((root / schema.SIDECAR_FILE).read_text())
+
+
+def test_round_trip_small_build(tmp_path):
+    out = tmp_path / "ds"
+    summary = build(BuildConfig(out=out, episodes=3, part_size=2, workers=0, perturb_fraction=0.5))
+    assert summary["episodes"] == 3 and not parts_dir_for(out).exists()
+    ds, side = _load(out)
+    assert ds.num_episodes == 3 and ds.fps == schema.FPS and ds.meta.robot_type == "g1"
+    assert set(schema.dataset_features()) <= set(ds.features)
+    item = ds[0]
+    assert item[schema.LIVE_IMAGE].shape == (3, 224, 224) and item[schema.REFERENCE_IMAGE].shape == (3, 224, 224)
+    assert item[schema.STATE].shape == (4,) and item[schema.ACTION].shape == (3,)
+    assert float(item[schema.ACTION].abs().max()) <= 1.0 and isinstance(item[schema.TASK], str)
+    assert side["splits"] == {"train": [0, 1], "val": [2]} and side["complete"]
+    eps = side["episodes"]
+    assert [e["episode_index"] for e in eps] == [0, 1, 2]
+    assert {"embodiment", "scene_seed", "task_id", "category", "perturbed"} <= set(eps[0])
+    assert eps[0]["perturbed"] and not eps[2]["perturbed"]
+    assert sum(e["length"] for e in eps) == ds.num_frames
+    # An unperturbed episode's reference is its own live frame (up to video compression).
+    start = ds.meta.episodes[2]["dataset_from_index"]
+    f = ds[start + 5]
+    assert float((f[schema.LIVE_IMAGE] - f[schema.REFERENCE_IMAGE]).abs().mean()) < 0.02
+    assert build(BuildConfig(out=out, episodes=3, part_size=2, workers=0, perturb_fraction=0.5))["episodes"] == 3
+
+
+def test_align_progress_is_monotone_nearest():
+    ref = np.stack([np.linspace(0, 5, 51), np.zeros(51), np.ones(51), np.zeros(51)], axis=1)
+    poses = ref[[0, 5, 5, 20, 18, 40]] + np.array([0.0, 0.3, 0.0, 0.0])
+    np.testing.assert_array_equal(align_progress(poses, ref), [0, 5, 5, 20, 20, 40])
+
+
+def test_resume_after_kill(tmp_path):
+    out = tmp_path / "ds"
+    cmd = [sys.executable, "-m", "lerobot_flowdit.datasets.build_sim", "--out", str(out), "--episodes", "3",
+           "--part-size", "1", "--workers", "0", "--perturb-fraction", "0"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    first_done = parts_dir_for(out) / "part_0000" / "done.json"
+    deadline = time.time() + 240
+    while not first_done.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    assert first_done.exists(), "first part never finished"
+    os.killpg(proc.pid, signal.SIGKILL)  # no chance to clean up: worst case
+    proc.wait()
+    assert not (out / schema.SIDECAR_FILE).exists()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ds, side = _load(out)
+    plans = plan_episodes(BuildConfig(out=out, episodes=3, part_size=1, perturb_fraction=0.0))
+    assert ds.num_episodes == 3 and [e["task_id"] for e in side["episodes"]] == [p.task.task_id for p in plans]
+    assert sorted({int(x) for x in ds.hf_dataset["episode_index"]}) == [0, 1, 2]
+    assert len(ds.hf_dataset) == ds.num_frames == sum(e["length"] for e in side["episodes"])
