@@ -26,12 +26,14 @@ from transformers import CLIPTextConfig, CLIPTextModelWithProjection, Dinov2Conf
 from lerobot_flowdit import schema
 from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
 from lerobot_flowdit.modeling_flowdit import FlowDiTPolicy
+from lerobot_flowdit.tiny_backbones import make_tokenizer
 
 
 def _base_sized_backbones(root: Path) -> tuple[str, str]:
     """DINOv2-base and CLIP ViT-B/32 text architectures with random weights (no download needed)."""
     Dinov2Model(Dinov2Config()).save_pretrained(root / "dinov2-base-arch")
     CLIPTextModelWithProjection(CLIPTextConfig(projection_dim=512)).save_pretrained(root / "clip-text-arch")
+    make_tokenizer().save_pretrained(root / "clip-text-arch")  # a small vocabulary; the model cost is the same
     return str(root / "dinov2-base-arch"), str(root / "clip-text-arch")
 
 

@@ -23,7 +23,7 @@ first second side center centre far close in on over under between front behind 
 """.split()
 
 
-def _tokenizer(max_length: int) -> PreTrainedTokenizerFast:
+def make_tokenizer(max_length: int = 77) -> PreTrainedTokenizerFast:
     vocab = {tok: i for i, tok in enumerate(SPECIAL + sorted(set(_WORDS)))}
     tok = Tokenizer(models.WordLevel(vocab=vocab, unk_token="<unk>"))
     tok.normalizer = normalizers.Lowercase()
@@ -59,7 +59,7 @@ def save_tiny_backbones(root: str | Path, *, hidden: int = 32, seed: int = 0) ->
         )
     )
     vision.save_pretrained(vision_dir)
-    tokenizer = _tokenizer(max_length=77)
+    tokenizer = make_tokenizer()
     text = CLIPTextModelWithProjection(
         CLIPTextConfig(
             vocab_size=len(tokenizer), hidden_size=hidden, intermediate_size=2 * hidden, num_hidden_layers=2,

@@ -20,7 +20,7 @@ def _params(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from lerobot_flowdit.demo import run_demo
+    from lerobot_policy_flowdit.demo import run_demo
 
     return run_demo(out=args.out, quick=args.quick)
 

@@ -1,0 +1,128 @@
+"""`action-agent demo`: the pipeline end to end on a CPU, with LeRobot's own entry points.
+
+1. small frozen encoders (random DINOv2/CLIP-text architectures saved locally: no download),
+2. a small G1 sim dataset from the expert (`build_sim`),
+3. FlowDiT trained briefly with `lerobot-train`,
+4. `lerobot-eval` on held-out validation scenes, open loop and closed loop,
+5. a results table (and `results.json`) with what was measured.
+
+Every step is resumable: a finished step is skipped on a rerun with the same --out.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+log = logging.getLogger("action_agent.demo")
+
+
+@dataclass(frozen=True)
+class DemoSizes:
+    episodes: int = 24
+    train_steps: int = 600
+    batch_size: int = 8
+    model_preset: str = "small"
+    flow_image_size: int = 64
+    eval_tasks: int = 4  # per task category of the validation split
+
+
+QUICK = DemoSizes(episodes=6, train_steps=20, batch_size=4, model_preset="tiny", flow_image_size=32, eval_tasks=1)
+
+
+def _bin(name: str) -> str:
+    return str(Path(sys.executable).with_name(name))
+
+
+def _run(cmd: list[str], log_file: Path) -> float:
+    """Run a subprocess, teeing its output into `log_file`; raise with the log's tail on failure."""
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "HF_HUB_OFFLINE": "1",
+           "WANDB_MODE": "disabled"}
+    start = time.perf_counter()
+    with log_file.open("w") as fh:
+        proc = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env)
+    if proc.returncode:
+        tail = "".join(log_file.read_text().splitlines(keepends=True)[-25:])
+        raise RuntimeError(f"{' '.join(cmd[:3])} ... failed (exit {proc.returncode}); see {log_file}:\n{tail}")
+    return time.perf_counter() - start
+
+
+def _train_losses(log_file: Path) -> list[float]:
+    return [float(part.split(":")[1]) for line in log_file.read_text().splitlines() if " loss:" in line
+            for part in line.split() if part.startswith("loss:")]
+
+
+def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
+    from lerobot_flowdit import schema
+    from lerobot_flowdit.envs.report import format_table, write_report
+    from lerobot_flowdit.tiny_backbones import save_tiny_backbones
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    sizes = QUICK if quick else DemoSizes()
+    out = Path(out).resolve()
+    logs = out / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    results: dict = {"sizes": asdict(sizes), "timings_s": {}}
+
+    log.info("[1/4] small frozen encoders (random weights, real DINOv2 / CLIP-text architectures)")
+    vision, text = save_tiny_backbones(out / "backbones")
+
+    data = out / "g1_sim"
+    log.info("[2/4] expert dataset: %d G1 episodes -> %s", sizes.episodes, data)
+    if not (data / schema.SIDECAR_FILE).exists():
+        results["timings_s"]["dataset"] = _run(
+            [sys.executable, "-m", "lerobot_flowdit.datasets.build_sim", "--out", str(data), "--recipe", "g1_sim",
+             "--episodes", str(sizes.episodes), "--repo-id", "local/demo_g1_sim"], logs / "build_sim.log")
+    sidecar = json.loads((data / schema.SIDECAR_FILE).read_text())
+    results["dataset"] = {"episodes": sidecar["summary"]["episodes"], "frames": sidecar["summary"]["frames"],
+                          "train": len(sidecar["splits"]["train"]), "val": len(sidecar["splits"]["val"])}
+
+    run_dir = out / "train"
+    ckpt = run_dir / "checkpoints" / "last" / "pretrained_model"
+    log.info("[3/4] lerobot-train --policy.type=flowdit for %d steps (preset %r)", sizes.train_steps, sizes.model_preset)
+    if not (ckpt / "model.safetensors").exists():
+        results["timings_s"]["train"] = _run(
+            [_bin("lerobot-train"), "--policy.type=flowdit", "--dataset.repo_id=local/demo_g1_sim",
+             f"--dataset.root={data}", f"--dataset.episodes={json.dumps(sidecar['splits']['train'])}",
+             f"--policy.vision_backbone={vision}", f"--policy.text_encoder={text}",
+             f"--policy.model_preset={sizes.model_preset}", f"--policy.flow_image_size={sizes.flow_image_size}",
+             "--policy.use_feature_cache=true", "--policy.device=cpu", "--policy.push_to_hub=false",
+             "--wandb.enable=false", f"--steps={sizes.train_steps}", f"--batch_size={sizes.batch_size}",
+             f"--save_freq={sizes.train_steps}", "--log_freq=20", "--num_workers=0", f"--output_dir={run_dir}",
+             "--policy.optimizer_lr=3e-4"],
+            logs / "train.log")
+    losses = _train_losses(logs / "train.log") if (logs / "train.log").exists() else []
+    results["train"] = {"first_loss": losses[0] if losses else None, "last_loss": losses[-1] if losses else None}
+
+    log.info("[4/4] lerobot-eval on validation scenes, open and closed loop")
+    tables = {}
+    for mode, closed in (("open_loop", False), ("closed_loop", True)):
+        eval_dir = out / f"eval_{mode}"
+        if not (eval_dir / "actionnav_metrics.json").exists():
+            results["timings_s"][f"eval_{mode}"] = _run(
+                [_bin("lerobot-eval"), f"--policy.path={ckpt}", f"--policy.closed_loop={str(closed).lower()}",
+                 "--policy.device=cpu", "--env.type=actionnav", "--env.embodiment=g1", "--env.split=val",
+                 f"--env.task_ids={json.dumps(list(range(sizes.eval_tasks)))}", f"--env.metrics_dir={eval_dir}",
+                 "--eval.n_episodes=1", "--eval.batch_size=1", f"--output_dir={eval_dir}"],
+                logs / f"eval_{mode}.log")
+        report = write_report(eval_dir)
+        tables[mode] = format_table(report)
+        results[mode] = report["per_suite"]
+
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    print("\n=== Action Agent demo (CPU, small random frozen encoders: the numbers show the pipeline works, "
+          "not the paper's accuracy) ===")
+    print(f"dataset: {results['dataset']}")
+    print(f"training: loss {results['train']['first_loss']} -> {results['train']['last_loss']} "
+          f"over {sizes.train_steps} steps")
+    for mode, table in tables.items():
+        print(f"\n{mode}:\n{table}")
+    print(f"\ntimings (s): { {k: round(v, 1) for k, v in results['timings_s'].items()} }")
+    print(f"results: {out / 'results.json'}")
+    return 0
