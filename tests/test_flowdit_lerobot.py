@@ -110,3 +110,24 @@ def test_postprocessor_never_emits_unsafe_velocities(tiny_backbones):
     _, post = make_flowdit_pre_post_processors(cfg, dataset_stats=stats)
     out = post(torch.tensor([[float("nan"), 5.0, -float("inf")]]))
     assert torch.equal(out, torch.tensor([[0.0, 1.0, 0.0]]))
+
+
+def test_accelerate_launch_two_cpu_processes(toy_dataset, tiny_backbones, tmp_path):
+    """`accelerate launch --num_processes 2` of lerobot-train: two gloo ranks on the CPU."""
+    repo_id, root = toy_dataset
+    vision, text = tiny_backbones
+    out = tmp_path / "ddp"
+    cmd = [
+        str(LEROBOT_TRAIN.with_name("accelerate")), "launch", "--multi_gpu", "--num_processes", "2",
+        "--num_machines", "1", "--mixed_precision", "no", "--dynamo_backend", "no",
+        "-m", "lerobot.scripts.lerobot_train", "--policy.type=flowdit", f"--dataset.repo_id={repo_id}",
+        f"--dataset.root={root}", f"--policy.vision_backbone={vision}", f"--policy.text_encoder={text}",
+        "--policy.model_preset=tiny", "--policy.flow_image_size=32", "--policy.device=cpu",
+        "--policy.push_to_hub=false", "--wandb.enable=false", "--steps=2", "--batch_size=2", "--save_freq=2",
+        "--num_workers=0", f"--output_dir={out}",
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "HF_HUB_OFFLINE": "1"},
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "Effective batch size: 2 x 2 = 4" in proc.stdout + proc.stderr
+    assert FlowDiTPolicy.from_pretrained(out / "checkpoints" / "last" / "pretrained_model") is not None
