@@ -111,6 +111,9 @@ class FlowDiTConfig(PreTrainedConfig):
     yaw_scale: float = 1.0
     action_limit: float = 1.0
 
+    # Hub: an actionnav_metrics.json (from lerobot-eval + `python -m lerobot_flowdit.envs.report`) for the card.
+    eval_report: str | None = None
+
     # Optimiser (Table I: AdamW, lr 1e-4).
     optimizer_lr: float = 1e-4
     optimizer_betas: tuple[float, float] = (0.9, 0.999)

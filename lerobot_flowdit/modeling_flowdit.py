@@ -19,6 +19,7 @@ from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
 from lerobot_flowdit.dit import ActionDiT
 from lerobot_flowdit.encoders import FlowEncoder, FrozenEncoders, prepare_frames
 from lerobot_flowdit.feature_cache import FeatureCache, build_cache
+from lerobot_flowdit.model_card import load_eval_report, make_model_card
 from lerobot_flowdit.postprocess import VelocityPostProcess
 
 
@@ -240,6 +241,16 @@ class FlowDiTPolicy(PreTrainedPolicy):
             )
         self.postprocess = VelocityPostProcess(config.ema_alpha, config.yaw_scale, config.action_limit)
         self.reset()
+
+    def generate_model_card(self, dataset_repo_id, model_type, license, tags, cfg=None, dataset_meta=None):
+        """FlowDiT's own card: architecture, training data and (if `config.eval_report`) eval results."""
+        card = make_model_card(
+            self.config, sum(p.numel() for p in self.get_optim_params()), dataset_repo_id,
+            dataset_info=dataset_meta.info if dataset_meta is not None else None,
+            eval_report=load_eval_report(self.config.eval_report), license=license, tags=tags,
+        )
+        card.validate()
+        return card
 
     def get_optim_params(self) -> list[nn.Parameter]:
         return [p for p in self.parameters() if p.requires_grad]
