@@ -154,14 +154,14 @@ def run_experiment(cfg: Stage1Config, tasks: list[Task], out: Path, *, resume: b
               f"{name}: " + " -> ".join(f"{v:.1f}" for v in c) for name, c in curves.items()), "",
           f"Mean iterations: agentic {summary['mean_iterations']['agentic']:.2f}, "
           f"agentic + memory {summary['mean_iterations']['agentic + memory']:.2f}.", ""]
-    for key, title in (("judge_vs_sim_success_all_candidates", "Judge pass vs sim success (every candidate)"),
-                       ("judge_vs_sim_no_collision_all_candidates", "Judge pass vs sim no-collision (every candidate)"),
-                       ("video_only_judge_vs_sim_success_returned", "Pixels-only judge pass vs sim success (returned videos)")):
+    for key, title, truth in (("judge_vs_sim_success_all_candidates", "Judge pass vs sim success (every candidate)", "sim success"),
+                              ("judge_vs_sim_no_collision_all_candidates", "Judge pass vs sim no-collision (every candidate)", "no collision"),
+                              ("video_only_judge_vs_sim_success_returned", "Pixels-only judge pass vs sim success (returned videos)", "sim success")):
         c = summary[key]
         if sum(c.values()):
             n = sum(c.values())
             md += [f"**{title}** (n = {n}, agreement {100.0 * (c['tp'] + c['tn']) / n:.0f}%)", "",
-                   "| | sim success | sim failure |", "|---|---:|---:|",
+                   f"| | {truth} | not {truth} |", "|---|---:|---:|",
                    f"| judge pass | {c['tp']} | {c['fp']} |", f"| judge fail | {c['fn']} | {c['tn']} |", ""]
     summary["markdown"] = "\n".join(md)
     (out / "results.md").write_text(summary["markdown"], encoding="utf-8")
