@@ -88,7 +88,6 @@ def plan_episodes(cfg: BuildConfig) -> list[EpisodePlan]:
     n_perturb = int(round(frac * len(train)))
     plans = [EpisodePlan(i, t, "train", i < n_perturb, cfg.seed) for i, t in enumerate(train)]
     plans += [EpisodePlan(len(train) + i, t, "val", False, cfg.seed) for i, t in enumerate(val)]
-    # Spread perturbed episodes over the training set (they were assigned first for determinism).
     return plans
 
 
@@ -169,7 +168,7 @@ def _write_part(cfg: BuildConfig, part_root: Path, plans: list[EpisodePlan], rob
                 "expert_success": data.success, "length": data.length,
             })
             bar.update(1)
-            bar.set_postfix(frames=bar.n and sum(r["length"] for r in records))
+            bar.set_postfix(part_frames=sum(r["length"] for r in records))
     finally:
         ds.finalize()  # an unfinalized v3 dataset has unreadable parquet files
     return records
@@ -198,7 +197,7 @@ def build(cfg: BuildConfig) -> dict[str, Any]:
         shutil.rmtree(parts / f"part_{k:04d}", ignore_errors=True)
     sim_frames_t0 = time.time()
     bar = tqdm(total=len(plans), initial=len(plans) - sum(len(chunks[k]) for k in todo), desc=f"build_sim {cfg.recipe}", unit="ep")
-    signal.signal(signal.SIGTERM, _raise_interrupt)
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)  # SIGTERM: finalize like Ctrl-C
     episodes = _episodes([p for k in todo for p in chunks[k]], cfg.workers)
     try:
         for k in todo:
@@ -208,6 +207,7 @@ def build(cfg: BuildConfig) -> dict[str, Any]:
     finally:
         bar.close()
         episodes.close()
+        signal.signal(signal.SIGTERM, previous)
     build_s = time.time() - sim_frames_t0
     summary = _merge(cfg, out, parts, len(chunks), digest)
     summary.update({"elapsed_s": round(time.time() - t_start, 1), "this_run_build_s": round(build_s, 1)})

@@ -15,11 +15,12 @@ from typing import Any
 import gymnasium as gym
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
-from lerobot.envs.utils import _LazyAsyncVectorEnv, freeze_after_episode_end
+from lerobot.envs.utils import _LazyAsyncVectorEnv
 from lerobot.utils.constants import ACTION, OBS_STATE
 
 from lerobot_flowdit import schema
 from lerobot_flowdit.envs.gym_env import ActionNavEnv
+from lerobot_flowdit.envs.vector import LazySyncVectorEnv
 from lerobot_flowdit.envs.tasks import EPISODE_CAP, NavTask, make_task_suite, suite_categories
 
 
@@ -76,19 +77,18 @@ class ActionNavEnvConfig(EnvConfig):
             "render_mode": self.render_mode,
         }
 
-    def tasks_by_suite(self) -> dict[str, list[NavTask]]:
-        """{category: tasks} for the configured embodiment / split / suite / task_ids."""
+    def tasks_by_suite(self) -> dict[str, dict[int, NavTask]]:
+        """{category: {task index in its suite: task}} for this embodiment / split / suite / task_ids."""
         cats = suite_categories(self.embodiment) if self.suite == "all" else [self.suite]
-        out: dict[str, list[NavTask]] = {}
+        out: dict[str, dict[int, NavTask]] = {}
         for cat in cats:
             tasks = make_task_suite(self.embodiment, self.split, category=cat)
-            if self.task_ids is not None:
-                tasks = [tasks[i] for i in self.task_ids if i < len(tasks)]
-            out[cat] = tasks
+            ids = range(len(tasks)) if self.task_ids is None else [i for i in self.task_ids if 0 <= i < len(tasks)]
+            out[cat] = {i: tasks[i] for i in ids}
         return out
 
     def create_envs(self, n_envs: int, use_async_envs: bool = False) -> dict[str, dict[int, gym.vector.VectorEnv]]:
-        """{suite: {task_idx: VectorEnv of n_envs copies of that task}}."""
+        """{suite: {task_idx: VectorEnv of n_envs copies of that task}}, each built on first use."""
         envs: dict[str, dict[int, Any]] = {}
         spaces: tuple[Any, Any, Any] | None = None
         if use_async_envs and n_envs > 1:
@@ -97,14 +97,15 @@ class ActionNavEnvConfig(EnvConfig):
             multiprocessing.set_forkserver_preload(["lerobot_flowdit.envs.gym_env"])
         for suite, tasks in self.tasks_by_suite().items():
             envs[suite] = {}
-            for idx, task in enumerate(tasks):
+            for idx, task in tasks.items():
                 fns = [partial(ActionNavEnv, task, suite, **self.gym_kwargs) for _ in range(n_envs)]
                 if use_async_envs and n_envs > 1:
                     lazy = _LazyAsyncVectorEnv(fns, *(spaces or (None, None, None)))
                     spaces = spaces or (lazy.observation_space, lazy.action_space, lazy.metadata)
                     envs[suite][idx] = lazy
                 else:
-                    envs[suite][idx] = gym.vector.SyncVectorEnv(
-                        [freeze_after_episode_end(fn) for fn in fns], autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP
-                    )
+                    if spaces is None:
+                        probe = fns[0]()
+                        spaces = (probe.observation_space, probe.action_space, dict(probe.metadata))
+                    envs[suite][idx] = LazySyncVectorEnv(fns, *spaces)
         return envs

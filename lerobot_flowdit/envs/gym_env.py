@@ -148,6 +148,8 @@ class ActionNavEnv(gym.Env):
         return self._frame
 
     def close(self) -> None:
+        """Free the renderer and the cached rehearsal / reference video (rebuilt on the next reset)."""
         if self._sim is not None:
             self._sim.close()
             self._sim = None
+        self._expert, self._reference, self._frame = None, None, None

@@ -162,7 +162,10 @@ class NavSim:
         """(H, W, 3) uint8 first-person frame."""
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, self.image_size, self.image_size)
-        mujoco.mj_forward(self.model, self.data) if self.data.time == 0 else None
+        # Camera poses from the current qpos and camera rig; kinematics only, so rendering never
+        # changes the dynamics (a rendered replay matches the physics-only expert run exactly).
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)
         self._renderer.update_scene(self.data, camera=self._cam, scene_option=self._scene_option)
         return self._renderer.render().copy()
 

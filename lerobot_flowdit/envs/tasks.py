@@ -47,6 +47,7 @@ _VARIANT_OFFSET = 10_000  # training variants start after the train suite's seed
 
 PLANNER_CLEARANCE = 0.12  # m kept from obstacles beyond the robot radius
 EPISODE_CAP = 200  # steps (20 s at 10 Hz): no task needs longer
+GOAL_RADIUS = 0.5  # m, goal disc for reaching tasks (turning tasks: 0.35 m around the start)
 _MAX_ROUTE = {G1: 9.0, WHEELED: 7.0, DRONE: 11.0}  # m, longest route per embodiment
 _VERB = {G1: ["walk", "go", "head", "move"], WHEELED: ["drive", "go", "head", "roll"], DRONE: ["fly", "go", "head", "glide"]}
 
@@ -253,10 +254,6 @@ def _start_z(ctx: _Ctx) -> float:
     return ctx.emb.camera_height
 
 
-def _goal_radius(ctx: _Ctx) -> float:
-    return 0.5
-
-
 def _straight(ctx: _Ctx, altitude: bool = False):
     lm = _pick(ctx, _goal_landmarks(ctx))
     g = _approach(ctx, lm)
@@ -277,7 +274,7 @@ def _straight(ctx: _Ctx, altitude: bool = False):
         f"{v} straight ahead until you reach {name}", f"go to {name} in a straight line and stop there",
         f"{v} directly to {name}",
     ]))
-    goal = NavGoal((float(g[0]), float(g[1])), _goal_radius(ctx))
+    goal = NavGoal((float(g[0]), float(g[1])), GOAL_RADIUS)
     return (s[0], s[1], z, yaw), goal, _cap(text), lm.name, dist
 
 
@@ -311,7 +308,7 @@ def _obstacle(ctx: _Ctx):
     deviation = float(np.max(np.abs((path - s[None]) @ perp)))
     if deviation < 0.3:
         return None
-    name = kind_phrase if sum(1 for b in ctx.scene.solid_boxes if b.kind == ob.kind) == 1 else kind_phrase.replace("the ", "the ", 1)
+    name = kind_phrase
     near = [lm for lm in ctx.scene.landmarks if lm.kind == "marker" and math.dist(lm.position, g) < 1.2]
     v = ctx.verb
     if near:
@@ -321,11 +318,11 @@ def _obstacle(ctx: _Ctx):
     side = "left" if (path[len(path) // 2] - s) @ perp > 0 else "right"
     text = str(_pick(ctx, [
         f"{v} around {name} {tail}", f"{v} past {name} {tail}", f"go around {name} on the {side} {tail}",
-        f"avoid {name} and {v} on {tail.replace('to ', 'to ', 1) if near else 'beyond it, then stop'}",
+        f"avoid {name} and {v} on {tail if near else 'beyond it, then stop'}",
         f"{v} forward, steer {side} around {name} {tail}",
     ]))
     yaw = _bearing(s, g) + math.radians(float(ctx.rng.uniform(-5, 5)))
-    goal = NavGoal((float(g[0]), float(g[1])), _goal_radius(ctx))
+    goal = NavGoal((float(g[0]), float(g[1])), GOAL_RADIUS)
     return (s[0], s[1], _start_z(ctx), yaw), goal, _cap(text), ob.name, route
 
 
@@ -372,7 +369,7 @@ def _path_following(ctx: _Ctx):
         options += [f"bank {dirs[0]} around the corner and fly to {name}"]
     yaw = _bearing(s, path[min(len(path) - 1, 20)]) + math.radians(float(ctx.rng.uniform(-8, 8)))
     z = _start_z(ctx)
-    goal = NavGoal((float(g[0]), float(g[1])), _goal_radius(ctx),
+    goal = NavGoal((float(g[0]), float(g[1])), GOAL_RADIUS,
                    altitude=z if ctx.emb.vy_mode == "climb" else None, altitude_tolerance=0.3)
     return (s[0], s[1], z, yaw), goal, _cap(str(_pick(ctx, options))), lm.name, route
 
