@@ -261,6 +261,7 @@ class FlowDiTPolicy(PreTrainedPolicy):
         self._reference: ReferenceFeatures | None = None
         self._step = 0
         self._position: Tensor | None = None
+        self.last_chunk: Tensor | None = None
         self.postprocess.reset()
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
@@ -331,6 +332,7 @@ class FlowDiTPolicy(PreTrainedPolicy):
         batch = {k: v for k, v in batch.items() if k != ACTION}
         if not self._actions:
             chunk = self.predict_action_chunk(batch, noise=noise)
+            self.last_chunk = chunk  # (B, H, A) the latest plan, for visualisation
             self._actions.extend(chunk[:, : self.config.n_action_steps].transpose(0, 1))
         self._step += 1
         return self.postprocess(self._actions.popleft())

@@ -27,6 +27,10 @@ def _demo(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "run":
+        from lerobot_policy_flowdit.run import main as run_main
+
+        return run_main(argv[1:])
     if argv and argv[0] in STAGE1_COMMANDS:
         from stage1_agent.cli import main as stage1_main
 
@@ -41,6 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--out", default="outputs/demo")
     demo.add_argument("--quick", action="store_true", help="smallest sizes (a smoke run, not a measurement)")
     demo.set_defaults(func=_demo)
+    sub.add_parser("run", help="instruction + photo or sim task -> Stage I video -> FlowDiT commands")
     for name in STAGE1_COMMANDS:
         sub.add_parser(name, help=f"Stage I: {name} (see `action-agent {name} --help`)")
     args = parser.parse_args(argv)

@@ -82,3 +82,22 @@ def window_batch(batch_size: int = 2, seed: int = 0, k: int = 5) -> dict[str, to
         "observation.language.tokens": torch.randint(4, 60, (batch_size, 77), generator=g),
         "observation.language.attention_mask": torch.ones(batch_size, 77, dtype=torch.long),
     }
+
+
+def save_tiny_checkpoint(backbones, path: Path, **overrides) -> Path:
+    """A random tiny FlowDiT with its processors, saved like a lerobot-train checkpoint."""
+    from lerobot_flowdit.modeling_flowdit import FlowDiTPolicy
+    from lerobot_flowdit.processor_flowdit import make_flowdit_pre_post_processors
+
+    cfg = tiny_config(backbones, **overrides)
+    torch.manual_seed(0)
+    policy = FlowDiTPolicy(cfg)
+    with torch.no_grad():
+        for p in policy.parameters():
+            p.add_(0.02 * torch.randn_like(p))
+    stats = {schema.ACTION: {"min": torch.tensor([-1.0, -1.0, -1.0]), "max": torch.tensor([1.0, 1.0, 1.0])}}
+    pre, post = make_flowdit_pre_post_processors(cfg, dataset_stats=stats)
+    policy.save_pretrained(path)
+    pre.save_pretrained(path)
+    post.save_pretrained(path)
+    return path

@@ -1,0 +1,184 @@
+"""`action-agent run`: instruction in, velocities out.
+
+Stage I imagines and validates the reference video; FlowDiT turns it into a timed sequence of
+velocity commands at the control rate (open loop), written as `commands.csv` / `commands.json` with the
+Stage I report beside them. With `--task` (a sim task) the commands are also executed in MuJoCo, open or
+closed loop, and the episode is saved as a rerun recording.
+
+    action-agent run --instruction "walk toward the table" --image room.jpg --embodiment g1 --policy CKPT
+    action-agent run --task g1_val_straight_000 --policy CKPT --closed-loop
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+
+def imagine(args: argparse.Namespace, out: Path) -> tuple[Any, dict[str, Any], np.ndarray, int]:
+    """Run the Stage I loop; returns (task, report, frames (T, H, W, 3), fps)."""
+    from stage1_agent.cli import _config
+    from stage1_agent.memory import LongTermMemory
+    from stage1_agent.records import Task
+    from stage1_agent.runner import build_loop, write_result
+    from stage1_agent.tasks import _read_image, sim_task_by_id
+
+    cfg = _config(args)
+    if args.task:
+        task = sim_task_by_id(args.task)
+    else:
+        task = Task(task_id=Path(args.image).stem, instruction=args.instruction, embodiment=args.embodiment,
+                    image=_read_image(args.image))
+    memory = Path(cfg.long_term_memory) if cfg.long_term_memory else out / "long_term_memory.json"
+    loop = build_loop(cfg, LongTermMemory(memory if cfg.use_long_term_memory else None))
+    start = time.perf_counter()
+    result = loop.run(task)
+    report = write_result(out / "stage1", task, result, cfg, time.perf_counter() - start)
+    if result.best_video is None:
+        raise SystemExit(f"Stage I produced no video for {task.task_id}; see {out / 'stage1'}")
+    if not result.passed and not args.allow_unvalidated:
+        raise SystemExit(
+            f"Stage I did not validate a video in {result.num_iterations} iterations (best scores "
+            f"{report['scores']}); rerun with other backends or pass --allow-unvalidated to use the best one."
+        )
+    return task, report, result.best_video.frames, result.best_video.fps
+
+
+def load_policy(path: str, closed_loop: bool):
+    from lerobot.policies.factory import make_pre_post_processors
+
+    from lerobot_flowdit.modeling_flowdit import FlowDiTPolicy
+
+    policy = FlowDiTPolicy.from_pretrained(path)
+    policy.config.closed_loop = closed_loop
+    policy.eval()
+    pre, post = make_pre_post_processors(policy.config, pretrained_path=path)
+    return policy, pre, post
+
+
+def reference_observation(frames: np.ndarray, instruction: str) -> dict[str, Any]:
+    """An env-style observation holding the whole reference (what lerobot-eval hands the policy)."""
+    from lerobot_flowdit import schema
+
+    video = torch.from_numpy(np.ascontiguousarray(frames)).float()[None]  # (1, T, H, W, 3), 0..255
+    first = torch.from_numpy(np.ascontiguousarray(frames[0])).permute(2, 0, 1).float()[None] / 255.0
+    return {
+        schema.REFERENCE_VIDEO: video,
+        schema.REFERENCE_LENGTH: torch.tensor([[float(len(frames))]]),
+        schema.LIVE_IMAGE: first,
+        schema.STATE: torch.zeros(1, len(schema.STATE_NAMES)),
+        "task": [instruction],
+    }
+
+
+def write_commands(out: Path, commands: np.ndarray, fps: int, limits: dict[str, float]) -> None:
+    """commands.csv / commands.json: time, normalised command, and physical units from the limits."""
+    rows = []
+    for i, (vx, vy, om) in enumerate(commands.tolist()):
+        rows.append({"step": i, "t_s": round(i / fps, 4), "x.vel": vx, "y.vel": vy, "theta.vel": om,
+                     "vx_mps": vx * limits["vx_max"], "vy_mps": vy * limits["vy_max"],
+                     "omega_radps": om * limits["omega_max"]})
+    with (out / "commands.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    (out / "commands.json").write_text(json.dumps({"fps": fps, "limits": limits, "commands": rows}, indent=1))
+
+
+def execute_in_sim(policy, pre, post, nav_task, frames: np.ndarray, out: Path, stage1_iterations) -> dict[str, Any]:
+    """Run the episode in MuJoCo with the imagined reference; save metrics and a rerun recording."""
+    from lerobot.envs.utils import preprocess_observation
+
+    from lerobot_flowdit.envs.gym_env import ActionNavEnv
+    from lerobot_flowdit.viz import EpisodeLog, save_recording
+
+    env = ActionNavEnv(nav_task, nav_task.category, reference_video=frames)
+    obs, _ = env.reset(seed=0)
+    policy.reset()
+    live, executed, chunks, poses, info = [obs["pixels"]["front"]], [], [], [obs["agent_pos"]], {}
+    done = False
+    while not done:
+        batched = {"pixels": {cam: im[None] for cam, im in obs["pixels"].items()},
+                   **{k: v[None] for k, v in obs.items() if k != "pixels"}}
+        batch = {**preprocess_observation(batched), "task": [nav_task.instruction]}
+        with torch.no_grad():
+            action = post(policy.select_action(pre(batch)))[0].numpy()
+        chunks.append(policy.last_chunk[0].numpy())
+        obs, _, terminated, truncated, info = env.step(action)
+        executed.append(action)
+        live.append(obs["pixels"]["front"])
+        poses.append(obs["agent_pos"])
+        done = terminated or truncated
+    metrics = {k: v for k, v in info.items() if isinstance(v, (int, float, bool))}
+    expert = env.expert
+    episode = EpisodeLog(
+        name=nav_task.task_id, instruction=nav_task.instruction, executed=np.array(executed),
+        path=np.array(poses)[:, :2], reference_frames=frames, live_frames=np.array(live), chunks=np.array(chunks),
+        expert_path=expert.poses[:, :2], goal=(*nav_task.goal.position, nav_task.goal.radius), metrics=metrics,
+        stage1_iterations=stage1_iterations,
+    )
+    save_recording([episode], out / "episode.rrd")
+    env.close()
+    return metrics
+
+
+def main(argv: list[str] | None = None) -> int:
+    from stage1_agent.cli import _backend_args
+
+    from lerobot_flowdit import schema
+    from lerobot_flowdit.envs.embodiments import get_embodiment
+
+    parser = argparse.ArgumentParser(prog="action-agent run", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--instruction")
+    parser.add_argument("--image", help="first-person photo I_0")
+    parser.add_argument("--embodiment", choices=["g1", "wheeled", "drone"])
+    parser.add_argument("--task", help="a sim task id instead of a photo: the commands are also executed")
+    parser.add_argument("--policy", required=True, help="FlowDiT checkpoint (folder or Hub id)")
+    parser.add_argument("--out", type=Path, default=Path("outputs/run"))
+    parser.add_argument("--closed-loop", action="store_true", help="condition on the live camera (sim tasks)")
+    parser.add_argument("--allow-unvalidated", action="store_true", help="use Stage I's best video even if it failed")
+    _backend_args(parser)
+    args = parser.parse_args(argv)
+    if not args.task and not (args.instruction and args.image and args.embodiment):
+        parser.error("give --task TASK_ID, or --instruction, --image and --embodiment")
+    if args.closed_loop and not args.task:
+        parser.error("--closed-loop needs a live camera: use it with --task (a sim task)")
+    from stage1_agent.video_io import resample
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    task, report, frames, fps = imagine(args, args.out)
+    reference = resample(frames, fps, schema.FPS) if fps != schema.FPS else frames  # one frame per control step
+    policy, pre, post = load_policy(args.policy, args.closed_loop)
+    start = time.perf_counter()
+    with torch.no_grad():
+        normalised = policy.open_loop_commands(pre(reference_observation(reference, task.instruction)))[0]
+        commands = post(normalised).numpy()
+    seconds = time.perf_counter() - start
+    emb = get_embodiment(task.embodiment)
+    write_commands(args.out, commands, schema.FPS,
+                   {"vx_max": emb.vx_max, "vy_max": emb.vy_max, "omega_max": emb.omega_max})
+    summary: dict[str, Any] = {
+        "task_id": task.task_id, "instruction": task.instruction, "embodiment": task.embodiment,
+        "stage1": {k: report[k] for k in ("passed", "iterations", "scores", "generator")},
+        "commands": len(commands), "control_hz": schema.FPS, "flowdit_seconds": round(seconds, 3),
+    }
+    if args.task:
+        summary["execution"] = execute_in_sim(policy, pre, post, task.sim_task, reference, args.out,
+                                              report.get("history", []))
+        summary["execution"]["mode"] = "closed_loop" if args.closed_loop else "open_loop"
+        summary["rerun"] = str(args.out / "episode.rrd")
+    (args.out / "run.json").write_text(json.dumps(summary, indent=2))
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
