@@ -4,6 +4,11 @@ For each frame pair the flow is split into the parts a moving camera produces: y
 horizontal flow, the same at every depth), expansion (radial flow ~ forward speed / depth, which
 differs between near floor and far wall: parallax), lateral parallax and residual incoherence.
 A zoom has expansion too but the same at every pixel, which is how it is told apart from walking.
+
+Yaw is taken from sparse corner tracks (Shi-Tomasi + pyramidal Lucas-Kanade, forward-backward
+checked) when enough survive, else from the dense flow when enough of it is consistent; on frames
+where neither is trustworthy (a textureless grey wall filling the view) the pair is marked
+unreliable instead of guessed, so the judge can abstain rather than reject.
 """
 
 from __future__ import annotations
@@ -14,6 +19,9 @@ import cv2
 import numpy as np
 
 WORK_WIDTH = 128
+MIN_TRACKS = 12  # forward-backward consistent corner tracks needed to trust the sparse yaw
+MIN_TRACK_SPREAD = 0.05  # minor-axis std of the tracks / image width: below it they lie along one edge
+MIN_DENSE_FRACTION = 0.05  # consistent, textured fraction of the image needed to trust the dense flow
 
 
 @dataclass
@@ -29,6 +37,9 @@ class PairMotion:
     brightness: float  # mean intensity of the later frame
     sharpness: float  # fine-detail energy of the later frame relative to a blurred copy
     valid_fraction: float
+    tracks: int = 0  # consistent corner tracks
+    dense: bool = True  # expansion / parallax measured (enough consistent dense flow)
+    reliable: bool = True  # False = too little texture to measure this pair's motion; its values are 0
 
 
 @dataclass
@@ -77,6 +88,31 @@ def _fit_yaw(u: np.ndarray, v: np.ndarray, x: np.ndarray, y: np.ndarray, focal: 
     return best[1]
 
 
+def _track_yaw(a: np.ndarray, b: np.ndarray, focal: float) -> tuple[float | None, int]:
+    """Yaw from corner tracks that survive a forward-backward check; None when too few do."""
+    h, w = a.shape
+    pts = cv2.goodFeaturesToTrack(a, 200, 0.01, 4, blockSize=5)
+    if pts is None or len(pts) < MIN_TRACKS:
+        return None, 0 if pts is None else len(pts)
+    lk = {"winSize": (15, 15), "maxLevel": 3}
+    nxt, st, _ = cv2.calcOpticalFlowPyrLK(a, b, pts, None, **lk)
+    back, st2, _ = cv2.calcOpticalFlowPyrLK(b, a, nxt, None, **lk)
+    ok = (st[:, 0] == 1) & (st2[:, 0] == 1) & (np.linalg.norm((back - pts)[:, 0], axis=1) < 0.5)
+    n = int(ok.sum())
+    if n < MIN_TRACKS:
+        return None, n
+    p, q = pts[ok, 0], nxt[ok, 0]
+    # Corners strung along a single edge (floor meets a blank wall) slide freely along it (aperture
+    # problem), so their horizontal flow says nothing about yaw.
+    if float(np.sqrt(max(np.linalg.eigvalsh(np.cov(p.T))[0], 0.0))) < MIN_TRACK_SPREAD * w:
+        return None, n
+    u, v = q[:, 0] - p[:, 0], q[:, 1] - p[:, 1]
+    x, y = (p[:, 0] - (w - 1) / 2) / focal, (p[:, 1] - (h - 1) / 2) / focal
+    if n >= 20:
+        return _fit_yaw(u, v, x, y, focal), n
+    return float(np.median(u / (focal * (1.0 + x**2)))), n
+
+
 def measure_clip(frames: np.ndarray, fps: int, fovy_deg: float, width: int = WORK_WIDTH) -> ClipMotion:
     """Per-pair motion statistics of a (T, H, W, 3) uint8 clip; fovy sets the focal length in pixels."""
     grays = [_gray(f, width) for f in frames]
@@ -108,14 +144,21 @@ def measure_clip(frames: np.ndarray, fps: int, fovy_deg: float, width: int = WOR
         # dependent on what is in view than the raw Laplacian variance.
         lap = float(cv2.Laplacian(b, cv2.CV_64F).var() / (cv2.Laplacian(cv2.GaussianBlur(b, (0, 0), 1.5), cv2.CV_64F).var() + 1.0))
         frac = float(valid.mean() / max(border.mean(), 1e-6))
-        if valid.sum() < 30:
+        track_yaw, tracks = _track_yaw(a, b, float(focal))
+        dense_ok = valid.sum() >= 30 and frac >= MIN_DENSE_FRACTION
+        if track_yaw is None and not dense_ok:
             clip.pairs.append(PairMotion(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, float(np.hypot(u, v)[border].mean()),
-                                         residual, float(b.mean()), lap, frac))
+                                         residual, float(b.mean()), lap, frac, tracks, dense=False, reliable=False))
             continue
         # Yaw from the flow component perpendicular to the lines through the focus of expansion: forward
         # translation moves points along those lines at any depth, so what is left is rotation. The FOE's
         # height is unknown (camera pitch), so a few candidates are tried and the best least-squares fit wins.
-        yaw = _fit_yaw(u[valid], v[valid], xn[valid], yn[valid], focal)
+        # Corner tracks win over dense flow: on weak texture Farneback smears a wall's edges into fake rotation.
+        yaw = track_yaw if track_yaw is not None else _fit_yaw(u[valid], v[valid], xn[valid], yn[valid], focal)
+        if not dense_ok:  # too little dense support for expansion/parallax: yaw only
+            clip.pairs.append(PairMotion(yaw, 0.0, 0.0, 0.0, 0.0, 0.0, float(np.hypot(u, v)[border].mean()),
+                                         residual, float(b.mean()), lap, frac, tracks, dense=False))
+            continue
         # Radial flow after removing the rotation, per unit radius = forward speed / depth.
         ur = u - yaw * focal * (1.0 + xn**2)
         vr = v - yaw * focal * xn * yn
@@ -134,6 +177,6 @@ def measure_clip(frames: np.ndarray, fps: int, fovy_deg: float, width: int = WOR
         clip.pairs.append(PairMotion(
             yaw=yaw, expansion=exp_med, expansion_spread=spread, center_expansion=center_e,
             lateral_parallax=lat, climb=climb, magnitude=float(np.hypot(u, v)[valid].mean()),
-            residual=residual, brightness=float(b.mean()), sharpness=lap, valid_fraction=frac,
+            residual=residual, brightness=float(b.mean()), sharpness=lap, valid_fraction=frac, tracks=tracks,
         ))
     return clip

@@ -11,11 +11,12 @@ names a failure mode, so the orchestrator can target it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from stage1_agent.flow import measure_clip
-from stage1_agent.intent import parse_instruction
+from stage1_agent.intent import Intent, parse_instruction
 from stage1_agent.kinematics import limits_for
 from stage1_agent.records import Critique, Evaluation, Prompt, Scores, Task, Video
 
@@ -34,10 +35,32 @@ class MetricThresholds:
     residual_ok: float = 4.0  # mean photometric error after flow warping (0..255)
     sharpness_ratio_ok: float = 0.3
     jitter_deg_ok: float = 0.5
+    min_translation_support: float = 0.5  # fraction of pairs with measurable expansion needed to judge translation
 
 
 def _clip01(x: float) -> float:
     return float(np.clip(x, 0.0, 100.0))
+
+
+def turn_penalties(intent: Intent, turn: float, tolerance: float) -> dict[str, float]:
+    """Failure modes (with penalties) of a measured total turn in degrees against the instruction."""
+    if intent.turn_sign:
+        asked = intent.turn_deg or 90.0
+        if intent.turn_any:
+            return {"under_turn": 35.0} if abs(turn) < 0.6 * asked else {}
+        if np.sign(turn) != intent.turn_sign and abs(turn) > 10.0:
+            return {"wrong_turn": 65.0}
+        if abs(turn) < (0.2 * asked if intent.turn_explicit else 15.0):
+            return {"missing_turn": 55.0}
+        if not intent.turn_explicit:
+            return {"over_turn": 30.0} if abs(turn) > 200.0 else {}
+        ratio = np.log2(max(abs(turn), 1e-3) / asked)
+        if abs(ratio) > tolerance:
+            return {"under_turn" if ratio < 0 else "over_turn": min(45.0, 50.0 * (abs(ratio) - tolerance) + 12.0)}
+        return {}
+    if abs(turn) > (70.0 if intent.avoid or intent.follow_path else 25.0):
+        return {"unwanted_turn": min(45.0, 0.6 * (abs(turn) - 25.0) + 15.0)}
+    return {}
 
 
 class MetricEvaluator:
@@ -64,6 +87,8 @@ class MetricEvaluator:
         spread = clip.series("expansion_spread")
         center = clip.series("center_expansion")
         lat = clip.series("lateral_parallax")
+        reliable = clip.series("reliable").astype(bool)
+        dense = clip.series("dense").astype(bool)
         active = mag > th.active_px
         modes: dict[str, float] = {}  # failure mode -> penalty
         pa = pp = vq = 100.0
@@ -71,39 +96,41 @@ class MetricEvaluator:
         turn = float(np.rad2deg(yaw.sum()))
         moved_fwd = float(exp.sum())
         lateral = float(lat.sum())
-        m: dict[str, float] = {"turn_deg": round(turn, 2), "expansion_sum": round(moved_fwd, 4), "lateral": round(lateral, 2)}
+        m: dict[str, Any] = {"turn_deg": round(turn, 2), "expansion_sum": round(moved_fwd, 4), "lateral": round(lateral, 2)}
 
         # --- prompt adherence -----------------------------------------------------------------
-        if intent.turn_sign:
-            asked = intent.turn_deg or 90.0
-            if intent.turn_any:
-                if abs(turn) < 0.6 * asked:
-                    modes["under_turn"] = 35.0
-            elif np.sign(turn) != intent.turn_sign and abs(turn) > 10.0:
-                modes["wrong_turn"] = 65.0
-            elif abs(turn) < (0.2 * asked if intent.turn_explicit else 15.0):
-                modes["missing_turn"] = 55.0
-            elif not intent.turn_explicit:
-                if abs(turn) > 200.0:
-                    modes["over_turn"] = 30.0
-            else:
-                ratio = np.log2(max(abs(turn), 1e-3) / asked)
-                if abs(ratio) > th.turn_tolerance:
-                    modes["under_turn" if ratio < 0 else "over_turn"] = min(45.0, 50.0 * (abs(ratio) - th.turn_tolerance) + 12.0)
-        elif abs(turn) > (70.0 if intent.avoid or intent.follow_path else 25.0):
-            modes["unwanted_turn"] = min(45.0, 0.6 * (abs(turn) - 25.0) + 15.0)
+        # Pairs too textureless to measure could hide up to omega_max of rotation each: a turn verdict
+        # that some turn within that band would clear is abstained from, not charged.
+        unc = float(np.rad2deg(np.sum(~reliable) * lim.omega_max / max(video.fps, 1)))
+        m["turn_uncertainty_deg"] = round(unc, 1)
+        abstained: list[str] = []
+        turn_modes = turn_penalties(intent, turn, th.turn_tolerance)
+        if turn_modes and unc > 0.0:
+            if not all(turn_penalties(intent, t, th.turn_tolerance) for t in np.linspace(turn - unc, turn + unc, 21)):
+                abstained += list(turn_modes)
+                turn_modes = {}
+        modes.update(turn_modes)
+        # Translation is only judged when most frames had enough texture to measure expansion.
+        support = float(dense.mean()) if dense.size else 0.0
+        m["translation_support"] = round(support, 3)
+        translation_modes: dict[str, float] = {}
         if intent.forward == 1 and not intent.lateral:
             if moved_fwd < -th.forward_min:
-                modes["wrong_direction"] = 60.0
+                translation_modes["wrong_direction"] = 60.0
             elif moved_fwd < th.forward_min:
-                modes["missing_translation"] = 45.0
+                translation_modes["missing_translation"] = 45.0
         elif intent.forward == -1:
             if moved_fwd > th.forward_min:
-                modes["wrong_direction"] = 60.0
+                translation_modes["wrong_direction"] = 60.0
             elif moved_fwd > -th.forward_min:
-                modes["missing_translation"] = 45.0
+                translation_modes["missing_translation"] = 45.0
         elif intent.forward == 0 and not intent.lateral and abs(moved_fwd) > 2.5 * th.forward_min:
-            modes["unwanted_translation"] = 25.0
+            translation_modes["unwanted_translation"] = 25.0
+        if translation_modes and support < th.min_translation_support:
+            abstained += list(translation_modes)
+        else:
+            modes.update(translation_modes)
+        m["abstained"] = abstained
         if intent.lateral:
             if np.sign(lateral) != intent.lateral or abs(lateral) < th.lateral_px:
                 modes["wrong_direction" if abs(lateral) >= th.lateral_px else "missing_translation"] = 50.0
@@ -188,4 +215,6 @@ class MetricEvaluator:
         scores = Scores(_clip01(pa), _clip01(pp), _clip01(vq))
         ordered = sorted(modes, key=lambda k: -modes[k])
         notes = "; ".join(f"{k} (-{modes[k]:.0f})" for k in ordered) or "no failure mode detected"
+        if abstained:  # not enough texture to tell: no penalty, but said out loud
+            notes += "; abstained (flow unreliable): " + ", ".join(abstained)
         return Evaluation(scores=scores, critique=Critique(ordered, notes, m), raw="")
