@@ -53,7 +53,7 @@ def _suite_tasks(args: argparse.Namespace) -> list[Task]:
         tasks += load_task_file(args.tasks)
     for emb in (args.sim_suite or "").split(","):
         if emb.strip():
-            tasks += sim_suite(emb.strip(), args.split)
+            tasks += sim_suite(emb.strip(), args.split, with_image=args.with_images)
     if not tasks:
         raise SystemExit("give --tasks FILE and/or --sim-suite g1,drone,wheeled")
     return tasks
@@ -147,6 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=helptext)
         p.add_argument("--tasks", type=Path, help="JSONL/YAML task file")
         p.add_argument("--sim-suite", help="comma-separated embodiments of the sim task suite")
+        p.add_argument("--with-images", action="store_true", help="render each sim task's first frame (for photo generators)")
         p.add_argument("--split", default="train")
         p.add_argument("--out", type=Path, required=True)
         p.add_argument("--no-resume", action="store_true")

@@ -9,6 +9,7 @@ from dataclasses import dataclass, replace
 
 from stage1_agent.intent import parse_instruction
 from stage1_agent.memory import LongTermMemory, MemoryView, ShortTermEntry, ShortTermMemory, load_rules
+from stage1_agent.priming import PrimingPolicy, prime_from_memory
 from stage1_agent.protocols import Evaluator, Orchestrator, PromptVLM, VideoGenerator
 from stage1_agent.records import Critique, Evaluation, IterationRecord, LoopResult, Prompt, Task
 from stage1_agent.refinements import BY_KEY, SWITCH_PREFIX, apply_refinement
@@ -27,15 +28,9 @@ class LoopConfig:
     evaluator_retries: int = 2  # extra evaluations when the judge's reply does not parse
     max_primed_edits: int = 3  # long-term strategies applied up-front to the first attempt
 
-
-def prime_from_memory(prompt: Prompt, task: Task, memory: MemoryView, limit: int) -> Prompt:
-    """Apply the recovery strategies that most often rescued this (embodiment, kind, generator)."""
-    intent = parse_instruction(task.instruction)
-    kind = task.category or intent.kind
-    for key, wins, tries in memory.long_term.strategies(task.embodiment, kind, prompt.generator)[:limit]:
-        if key in BY_KEY and BY_KEY[key].primable and wins >= 1 and wins * 2 >= tries:
-            prompt = apply_refinement(prompt, key, intent)
-    return prompt
+    @property
+    def priming(self) -> PrimingPolicy:
+        return PrimingPolicy(limit=self.max_primed_edits)
 
 
 class ImaginationLoop:
@@ -76,8 +71,9 @@ class ImaginationLoop:
         usable = tuple(n for n, g in self.generators.items() if g.supports(task))
         generator = route(task, self.generators, long_term if cfg.use_long_term_memory else None)
         prompt = replace(self.vlm.build_prompt(task, generator, memory), generator=generator)
+        primed: tuple[str, ...] = ()
         if cfg.use_long_term_memory:
-            prompt = prime_from_memory(prompt, task, memory, cfg.max_primed_edits)
+            prompt, primed = prime_from_memory(prompt, task, long_term, cfg.priming)
 
         records: list[IterationRecord] = []
         best: tuple[float, int, Prompt, Evaluation] | None = None
@@ -98,7 +94,7 @@ class ImaginationLoop:
                 record.refinement = "reseed"
                 record.seconds = time.perf_counter() - start
                 continue
-            memory.short_term.resolve_last(ev.scores.as_dict())
+            memory.short_term.resolve_last(ev.scores.as_dict(), tuple(ev.critique.failure_modes))
             if best is None or ev.scores.mean > best[0]:
                 best, best_video = (ev.scores.mean, iteration, prompt, ev), video
             if ev.scores.mean >= cfg.tau:
@@ -118,7 +114,9 @@ class ImaginationLoop:
                     break
                 prompt, key = step
                 record.refinement = key
-                memory.short_term.add(ShortTermEntry(iteration, key, bottleneck, float(base_ev.scores.as_dict()[bottleneck])))
+                addressed = tuple(m for m in base_ev.critique.failure_modes if key in BY_KEY and m in BY_KEY[key].modes)
+                memory.short_term.add(ShortTermEntry(iteration, key, bottleneck, float(base_ev.scores.as_dict()[bottleneck]),
+                                                     modes=addressed))
             record.seconds = time.perf_counter() - start
 
         result = LoopResult(
@@ -136,8 +134,12 @@ class ImaginationLoop:
             generator=final_prompt.generator,
             passed=passed,
             accepted_edits=tuple(e for e in final_prompt.edits if not e.startswith(SWITCH_PREFIX)),
-            tried_edits=tuple(sorted(memory.short_term.tried())),
+            tried_edits=tuple(sorted(memory.short_term.tried() | set(primed))),
             negative=final_prompt.negative,
+            first_modes=tuple(records[0].critique.failure_modes) if records and records[0].scores is not None else (),
+            fix_outcomes=memory.short_term.fix_outcomes(),
+            primed_edits=primed,
+            first_accepted=bool(records and records[0].accepted),
         )
         long_term.flush()
         return result

@@ -17,7 +17,8 @@ try:  # POSIX advisory locks; on other platforms atomic replace alone still prev
 except ImportError:  # pragma: no cover
     fcntl = None  # type: ignore[assignment]
 
-LTM_VERSION = 1
+LTM_VERSION = 2
+READABLE_VERSIONS = (1, 2)  # v1 files lack the failure-mode tables; they start empty
 
 
 def load_rules(path: str | Path | None = None) -> str:
@@ -28,7 +29,8 @@ def load_rules(path: str | Path | None = None) -> str:
 
 
 def _empty() -> dict[str, Any]:
-    return {"version": LTM_VERSION, "pairings": {}, "strategies": {}, "negatives": {}, "tasks": 0}
+    return {"version": LTM_VERSION, "pairings": {}, "strategies": {}, "negatives": {}, "fixes": {}, "incidence": {},
+            "primed": {}, "tasks": 0}
 
 
 def _add_counts(into: dict[str, Any], delta: dict[str, Any]) -> None:
@@ -49,10 +51,11 @@ def _read_json(path: Path) -> dict[str, Any]:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise ValueError(f"long-term memory {path} is not valid JSON: {err}") from err
-    if not isinstance(data, dict) or data.get("version") != LTM_VERSION:
+    if not isinstance(data, dict) or data.get("version") not in READABLE_VERSIONS:
         raise ValueError(f"long-term memory {path} has an unknown format")
     base = _empty()
     _add_counts(base, {k: v for k, v in data.items() if k != "version"})
+    base["version"] = LTM_VERSION
     return base
 
 
@@ -89,6 +92,12 @@ class LongTermMemory:
     """Counts of what worked, across tasks and runs: generator/embodiment pairings, negative-prompt
     templates, and recovery strategies (refinements that led to acceptance) per embodiment/task kind.
 
+    Strategies keyed by task kind only transfer to tasks of the same kind, so memory also keeps what
+    generalises: which edit removed which named failure mode (`fixes`, per embodiment), how often each
+    failure mode shows up on first attempts (`incidence`, per embodiment and per embodiment/kind), and
+    how first attempts that memory primed turned out (`primed`), so a priming that stops paying off
+    is dropped again.
+
     Everything is a count, and a process only ever adds its own delta on `flush`, after re-reading the
     file under a lock: concurrent suite shards sharing one file lose nothing, and the temp-file +
     `os.replace` write means a crash leaves either the old or the new file, never a torn one.
@@ -117,6 +126,29 @@ class LongTermMemory:
         rows = [(k, int(v.get("wins", 0)), int(v.get("tries", 0))) for k, v in table.items()]
         return sorted(rows, key=lambda r: (-r[1] / max(r[2], 1), -r[1], r[0]))
 
+    def fixes(self, embodiment: str | None, mode: str) -> dict[str, tuple[int, int]]:
+        """edit -> (wins, tries) at removing `mode`; embodiment None pools every embodiment."""
+        table = self.snapshot()["fixes"]
+        out: dict[str, tuple[int, int]] = {}
+        for emb, modes in table.items():
+            if embodiment is not None and emb != embodiment:
+                continue
+            for edit, v in modes.get(mode, {}).items():
+                w, t = out.get(edit, (0, 0))
+                out[edit] = (w + int(v.get("wins", 0)), t + int(v.get("tries", 0)))
+        return out
+
+    def incidence(self, scope: str) -> tuple[dict[str, int], int]:
+        """(failure mode -> first attempts showing it, first attempts seen) for 'emb' or 'emb/kind'."""
+        table = dict(self.snapshot()["incidence"].get(scope, {}))
+        n = int(table.pop("_tasks", 0))
+        return {k: int(v) for k, v in table.items()}, n
+
+    def primed_record(self, embodiment: str, edit: str) -> tuple[int, int]:
+        """(first attempts accepted, first attempts primed) with this edit on this embodiment."""
+        v = self.snapshot()["primed"].get(embodiment, {}).get(edit, {})
+        return int(v.get("wins", 0)), int(v.get("tries", 0))
+
     def negatives(self, embodiment: str) -> list[str]:
         """Negative-prompt phrases seen in accepted prompts, most used first."""
         table = self.snapshot()["negatives"].get(embodiment, {})
@@ -133,8 +165,13 @@ class LongTermMemory:
         accepted_edits: tuple[str, ...],
         tried_edits: tuple[str, ...],
         negative: str,
+        first_modes: tuple[str, ...] = (),
+        fix_outcomes: tuple[tuple[str, str, bool], ...] = (),
+        primed_edits: tuple[str, ...] = (),
+        first_accepted: bool = False,
     ) -> None:
-        """Record one finished task: the pairing outcome, which edits were tried and which won."""
+        """Record one finished task: the pairing outcome, which edits were tried and which won, the
+        failure modes of its first attempt, (edit, mode, removed?) per refinement, and priming outcome."""
         delta: dict[str, Any] = {"tasks": 1, "pairings": {embodiment: {generator: {"attempts": 1, "passes": int(passed)}}}}
         strat: dict[str, Any] = {}
         for edit in tried_edits:
@@ -147,6 +184,17 @@ class LongTermMemory:
                 delta["negatives"] = {embodiment: {p: 1 for p in phrases}}
         if strat:
             delta["strategies"] = {f"{embodiment}/{kind}/{generator}": strat}
+        fixes: dict[str, Any] = {}
+        for edit, mode, removed in fix_outcomes:
+            cell = fixes.setdefault(mode, {}).setdefault(edit, {"tries": 0, "wins": 0})
+            cell["tries"] += 1
+            cell["wins"] += int(removed)
+        if fixes:
+            delta["fixes"] = {embodiment: fixes}
+        seen = {m: 1 for m in first_modes}
+        delta["incidence"] = {embodiment: {"_tasks": 1, **seen}, f"{embodiment}/{kind}": {"_tasks": 1, **seen}}
+        if primed_edits:
+            delta["primed"] = {embodiment: {e: {"tries": 1, "wins": int(first_accepted)} for e in primed_edits}}
         _add_counts(self._delta, delta)
 
     def flush(self) -> None:
@@ -176,6 +224,14 @@ class ShortTermEntry:
     bottleneck: str
     score_before: float
     score_after: float | None = None  # bottleneck score of the clip the refinement produced
+    modes: tuple[str, ...] = ()  # failure modes of the base clip that this refinement addresses
+    modes_after: tuple[str, ...] | None = None  # failure modes of the clip it produced
+
+    def fix_outcomes(self) -> list[tuple[str, str, bool]]:
+        """(refinement, mode, removed?) for each addressed mode, once the new clip has been judged."""
+        if self.modes_after is None:
+            return []
+        return [(self.refinement, m, m not in self.modes_after) for m in self.modes]
 
     @property
     def failed(self) -> bool:
@@ -191,16 +247,20 @@ class ShortTermMemory:
     def add(self, entry: ShortTermEntry) -> None:
         self.entries.append(entry)
 
-    def resolve_last(self, scores: dict[str, float]) -> None:
+    def resolve_last(self, scores: dict[str, float], modes: tuple[str, ...] = ()) -> None:
         """Fill in the outcome of the latest refinement once its clip has been scored."""
         if self.entries and self.entries[-1].score_after is None:
             self.entries[-1].score_after = float(scores[self.entries[-1].bottleneck])
+            self.entries[-1].modes_after = tuple(modes)
 
     def tried(self) -> set[str]:
         return {e.refinement for e in self.entries}
 
     def failed(self) -> set[str]:
         return {e.refinement for e in self.entries if e.failed}
+
+    def fix_outcomes(self) -> tuple[tuple[str, str, bool], ...]:
+        return tuple(o for e in self.entries for o in e.fix_outcomes())
 
     def to_list(self) -> list[dict[str, Any]]:
         return [e.__dict__ | {"failed": e.failed} for e in self.entries]

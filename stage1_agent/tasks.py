@@ -49,8 +49,9 @@ def task_from_nav(nav_task: Any, *, with_image: bool = True) -> Task:
     )
 
 
-def sim_suite(embodiment: str, split: str = "train") -> list[Task]:
-    return [task_from_nav(t, with_image=False) for t in _sim_tasks_module().make_task_suite(embodiment, split)]
+def sim_suite(embodiment: str, split: str = "train", *, with_image: bool = False) -> list[Task]:
+    """The sim suite; first frames are rendered only when asked (photo generators such as `egomotion` need them)."""
+    return [task_from_nav(t, with_image=with_image) for t in _sim_tasks_module().make_task_suite(embodiment, split)]
 
 
 def sim_task_by_id(task_id: str) -> Task:

@@ -8,7 +8,8 @@ from stage1_agent.records import Prompt, Task
 from stage1_agent.refinements import CATALOGUE, SWITCH_PREFIX, Refinement
 
 
-def _applicable(ref: Refinement, prompt: Prompt, task: Task, intent: Intent) -> bool:
+def applicable(ref: Refinement, prompt: Prompt, task: Task, intent: Intent) -> bool:
+    """Whether an edit would change anything for this prompt and embodiment."""
     m = prompt.motion
     if ref.key == "no_lateral":
         return task.embodiment == "wheeled" and m.lateral != 0.0
@@ -38,7 +39,7 @@ def allowed(task: Task, prompt: Prompt, bottleneck: str, memory: MemoryView, int
             continue
         if sum(e.refinement == ref.key for e in memory.short_term.entries) >= 3:
             continue
-        if _applicable(ref, prompt, task, intent):
+        if applicable(ref, prompt, task, intent):
             out.append(ref)
     return out
 

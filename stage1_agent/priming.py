@@ -1,0 +1,74 @@
+"""Long-term memory applied to a task's first attempt (paper: M_LT feeds the first prompt, step 3.1).
+
+Two kinds of evidence, both general rather than tied to task ids:
+* strategies that rescued tasks of the same (embodiment, kind, generator);
+* failure modes that keep showing up on first attempts of this embodiment (or embodiment/kind),
+  paired with the edit that most often removed that mode, learned on this embodiment or, failing
+  that, on any embodiment. A clearance or stop-distance setting that cured `near_collision` on one
+  obstacle task is thus tried up-front on the next task likely to hit the same problem.
+A priming that keeps failing to give an accepted first attempt is dropped (`primed` counts).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from stage1_agent.intent import Intent, parse_instruction
+from stage1_agent.memory import LongTermMemory
+from stage1_agent.orchestrators.candidates import applicable
+from stage1_agent.records import Prompt, Task
+from stage1_agent.refinements import BY_KEY, apply_refinement
+
+
+@dataclass(frozen=True)
+class PrimingPolicy:
+    limit: int = 3  # edits applied up-front at most
+    min_incidence: float = 0.2  # share of earlier first attempts showing a mode before it is pre-empted
+    min_tasks: int = 3  # earlier tasks of the scope needed before incidence is trusted
+    min_fix_rate: float = 0.5  # wins / tries an edit needs at removing the mode
+
+
+def _trusted(wins: int, tries: int, rate: float) -> bool:
+    return wins >= 1 and wins >= rate * tries
+
+
+def _frequent_modes(memory: LongTermMemory, task: Task, kind: str, policy: PrimingPolicy) -> list[str]:
+    """Modes common on first attempts in the narrowest scope with enough evidence, most common first."""
+    for scope in (f"{task.embodiment}/{kind}", task.embodiment):
+        counts, n = memory.incidence(scope)
+        if n >= policy.min_tasks:
+            rows = [(c / n, m) for m, c in counts.items() if c / n >= policy.min_incidence]
+            return [m for _, m in sorted(rows, key=lambda r: (-r[0], r[1]))]
+    return []
+
+
+def _best_fix(memory: LongTermMemory, task: Task, mode: str, prompt: Prompt, intent: Intent, policy: PrimingPolicy) -> str | None:
+    for embodiment in (task.embodiment, None):  # own embodiment first, then what worked anywhere
+        rows = [(w / max(t, 1), w, k) for k, (w, t) in memory.fixes(embodiment, mode).items()
+                if k in BY_KEY and BY_KEY[k].primable and _trusted(w, t, policy.min_fix_rate)]
+        for _, _, key in sorted(rows, key=lambda r: (-r[0], -r[1], r[2])):
+            pw, pt = memory.primed_record(task.embodiment, key)
+            if pt >= 2 and not _trusted(pw, pt, 0.5):
+                continue  # primed before and did not pay off
+            if applicable(BY_KEY[key], prompt, task, intent):
+                return key
+    return None
+
+
+def prime_from_memory(prompt: Prompt, task: Task, memory: LongTermMemory, policy: PrimingPolicy) -> tuple[Prompt, tuple[str, ...]]:
+    """The first prompt with memory's edits applied, and the keys applied (in order)."""
+    intent = parse_instruction(task.instruction)
+    kind = task.category or intent.kind
+    chosen: list[str] = []
+    for key, wins, tries in memory.strategies(task.embodiment, kind, prompt.generator):
+        if key in BY_KEY and BY_KEY[key].primable and _trusted(wins, tries, 0.5):
+            chosen.append(key)
+    for mode in _frequent_modes(memory, task, kind, policy):
+        key = _best_fix(memory, task, mode, prompt, intent, policy)
+        if key is not None and key not in chosen:
+            chosen.append(key)
+    applied: list[str] = []
+    for key in chosen[: policy.limit]:
+        prompt = apply_refinement(prompt, key, intent)
+        applied.append(key)
+    return prompt, tuple(applied)
