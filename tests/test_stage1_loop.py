@@ -186,3 +186,44 @@ def test_short_term_memory_marks_failures():
     stm.add(ShortTermEntry(1, "slow_down", "PP", 50.0))
     stm.resolve_last({"PA": 1.0, "PP": 45.0, "VQ": 1.0})
     assert stm.failed() == {"slow_down"}
+
+
+def test_failure_mode_memory_primes_later_first_attempts_of_other_kinds(tmp_path):
+    """A fix learned for a failure mode on one task kind is applied up-front on another kind of the same
+    embodiment once that mode is common on first attempts; a priming that stops paying off is dropped."""
+    from stage1_agent.memory import LongTermMemory
+    from stage1_agent.priming import PrimingPolicy, prime_from_memory
+    from stage1_agent.records import Prompt, Task
+
+    ltm = LongTermMemory(tmp_path / "ltm.json")
+    common = dict(embodiment="g1", generator="sim", negative="", accepted_edits=(), tried_edits=())
+    ltm.record_task(kind="path_following", passed=True, first_modes=("near_collision",),
+                    fix_outcomes=(("clearance_up", "near_collision", True), ("reseed", "near_collision", False)), **common)
+    for _ in range(2):
+        ltm.record_task(kind="obstacle_avoidance", passed=True, first_modes=("near_collision",), **common)
+    ltm.flush()
+    ltm = LongTermMemory(tmp_path / "ltm.json")  # re-read from disk: the file is the memory
+    task = Task(task_id="x", instruction="Walk around the box and stop at the door", embodiment="g1", category="obstacle_avoidance")
+    primed, keys = prime_from_memory(Prompt("walk"), task, ltm, PrimingPolicy())
+    assert keys == ("clearance_up",) and primed.motion.clearance_m is not None
+    other = Task(task_id="y", instruction="Walk forward", embodiment="drone", category="obstacle_avoidance")
+    assert prime_from_memory(Prompt("fly"), other, ltm, PrimingPolicy())[1] == ()  # no incidence on drones yet
+
+    for _ in range(2):  # primed twice, first attempt rejected both times
+        ltm.record_task(kind="obstacle_avoidance", passed=True, primed_edits=("clearance_up",), first_accepted=False, **common)
+    assert prime_from_memory(Prompt("walk"), task, ltm, PrimingPolicy())[1] == ()
+
+
+def test_v1_long_term_memory_files_still_load(tmp_path):
+    import json
+
+    from stage1_agent.memory import LTM_VERSION, LongTermMemory
+
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps({"version": 1, "pairings": {"g1": {"sim": {"attempts": 2, "passes": 1}}}, "strategies": {},
+                                "negatives": {}, "tasks": 2}))
+    ltm = LongTermMemory(path)
+    assert ltm.generator_stats("g1") == {"sim": (1, 2)} and ltm.incidence("g1") == ({}, 0)
+    ltm.record_task(embodiment="g1", kind="turning", generator="sim", passed=True, accepted_edits=(), tried_edits=(), negative="")
+    ltm.flush()
+    assert json.loads(path.read_text())["version"] == LTM_VERSION
