@@ -92,14 +92,16 @@ def write_commands(out: Path, commands: np.ndarray, fps: int, limits: dict[str, 
     (out / "commands.json").write_text(json.dumps({"fps": fps, "limits": limits, "commands": rows}, indent=1))
 
 
-def execute_in_sim(policy, pre, post, nav_task, frames: np.ndarray, out: Path, stage1_iterations) -> dict[str, Any]:
+def execute_in_sim(policy, pre, post, nav_task, frames: np.ndarray, out: Path, stage1_iterations,
+                   max_steps: int | None = None) -> dict[str, Any]:
     """Run the episode in MuJoCo with the imagined reference; save metrics and a rerun recording."""
     from lerobot.envs.utils import preprocess_observation
 
     from lerobot_flowdit.envs.gym_env import ActionNavEnv
     from lerobot_flowdit.viz import EpisodeLog, save_recording
 
-    env = ActionNavEnv(nav_task, nav_task.category, reference_video=frames)
+    env = ActionNavEnv(nav_task, nav_task.category, reference_video=frames,
+                       episode_length=max_steps or nav_task.max_steps, reference_frames=len(frames))
     obs, _ = env.reset(seed=0)
     policy.reset()
     live, executed, chunks, poses, info = [obs["pixels"]["front"]], [], [], [obs["agent_pos"]], {}
@@ -144,6 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--policy", required=True, help="FlowDiT checkpoint (folder or Hub id)")
     parser.add_argument("--out", type=Path, default=Path("outputs/run"))
     parser.add_argument("--closed-loop", action="store_true", help="condition on the live camera (sim tasks)")
+    parser.add_argument("--max-steps", type=int, default=None, help="episode cap in sim (default: the task's)")
     parser.add_argument("--allow-unvalidated", action="store_true", help="use Stage I's best video even if it failed")
     _backend_args(parser)
     args = parser.parse_args(argv)
@@ -172,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     if args.task:
         summary["execution"] = execute_in_sim(policy, pre, post, task.sim_task, reference, args.out,
-                                              report.get("history", []))
+                                              report.get("history", []), args.max_steps)
         summary["execution"]["mode"] = "closed_loop" if args.closed_loop else "open_loop"
         summary["rerun"] = str(args.out / "episode.rrd")
     (args.out / "run.json").write_text(json.dumps(summary, indent=2))

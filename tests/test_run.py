@@ -34,3 +34,20 @@ def test_run_on_a_photo_writes_commands_and_report(checkpoint, tmp_path):
     assert np.isfinite(values).all() and np.abs(values).max() <= 1.0
     assert float(rows[1]["t_s"]) == pytest.approx(0.1)  # 10 Hz control rate
     assert (out / "stage1").is_dir() and "scores" in summary["stage1"]
+
+
+def test_run_on_a_sim_task_executes_and_records(checkpoint, tmp_path):
+    from rerun.experimental import RrdReader
+
+    from lerobot_flowdit.envs.tasks import make_task_suite
+
+    task = make_task_suite("g1", "val", category=None)[0]
+    out = tmp_path / "sim_run"
+    rc = main(["run", "--task", task.task_id, "--policy", str(checkpoint), "--out", str(out), "--closed-loop",
+               "--generator", "sim", "--allow-unvalidated", "--max-steps", "25"])
+    assert rc == 0
+    summary = json.loads((out / "run.json").read_text())
+    assert summary["execution"]["mode"] == "closed_loop"
+    assert {"success", "collided"} <= set(summary["execution"])
+    entities = {str(e) for e in RrdReader(str(out / "episode.rrd")).store().schema().entity_paths()}
+    assert f"/episodes/{task.task_id}/map/expert_path" in entities

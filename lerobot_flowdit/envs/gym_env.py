@@ -19,7 +19,7 @@ from lerobot_flowdit.envs.embodiments import get_embodiment
 from lerobot_flowdit.envs.episode import EpisodeMonitor
 from lerobot_flowdit.envs.expert import ExpertRollout, run_expert
 from lerobot_flowdit.envs.metrics import episode_metrics, path_length
-from lerobot_flowdit.envs.reference import episode_for_task, load_episode_frames, pad_video
+from lerobot_flowdit.envs.reference import episode_for_task, load_episode_frames, pad_video, resize_frames
 from lerobot_flowdit.envs.rehearsal import render_route
 from lerobot_flowdit.envs.sim import NavSim
 from lerobot_flowdit.envs.tasks import NavTask
@@ -34,7 +34,8 @@ class ActionNavEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": FPS}
 
     def __init__(self, task: NavTask, suite: str, episode_length: int = 200, reference_frames: int | None = None,
-                 reference_dataset: str | None = None, metrics_dir: str | None = None,
+                 reference_dataset: str | None = None, reference_video: np.ndarray | None = None,
+                 metrics_dir: str | None = None,
                  terminate_on_collision: bool = True, image_size: int = IMAGE_SIZE, render_mode: str = "rgb_array") -> None:
         super().__init__()
         self.nav_task = task
@@ -45,6 +46,7 @@ class ActionNavEnv(gym.Env):
         self._max_episode_steps = int(min(episode_length, task.max_steps))
         self.reference_frames = int(reference_frames or episode_length)
         self.reference_dataset = reference_dataset
+        self.reference_video = reference_video  # (T, H, W, 3) uint8 given directly (e.g. Stage I's output)
         self.metrics_dir = metrics_dir
         self.terminate_on_collision = terminate_on_collision
         self.image_size = image_size
@@ -72,9 +74,12 @@ class ActionNavEnv(gym.Env):
             return
         self._sim = NavSim(self.nav_task.scene(), self.embodiment, self.nav_task.start_pose, self.image_size)
         self._expert = run_expert(self.nav_task, sim=self._sim)
-        if self.reference_dataset:
+        if self.reference_video is not None:
+            frames = resize_frames(np.asarray(self.reference_video), self.image_size)
+        elif self.reference_dataset:
             root = self.reference_dataset
-            frames = load_episode_frames(root, episode_for_task(root, self.nav_task.task_id))
+            frames = resize_frames(load_episode_frames(root, episode_for_task(root, self.nav_task.task_id)),
+                                   self.image_size)
         else:
             frames = render_route(self.nav_task, self._expert.commands, sim=self._sim).frames
         self._reference = pad_video(frames, self.reference_frames)

@@ -56,6 +56,15 @@ def load_episode_frames(root: str | Path, episode_index: int, key: str = REFEREN
     return np.stack(frames)
 
 
+def resize_frames(frames: np.ndarray, size: int) -> np.ndarray:
+    """(T, H, W, 3) -> (T, size, size, 3) uint8; reference videos from Stage I need not match the camera."""
+    import cv2
+
+    if frames.shape[1:3] == (size, size):
+        return frames.astype(np.uint8, copy=False)
+    return np.stack([cv2.resize(f, (size, size), interpolation=cv2.INTER_AREA) for f in frames]).astype(np.uint8)
+
+
 def pad_video(frames: np.ndarray, length: int) -> tuple[np.ndarray, int]:
     """Fixed-length (length, H, W, 3) video: truncated, or padded by repeating the last frame."""
     n = min(len(frames), length)
