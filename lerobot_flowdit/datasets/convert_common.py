@@ -281,6 +281,23 @@ def ordered_map(
             yield pending.popleft().result()
 
 
+def convert_sources(writer: Any, jobs: list[Any], source_of: Callable[[Any], str],
+                    convert: Callable[[Any], SourceResult], workers: int, desc: str, unit: str) -> None:
+    """Convert every job not yet in the writer's ledger, with a progress bar; report each skip."""
+    import sys
+
+    from tqdm import tqdm
+
+    todo = [j for j in jobs if not writer.is_done(source_of(j))]
+    writer.summary.sources_already_done = len(jobs) - len(todo)
+    with tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc=desc, unit=unit) as bar:
+        for result in ordered_map(convert, todo, workers):
+            writer.write(result)
+            bar.update(1)
+            if result.error:
+                tqdm.write(f"SKIPPED {result.source}: {result.error}", file=sys.stderr)
+
+
 # ---------------------------------------------------------------------------------------------
 # CLI pieces
 

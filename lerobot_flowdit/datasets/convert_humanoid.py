@@ -22,13 +22,13 @@ import numpy as np
 from tqdm import tqdm
 
 from lerobot_flowdit.datasets.convert_common import (
+    convert_sources,
     ResampleSpec,
     SourceError,
     SourceResult,
     VelocityLimits,
     add_common_args,
     build_episode,
-    ordered_map,
     segments,
     split_points,
     wrap_angle,
@@ -363,14 +363,8 @@ def main(argv: list[str] | None = None) -> int:
         for b in broken:
             writer.write(b)
             tqdm.write(f"SKIPPED {b.source}: {b.error}", file=sys.stderr)
-        todo = [j for j in jobs if not writer.is_done(j.source)]
-        writer.summary.sources_already_done = len(jobs) - len(todo)
-        with tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc="humanoid", unit="episode") as bar:
-            for result in ordered_map(convert_humanoid_source, todo, args.workers):
-                writer.write(result)
-                bar.update(1)
-                if result.error:
-                    tqdm.write(f"SKIPPED {result.source}: {result.error}", file=sys.stderr)
+        convert_sources(writer, jobs, lambda j: j.source, convert_humanoid_source, args.workers, "humanoid",
+                        "episode")
     print(writer.summary.render())
     print(f"summary: {writer.summary_path}")
     return 0

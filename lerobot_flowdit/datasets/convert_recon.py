@@ -17,9 +17,9 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-from tqdm import tqdm
 
 from lerobot_flowdit.datasets.convert_common import (
+    convert_sources,
     ResampleSpec,
     SourceError,
     SourceResult,
@@ -27,7 +27,6 @@ from lerobot_flowdit.datasets.convert_common import (
     add_common_args,
     build_episode,
     decode_image_bytes,
-    ordered_map,
     segments,
     split_points,
 )
@@ -210,14 +209,7 @@ def main(argv: list[str] | None = None) -> int:
                      args.max_gap_factor, args.max_jump_speed or 2.0 * args.vx_max)
             for p in files
         ]
-        todo = [j for j in jobs if not writer.is_done(j.source)]
-        writer.summary.sources_already_done = len(jobs) - len(todo)
-        with tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc="RECON", unit="file") as bar:
-            for result in ordered_map(convert_recon_file, todo, args.workers):
-                writer.write(result)
-                bar.update(1)
-                if result.error:
-                    tqdm.write(f"SKIPPED {result.source}: {result.error}", file=sys.stderr)
+        convert_sources(writer, jobs, lambda j: j.source, convert_recon_file, args.workers, "RECON", "file")
     print(writer.summary.render())
     print(f"summary: {writer.summary_path}")
     return 0

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from lerobot_flowdit.datasets.convert_common import (
+    convert_sources,
     ResampleSpec,
     SourceResult,
     VelocityLimits,
@@ -222,13 +222,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     episodes = list(range(ds.meta.total_episodes))[: args.limit]
     with ResumableDatasetWriter(out, options) as writer:
-        todo = [e for e in episodes if not writer.is_done(f"episode_{e:06d}")]
-        writer.summary.sources_already_done = len(episodes) - len(todo)
-        for ep in tqdm(todo, desc="recon-hub", unit="episode"):
-            result = convert_episode(ds, ep, layout, spec, limits, args.instruction)
-            writer.write(result)
-            if result.error:
-                tqdm.write(f"SKIPPED {result.source}: {result.error}", file=sys.stderr)
+        convert_sources(writer, episodes, lambda e: f"episode_{e:06d}",
+                        lambda e: convert_episode(ds, e, layout, spec, limits, args.instruction), 0, "recon-hub",
+                        "episode")
     print(writer.summary.render())
     print(f"summary: {writer.summary_path}")
     return 0
