@@ -9,7 +9,7 @@ from dataclasses import dataclass, replace
 
 from stage1_agent.intent import parse_instruction
 from stage1_agent.memory import LongTermMemory, MemoryView, ShortTermEntry, ShortTermMemory, load_rules
-from stage1_agent.priming import PrimingPolicy, prime_from_memory
+from stage1_agent.priming import PrimingPolicy, calibrate_from_memory, prime_from_memory
 from stage1_agent.protocols import Evaluator, Orchestrator, PromptVLM, VideoGenerator
 from stage1_agent.records import Critique, Evaluation, IterationRecord, LoopResult, Prompt, Task
 from stage1_agent.refinements import BY_KEY, SWITCH_PREFIX, apply_refinement
@@ -71,8 +71,10 @@ class ImaginationLoop:
         usable = tuple(n for n, g in self.generators.items() if g.supports(task))
         generator = route(task, self.generators, long_term if cfg.use_long_term_memory else None)
         prompt = replace(self.vlm.build_prompt(task, generator, memory), generator=generator)
+        estimate = prompt.motion  # the first estimate from I_0, before memory corrects it
         primed: tuple[str, ...] = ()
         if cfg.use_long_term_memory:
+            prompt = calibrate_from_memory(prompt, task, long_term, cfg.priming)
             prompt, primed = prime_from_memory(prompt, task, long_term, cfg.priming)
 
         records: list[IterationRecord] = []
@@ -141,5 +143,23 @@ class ImaginationLoop:
             primed_edits=primed,
             first_accepted=bool(records and records[0].accepted),
         )
+        if passed:
+            _record_calibration(long_term, task, task.category or intent.kind, estimate, final_prompt.motion)
         long_term.flush()
         return result
+
+
+def _record_calibration(memory: LongTermMemory, task: Task, kind: str, first, final) -> None:
+    """How far the accepted route's length / turn was from the first I_0 estimate (per embodiment and kind)."""
+    if first.goal_forward_m is None or final.goal_forward_m is None:
+        return
+    d0 = (first.goal_forward_m ** 2 + first.goal_left_m ** 2) ** 0.5
+    d1 = (final.goal_forward_m ** 2 + final.goal_left_m ** 2) ** 0.5
+    ratios = {}
+    if d0 > 0.5 and d1 > 0.3:
+        ratios["distance"] = d1 / d0
+    elif d0 == 0 and first.turn_deg and final.turn_deg and (first.turn_deg > 0) == (final.turn_deg > 0):
+        ratios["turn"] = final.turn_deg / first.turn_deg
+    for quantity, ratio in ratios.items():
+        for scope in (f"{task.embodiment}/{kind}", task.embodiment):
+            memory.record_calibration(scope, quantity, ratio)

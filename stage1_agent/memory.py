@@ -12,6 +12,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 try:  # POSIX advisory locks; on other platforms atomic replace alone still prevents corruption
     import fcntl
 except ImportError:  # pragma: no cover
@@ -30,7 +32,7 @@ def load_rules(path: str | Path | None = None) -> str:
 
 def _empty() -> dict[str, Any]:
     return {"version": LTM_VERSION, "pairings": {}, "strategies": {}, "negatives": {}, "fixes": {}, "incidence": {},
-            "primed": {}, "tasks": 0}
+            "primed": {}, "calibration": {}, "tasks": 0}
 
 
 def _add_counts(into: dict[str, Any], delta: dict[str, Any]) -> None:
@@ -154,7 +156,19 @@ class LongTermMemory:
         table = self.snapshot()["negatives"].get(embodiment, {})
         return [k for k, _ in sorted(table.items(), key=lambda kv: (-kv[1], kv[0]))]
 
+    def calibration(self, scope: str, quantity: str) -> tuple[float, int]:
+        """(geometric-mean factor, samples) by which accepted routes differed from first estimates,
+        e.g. scope 'g1/straight_line', quantity 'distance': monocular ranges that ran 20 % short give 1.2."""
+        v = self.snapshot().get("calibration", {}).get(scope, {}).get(quantity, {})
+        n = int(v.get("n", 0))
+        return (float(np.exp(float(v.get("sum_log", 0.0)) / n)) if n else 1.0), n
+
     # -- writing -------------------------------------------------------------------------------
+    def record_calibration(self, scope: str, quantity: str, ratio: float) -> None:
+        """Add one accepted/estimated ratio (stored as a log sum + count, so shards merge by addition)."""
+        if ratio > 0 and np.isfinite(ratio):
+            _add_counts(self._delta, {"calibration": {scope: {quantity: {"sum_log": float(np.log(ratio)), "n": 1}}}})
+
     def record_task(
         self,
         *,

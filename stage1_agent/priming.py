@@ -11,13 +11,13 @@ A priming that keeps failing to give an accepted first attempt is dropped (`prim
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from stage1_agent.intent import Intent, parse_instruction
 from stage1_agent.memory import LongTermMemory
 from stage1_agent.orchestrators.candidates import applicable
 from stage1_agent.records import Prompt, Task
-from stage1_agent.refinements import BY_KEY, apply_refinement
+from stage1_agent.refinements import BY_KEY, apply_refinement, scale_goal
 
 
 @dataclass(frozen=True)
@@ -26,6 +26,7 @@ class PrimingPolicy:
     min_incidence: float = 0.2  # share of earlier first attempts showing a mode before it is pre-empted
     min_tasks: int = 3  # earlier tasks of the scope needed before incidence is trusted
     min_fix_rate: float = 0.5  # wins / tries an edit needs at removing the mode
+    min_calibration: int = 2  # accepted tasks of a scope before its distance / turn calibration is applied
 
 
 def _trusted(wins: int, tries: int, rate: float) -> bool:
@@ -72,3 +73,33 @@ def prime_from_memory(prompt: Prompt, task: Task, memory: LongTermMemory, policy
         prompt = apply_refinement(prompt, key, intent)
         applied.append(key)
     return prompt, tuple(applied)
+
+
+def calibrate_from_memory(prompt: Prompt, task: Task, memory: LongTermMemory, policy: PrimingPolicy) -> Prompt:
+    """Apply the learned correction of first estimates (per embodiment/kind, else per embodiment):
+    "monocular ranges on this robot come out X % short", "turn estimates here are too small"."""
+    kind = task.category or parse_instruction(task.instruction).kind
+    m = prompt.motion
+    notes: list[str] = []
+    if m.goal_forward_m is not None and (m.goal_forward_m or m.goal_left_m):
+        factor, n = _scoped(memory, task.embodiment, kind, "distance", policy)
+        if n and abs(factor - 1.0) > 0.03:
+            prompt = scale_goal(prompt, float(min(max(factor, 0.5), 2.0)))
+            notes.append(f"distance x{factor:.2f} (memory, {n} tasks)")
+    if m.goal_forward_m is not None and m.turn_deg and not (m.goal_forward_m or m.goal_left_m):
+        factor, n = _scoped(memory, task.embodiment, kind, "turn", policy)
+        if n and abs(factor - 1.0) > 0.03:
+            prompt = replace(prompt, motion=prompt.motion.with_(turn_deg=round(m.turn_deg * min(max(factor, 0.5), 2.0), 1)))
+            notes.append(f"turn x{factor:.2f} (memory, {n} tasks)")
+    if notes:
+        g = prompt.motion.grounding
+        prompt = replace(prompt, motion=prompt.motion.with_(grounding="; ".join([g, *notes]) if g else "; ".join(notes)))
+    return prompt
+
+
+def _scoped(memory: LongTermMemory, embodiment: str, kind: str, quantity: str, policy: PrimingPolicy) -> tuple[float, int]:
+    for scope in (f"{embodiment}/{kind}", embodiment):
+        factor, n = memory.calibration(scope, quantity)
+        if n >= policy.min_calibration:
+            return factor, n
+    return 1.0, 0

@@ -33,6 +33,11 @@ class MotionPlan:
     camera: str = "steady"  # camera dynamics: steady | smooth | handheld
     duration_s: float = 6.0
     seed: int = 0
+    # Route geometry grounded in I_0 (grounding.py): goal offset in the start frame, None = unknown.
+    goal_forward_m: float | None = None
+    goal_left_m: float | None = None
+    target: str = ""  # the landmark the route ends at, as the judge looks for it ("red marker")
+    grounding: str = ""  # how the geometry was estimated (said out loud in reports)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

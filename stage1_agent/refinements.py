@@ -10,6 +10,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from stage1_agent.intent import Intent
 from stage1_agent.records import Prompt
 
@@ -35,13 +37,29 @@ def _turn_words(deg: float) -> str:
 
 def _fix_turn(p: Prompt, it: Intent) -> Prompt:
     deg = it.turn_sign * (it.turn_deg or 90.0)
+    if p.motion.goal_left_m and it.turn_sign and np.sign(p.motion.goal_left_m) != it.turn_sign:
+        p = replace(p, motion=p.motion.with_(goal_left_m=-p.motion.goal_left_m))  # mirror the goal to the asked side
     m = p.motion.with_(turn_deg=deg, turn_phase=it.turn_phase)
     return replace(p, motion=m, descriptors=_with_descriptor(p, _turn_words(deg)))
+
+
+def rotate_goal(p: Prompt, factor: float, sign: float) -> Prompt:
+    """On a route that moves, a bigger / smaller turn means a goal bearing further / less to the side."""
+    m = p.motion
+    if m.goal_forward_m is None or m.goal_left_m is None or not (m.goal_forward_m or m.goal_left_m):
+        return p
+    r = float(np.hypot(m.goal_forward_m, m.goal_left_m))
+    bearing = float(np.arctan2(m.goal_left_m, m.goal_forward_m))
+    if abs(bearing) < np.radians(5.0):
+        bearing = sign * np.radians(25.0) * factor
+    bearing = float(np.clip(bearing * factor, -np.radians(150.0), np.radians(150.0)))
+    return replace(p, motion=m.with_(goal_forward_m=round(r * np.cos(bearing), 3), goal_left_m=round(r * np.sin(bearing), 3)))
 
 
 def _scale_turn(factor: float) -> Callable[[Prompt, Intent], Prompt]:
     def apply(p: Prompt, it: Intent) -> Prompt:
         deg = p.motion.turn_deg * factor
+        p = rotate_goal(p, factor, float(np.sign(deg) or it.turn_sign or 1))
         return replace(p, motion=p.motion.with_(turn_deg=deg), descriptors=_with_descriptor(p, _turn_words(deg)))
     return apply
 
@@ -58,10 +76,39 @@ def _add_stop(p: Prompt, it: Intent) -> Prompt:
     return replace(p, motion=m, descriptors=_with_descriptor(p, "it decelerates and comes to a complete stop"))
 
 
+def scale_goal(p: Prompt, factor: float) -> Prompt:
+    """Scale the route's length: the grounded goal offset (when known) and the nominal distance."""
+    m = p.motion
+    changes: dict = {"distance_m": round(m.distance_m * factor, 3)}
+    if m.goal_forward_m is not None and m.goal_left_m is not None:
+        changes.update(goal_forward_m=round(m.goal_forward_m * factor, 3), goal_left_m=round(m.goal_left_m * factor, 3))
+    return replace(p, motion=m.with_(**changes))
+
+
 def _scale_distance(factor: float) -> Callable[[Prompt, Intent], Prompt]:
     def apply(p: Prompt, it: Intent) -> Prompt:
-        return replace(p, motion=p.motion.with_(distance_m=p.motion.distance_m * factor))
+        return scale_goal(p, factor)
     return apply
+
+
+def _measured_goal(p: Prompt, measurements: dict) -> Prompt | None:
+    """Move the goal to where the judge re-located the landmark in the clip (start frame)."""
+    goal = measurements.get("goal_correction")
+    if not goal or p.motion.goal_forward_m is None:
+        return None
+    fwd, left = float(goal[0]), float(goal[1])
+    return replace(p, motion=p.motion.with_(goal_forward_m=round(fwd, 3), goal_left_m=round(left, 3),
+                                            distance_m=round(float(np.hypot(fwd, left)), 3)))
+
+
+def _measured_turn(p: Prompt, measurements: dict) -> Prompt | None:
+    """Turn by the angle at which the judge saw the landmark (last frame, or the best look in the clip)."""
+    deg = measurements.get("turn_correction_deg")
+    m = p.motion
+    if deg is None or m.goal_forward_m is None or m.goal_forward_m or m.goal_left_m:
+        return None
+    deg = float(deg)
+    return replace(p, motion=p.motion.with_(turn_deg=round(deg, 1)), descriptors=_with_descriptor(p, _turn_words(deg)))
 
 
 def _emphasise_motion(p: Prompt, it: Intent) -> Prompt:
@@ -121,16 +168,20 @@ class Refinement:
     apply: Callable[[Prompt, Intent], Prompt]
     repeatable: bool = False  # may be applied again after it helped once
     primable: bool = True  # may be applied up-front from long-term memory
+    # The same edit sized by the judge's measurement (e.g. the re-located goal) when one is available.
+    measured: Callable[[Prompt, dict], Prompt | None] | None = None
 
 
 CATALOGUE: tuple[Refinement, ...] = (
     Refinement("fix_turn_direction", ("PA",), ("wrong_turn", "missing_turn", "unwanted_turn"), _fix_turn),
     Refinement("fix_translation", ("PA",), ("wrong_direction", "missing_translation", "unwanted_translation"), _fix_translation),
-    Refinement("turn_more", ("PA",), ("under_turn",), _scale_turn(1.3), repeatable=True),
-    Refinement("turn_less", ("PA",), ("over_turn",), _scale_turn(0.75), repeatable=True),
+    Refinement("turn_more", ("PA",), ("under_turn",), _scale_turn(1.3), repeatable=True, measured=_measured_turn),
+    Refinement("turn_less", ("PA",), ("over_turn",), _scale_turn(0.75), repeatable=True, measured=_measured_turn),
     Refinement("add_stop", ("PA",), ("no_stop",), _add_stop),
-    Refinement("longer_path", ("PA",), ("scale_mismatch_short", "insufficient_motion"), _scale_distance(1.35), repeatable=True),
-    Refinement("shorter_path", ("PA",), ("scale_mismatch_long", "overshoot"), _scale_distance(0.75), repeatable=True),
+    Refinement("longer_path", ("PA",), ("scale_mismatch_short", "insufficient_motion", "target_not_seen"), _scale_distance(1.35),
+               repeatable=True, measured=_measured_goal),
+    Refinement("shorter_path", ("PA",), ("scale_mismatch_long", "overshoot"), _scale_distance(0.75), repeatable=True,
+               measured=_measured_goal),
     Refinement("emphasise_motion", ("PA", "PP"), ("static_video", "zoom_no_parallax"), _emphasise_motion),
     Refinement("clearance_up", ("PP",), ("collision", "near_collision", "obstacle_fixation"), _clearance_up, repeatable=True),
     Refinement("stop_earlier", ("PP", "PA"), ("looming_without_stopping", "obstacle_fixation", "overshoot"), _stop_earlier, repeatable=True),
@@ -149,9 +200,15 @@ def switch_generator(prompt: Prompt, generator: str) -> Prompt:
     return replace(prompt, generator=generator, edits=(*prompt.edits, SWITCH_PREFIX + generator))
 
 
-def apply_refinement(prompt: Prompt, key: str, intent: Intent) -> Prompt:
-    """Apply one catalogue edit (or `switch:<name>`) and append its key to the prompt's edit log."""
+def apply_refinement(prompt: Prompt, key: str, intent: Intent, measurements: dict | None = None) -> Prompt:
+    """Apply one catalogue edit (or `switch:<name>`) and append its key to the prompt's edit log.
+
+    With the judge's measurements, an edit that has a measured form is sized by them (move the goal to
+    the re-located landmark) instead of by its fixed step (x1.35)."""
     if key.startswith(SWITCH_PREFIX):
         return switch_generator(prompt, key[len(SWITCH_PREFIX):])
-    refined = BY_KEY[key].apply(prompt, intent)
+    ref = BY_KEY[key]
+    refined = ref.measured(prompt, measurements) if (ref.measured and measurements) else None
+    if refined is None:
+        refined = ref.apply(prompt, intent)
     return replace(refined, edits=(*prompt.edits, key))

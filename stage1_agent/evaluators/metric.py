@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from stage1_agent.evaluators.arrival import judge_arrival
 from stage1_agent.flow import measure_clip
 from stage1_agent.intent import Intent, parse_instruction
 from stage1_agent.kinematics import limits_for
@@ -142,6 +143,13 @@ class MetricEvaluator:
             modes["no_stop"] = 25.0
         if not active.any():
             modes["static_video"] = 70.0
+        # Visual arrival: where the clip ends relative to the instruction's landmark, seen in its frames.
+        arrival = judge_arrival(task, video, prompt, intent)
+        for mode, pen in arrival.modes.items():
+            modes[mode] = max(modes.get(mode, 0.0), pen)
+        m.update(arrival.measurements)
+        if arrival.note:
+            m["arrival"] = arrival.note
 
         # --- physical plausibility -------------------------------------------------------------
         fwd_pairs = active & (exp > 0.003)
@@ -201,7 +209,8 @@ class MetricEvaluator:
             modes["low_sharpness"] = min(35.0, 100.0 * (th.sharpness_ratio_ok - sharp_ratio) + 8.0)
 
         pa_modes = {"wrong_turn", "missing_turn", "under_turn", "over_turn", "unwanted_turn", "wrong_direction",
-                    "missing_translation", "unwanted_translation", "no_stop", "static_video"}
+                    "missing_translation", "unwanted_translation", "no_stop", "static_video",
+                    "scale_mismatch_short", "scale_mismatch_long", "target_not_seen"}
         vq_modes = {"temporal_incoherence", "flicker", "jitter", "low_sharpness"}
         for mode, pen in modes.items():
             if mode in pa_modes:

@@ -43,4 +43,4 @@ class RuleOrchestrator:
                 key = candidates[0].key
             else:
                 return None
-        return apply_refinement(prompt, key, intent), key
+        return apply_refinement(prompt, key, intent, evaluation.critique.measurements), key

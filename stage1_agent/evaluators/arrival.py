@@ -1,0 +1,122 @@
+"""Visual arrival: does the clip end where the instruction's landmark is?
+
+The judge looks for the named landmark's colour in the clip's own frames. Seen up close (late in the
+clip) its floor range is far more accurate than the first-image estimate the plan was built from, so
+each sighting, placed with the rehearsal's own imagined camera path, re-locates the landmark; the
+clip is then judged by where it stops relative to that. The verdicts are the paper's failure modes:
+`scale_mismatch_short` (stopped early), `scale_mismatch_long` (passed it), `target_not_seen`, and for
+turns `under_turn` / `over_turn` from where the landmark sits in the last frame. Each comes with a
+measured correction (a new goal offset / turn angle in the start frame) the orchestrator may use.
+The task's true goal is never read here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from stage1_agent.grounding import STANDOFF_M, instruction_target
+from stage1_agent.intent import Intent
+from stage1_agent.perception import camera_for, sight
+from stage1_agent.records import Prompt, Task, Video
+
+ARRIVE_TOL_M = 0.6  # stop within this of the re-located goal point
+FACING_TOL_DEG = 14.0  # a turn ends facing the landmark when it sits this close to the image centre
+MIN_RANGE_M = 0.8  # closer floor contacts are cut off by the image border; not trusted
+
+
+@dataclass
+class ArrivalVerdict:
+    modes: dict[str, float] = field(default_factory=dict)  # failure mode -> PA penalty
+    measurements: dict[str, Any] = field(default_factory=dict)
+    note: str = ""
+
+
+def _start_frame(poses: np.ndarray) -> np.ndarray:
+    """(N, 4) world poses -> x fwd, y left, z, yaw relative to the first pose."""
+    x0, y0, _, yaw0 = poses[0]
+    c, s = math.cos(-yaw0), math.sin(-yaw0)
+    d = poses[:, :2] - np.array([x0, y0])
+    out = poses.copy()
+    out[:, 0] = c * d[:, 0] - s * d[:, 1]
+    out[:, 1] = s * d[:, 0] + c * d[:, 1]
+    out[:, 3] = np.unwrap(poses[:, 3] - yaw0)
+    return out
+
+
+def _penalty(excess: float, per_unit: float) -> float:
+    """Large enough that a clip ending in the wrong place cannot be accepted on the other scores."""
+    return float(min(80.0, 62.0 + per_unit * max(0.0, excess)))
+
+
+def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stride: int = 2) -> ArrivalVerdict:
+    target = instruction_target(task.instruction)
+    poses_raw = video.info.get("poses")
+    if not target.colour or poses_raw is None or len(poses_raw) != len(video.frames):
+        return ArrivalVerdict(note="arrival unverifiable (no coloured landmark or no camera path)")
+    poses = _start_frame(np.asarray(poses_raw, dtype=np.float64))
+    moves = bool(intent.forward or intent.lateral or intent.avoid or intent.follow_path)
+    last = len(video.frames) - 1
+    idx = sorted(set(range(0, last + 1, stride)) | {last})
+    sightings = []
+    for k in idx:
+        cam = camera_for(task.embodiment, float(poses[k, 2]) if task.embodiment == "drone" else None)
+        s = sight(video.frames[k], target.colour, cam)
+        if s is not None:
+            sightings.append((k, s))
+    if not moves:
+        return _judge_turn(poses, sightings, last, prompt, target.label)
+    return _judge_approach(poses, sightings, last, target)
+
+
+def _judge_approach(poses: np.ndarray, sightings: list, last: int, target) -> ArrivalVerdict:
+    v = ArrivalVerdict()
+    ranged = [(k, s) for k, s in sightings if s.range_m is not None and s.range_m >= MIN_RANGE_M]
+    if not sightings:
+        v.modes["target_not_seen"] = 65.0
+        v.note = f"{target.label} never in view"
+        return v
+    if not ranged:
+        v.note = f"{target.label} seen but no floor contact measurable; arrival abstained"
+        v.measurements["arrival_abstained"] = True
+        return v
+    k, s = min(ranged, key=lambda ks: (ks[1].range_m, -ks[0]))  # the closest look is the most accurate
+    rng = s.range_m + STANDOFF_M.get(target.kind or "", 0.3)
+    x, y, _, yaw = poses[k]
+    b = yaw + math.radians(s.bearing_deg)
+    goal = np.array([x + rng * math.cos(b), y + rng * math.sin(b)])
+    xf, yf, _, yawf = poses[last]
+    d = goal - np.array([xf, yf])
+    ahead = math.cos(yawf) * d[0] + math.sin(yawf) * d[1]  # + = goal still ahead of the final pose
+    miss = float(np.linalg.norm(d))
+    v.measurements.update(arrival_miss_m=round(miss, 3), arrival_ahead_m=round(ahead, 3),
+                          goal_correction=[round(float(goal[0]), 3), round(float(goal[1]), 3)], relocated_from_frame=int(k))
+    if miss > ARRIVE_TOL_M:
+        mode = "scale_mismatch_short" if ahead > 0 else "scale_mismatch_long"
+        v.modes[mode] = _penalty(miss - ARRIVE_TOL_M, 10.0)
+        v.note = f"{mode}: stops {miss:.2f} m from the re-located {target.label}"
+    return v
+
+
+def _judge_turn(poses: np.ndarray, sightings: list, last: int, prompt: Prompt, label: str) -> ArrivalVerdict:
+    v = ArrivalVerdict()
+    turned = float(np.rad2deg(poses[last, 3]))
+    sign = 1.0 if prompt.motion.turn_deg >= 0 else -1.0
+    final = [s for k, s in sightings if k == last]
+    if final:
+        desired = turned + final[0].bearing_deg
+    elif sightings:
+        k, s = min(sightings, key=lambda ks: abs(ks[1].bearing_deg))
+        desired = float(np.rad2deg(poses[k, 3])) + s.bearing_deg
+    else:
+        desired = turned + sign * 45.0  # never seen: keep turning the way the instruction says
+    residual = desired - turned
+    v.measurements.update(turned_deg=round(turned, 1), turn_correction_deg=round(desired, 1))
+    if abs(residual) > FACING_TOL_DEG or not sightings:
+        mode = "under_turn" if abs(desired) > abs(turned) else "over_turn"
+        v.modes[mode] = _penalty(abs(residual) - FACING_TOL_DEG, 0.5)
+        v.note = f"{mode}: {label} {'not in view' if not final else f'at {final[0].bearing_deg:+.0f} deg'} at the end"
+    return v
