@@ -12,7 +12,6 @@ Every step is resumable: a finished step is skipped on a rerun with the same --o
 from __future__ import annotations
 
 import json
-import logging
 import os
 import subprocess
 import sys
@@ -20,7 +19,10 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-log = logging.getLogger("action_agent.demo")
+
+
+def _say(message: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {message}", flush=True)
 
 
 @dataclass(frozen=True)
@@ -63,18 +65,17 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
     from lerobot_flowdit.envs.report import format_table, write_report
     from lerobot_flowdit.tiny_backbones import save_tiny_backbones
 
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     sizes = QUICK if quick else DemoSizes()
     out = Path(out).resolve()
     logs = out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
     results: dict = {"sizes": asdict(sizes), "timings_s": {}}
 
-    log.info("[1/4] small frozen encoders (random weights, real DINOv2 / CLIP-text architectures)")
+    _say("[1/4] small frozen encoders (random weights, real DINOv2 / CLIP-text architectures)")
     vision, text = save_tiny_backbones(out / "backbones")
 
     data = out / "g1_sim"
-    log.info("[2/4] expert dataset: %d G1 episodes -> %s", sizes.episodes, data)
+    _say(f"[2/4] expert dataset: {sizes.episodes} G1 episodes -> {data}")
     if not (data / schema.SIDECAR_FILE).exists():
         results["timings_s"]["dataset"] = _run(
             [sys.executable, "-m", "lerobot_flowdit.datasets.build_sim", "--out", str(data), "--recipe", "g1_sim",
@@ -85,7 +86,7 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
 
     run_dir = out / "train"
     ckpt = run_dir / "checkpoints" / "last" / "pretrained_model"
-    log.info("[3/4] lerobot-train --policy.type=flowdit for %d steps (preset %r)", sizes.train_steps, sizes.model_preset)
+    _say(f"[3/4] lerobot-train --policy.type=flowdit, {sizes.train_steps} steps, preset {sizes.model_preset!r}")
     if not (ckpt / "model.safetensors").exists():
         results["timings_s"]["train"] = _run(
             [_bin("lerobot-train"), "--policy.type=flowdit", "--dataset.repo_id=local/demo_g1_sim",
@@ -100,7 +101,7 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
     losses = _train_losses(logs / "train.log") if (logs / "train.log").exists() else []
     results["train"] = {"first_loss": losses[0] if losses else None, "last_loss": losses[-1] if losses else None}
 
-    log.info("[4/4] lerobot-eval on validation scenes, open and closed loop")
+    _say("[4/4] lerobot-eval on validation scenes, open and closed loop")
     tables = {}
     for mode, closed in (("open_loop", False), ("closed_loop", True)):
         eval_dir = out / f"eval_{mode}"

@@ -131,3 +131,19 @@ def test_accelerate_launch_two_cpu_processes(toy_dataset, tiny_backbones, tmp_pa
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "Effective batch size: 2 x 2 = 4" in proc.stdout + proc.stderr
     assert FlowDiTPolicy.from_pretrained(out / "checkpoints" / "last" / "pretrained_model") is not None
+
+
+def test_checkpoint_processors_load_with_only_the_policy_module(trained_checkpoint):
+    """Loading a checkpoint's pipelines must not depend on the plugin having been imported first."""
+    code = (
+        "import sys\n"
+        "from lerobot.policies.factory import make_pre_post_processors\n"
+        "from lerobot_flowdit.modeling_flowdit import FlowDiTPolicy\n"
+        f"p = FlowDiTPolicy.from_pretrained({str(trained_checkpoint)!r})\n"
+        f"pre, post = make_pre_post_processors(p.config, pretrained_path={str(trained_checkpoint)!r})\n"
+        "print(sorted(type(s).__name__ for s in pre.steps))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "BackboneImageProcessorStep" in proc.stdout
