@@ -76,7 +76,7 @@ def ground_plan(plan: MotionPlan, intent: Intent, task: Task, image: np.ndarray 
         return plan.with_(goal_forward_m=0.0, goal_left_m=0.0, turn_deg=float(turn), target=target.label,
                           grounding="; ".join(notes) or "turn from instruction")
     if seen is not None and seen.range_m is not None:
-        rng = max(0.8, seen.range_m + STANDOFF_M.get(target.kind or "", 0.3))
+        rng = max(0.8, seen.range_m - STANDOFF_M.get(target.kind or "", 0.3))
         fwd, left = _offset(rng, seen.bearing_deg)
         how = f"{target.label} seen at {seen.bearing_deg:+.0f} deg, floor range {seen.range_m:.2f} m"
     elif seen is not None:

@@ -84,7 +84,7 @@ def _judge_approach(poses: np.ndarray, sightings: list, last: int, target) -> Ar
         v.measurements["arrival_abstained"] = True
         return v
     k, s = min(ranged, key=lambda ks: (ks[1].range_m, -ks[0]))  # the closest look is the most accurate
-    rng = s.range_m + STANDOFF_M.get(target.kind or "", 0.3)
+    rng = s.range_m - STANDOFF_M.get(target.kind or "", 0.3)
     x, y, _, yaw = poses[k]
     b = yaw + math.radians(s.bearing_deg)
     goal = np.array([x + rng * math.cos(b), y + rng * math.sin(b)])

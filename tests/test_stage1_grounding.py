@@ -1,0 +1,73 @@
+"""Grounded imagination: landmark sighting from one image, plan geometry, measured refinements, calibration."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from stage1_agent.grounding import NOMINAL_RANGE_M, ground_plan, instruction_target
+from stage1_agent.intent import parse_instruction
+from stage1_agent.memory import LongTermMemory
+from stage1_agent.perception import Camera, sight
+from stage1_agent.priming import PrimingPolicy, calibrate_from_memory
+from stage1_agent.records import MotionPlan, Prompt, Task
+from stage1_agent.refinements import apply_refinement
+
+CAM = Camera(fovy_deg=75.0, height_m=1.2, pitch_deg=-12.0)
+
+
+def _image_with_blob(col: int, bottom: int, colour=(217, 31, 31)) -> np.ndarray:
+    img = np.full((224, 224, 3), 128, np.uint8)
+    img[bottom - 8:bottom + 1, col - 5:col + 6] = colour
+    return img
+
+
+def test_sight_bearing_and_flat_ground_range() -> None:
+    f = CAM.focal_px(224)
+    want = 3.0  # m: the row where a floor point 3 m ahead appears
+    row = int(round(111.5 + f * math.tan(math.atan2(1.2, want) - math.radians(12.0))))
+    s = sight(_image_with_blob(40, row), "red", CAM)
+    assert s is not None and s.bearing_deg > 20.0  # blob left of centre -> positive bearing
+    assert abs(s.range_m * math.cos(math.radians(s.bearing_deg)) - want) < 0.25
+    assert sight(_image_with_blob(40, row), "blue", CAM) is None
+    assert sight(_image_with_blob(112, 223), "red", CAM).range_m is None  # cut off: no floor contact
+
+
+def test_instruction_target_is_the_last_coloured_landmark() -> None:
+    t = instruction_target("Walk past the blue door and turn right, then stop at the yellow marker.")
+    assert (t.colour, t.kind) == ("yellow", "marker")
+    assert instruction_target("Head toward the nearest pallet.").colour is None
+
+
+def test_ground_plan_uses_the_sighting_or_says_it_guessed() -> None:
+    task = Task("t", "Walk straight to the red marker and stop.", "g1")
+    intent = parse_instruction(task.instruction)
+    f = CAM.focal_px(224)
+    row = int(round(111.5 + f * math.tan(math.atan2(1.2, 3.0) - math.radians(12.0))))
+    plan = ground_plan(MotionPlan(), intent, task, _image_with_blob(112, row))
+    assert plan.target == "red marker" and 3.0 < plan.goal_forward_m < 3.8 and abs(plan.goal_left_m) < 0.3
+    blind = ground_plan(MotionPlan(), intent, task, np.full((224, 224, 3), 128, np.uint8))
+    assert blind.goal_forward_m == NOMINAL_RANGE_M and "not located" in blind.grounding
+
+
+def test_measured_refinement_moves_the_goal_to_the_relocated_landmark() -> None:
+    prompt = Prompt("x", motion=MotionPlan(goal_forward_m=2.0, goal_left_m=0.0))
+    intent = parse_instruction("Walk to the red marker.")
+    blind = apply_refinement(prompt, "longer_path", intent)
+    assert blind.motion.goal_forward_m == 2.7
+    measured = apply_refinement(prompt, "longer_path", intent, {"goal_correction": [3.4, 0.5]})
+    assert (measured.motion.goal_forward_m, measured.motion.goal_left_m) == (3.4, 0.5)
+    assert measured.edits == ("longer_path",)
+
+
+def test_memory_calibration_scales_later_first_estimates() -> None:
+    memory = LongTermMemory(None)
+    for _ in range(3):
+        memory.record_calibration("g1/straight_line", "distance", 1.25)
+    task = Task("t", "Walk to the red marker.", "g1", category="straight_line")
+    prompt = Prompt("x", motion=MotionPlan(goal_forward_m=4.0, goal_left_m=0.0, distance_m=4.0))
+    out = calibrate_from_memory(prompt, task, memory, PrimingPolicy())
+    assert abs(out.motion.goal_forward_m - 5.0) < 1e-6 and "memory" in out.motion.grounding
+    fresh = calibrate_from_memory(prompt, task, LongTermMemory(None), PrimingPolicy())
+    assert fresh.motion.goal_forward_m == 4.0
