@@ -63,11 +63,13 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=10)
     parser.add_argument("--batch-size", type=int, default=8)
     parser.add_argument("--workers", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=torch.get_num_threads())
     parser.add_argument("--dataset", type=Path, default=None, help="a dataset in the navigation schema")
     parser.add_argument("--repo-id", default=None)
     parser.add_argument("--vision-backbone", default=None)
     parser.add_argument("--text-encoder", default=None)
     args = parser.parse_args()
+    torch.set_num_threads(args.threads)
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)

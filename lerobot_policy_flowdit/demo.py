@@ -3,8 +3,10 @@
 1. small frozen encoders (random DINOv2/CLIP-text architectures saved locally: no download),
 2. a small G1 sim dataset from the expert (`build_sim`),
 3. FlowDiT trained briefly with `lerobot-train`,
-4. `lerobot-eval` on held-out validation scenes, open loop and closed loop,
-5. a results table (and `results.json`) with what was measured.
+4. Stage I imagines and validates reference videos for held-out validation tasks (goal-video dataset),
+5. `lerobot-eval` on those tasks with the imagined references, open loop and closed loop,
+6. one episode executed with `action-agent run` and saved as a rerun recording,
+7. a results table (and `results.json`) with what was measured.
 
 Every step is resumable: a finished step is skipped on a rerun with the same --out.
 """
@@ -60,6 +62,28 @@ def _train_losses(log_file: Path) -> list[float]:
             for part in line.split() if part.startswith("loss:")]
 
 
+def eval_tasks(per_category: int) -> list:
+    """The validation tasks lerobot-eval runs with `--env.task_ids=[0..per_category-1]`."""
+    from lerobot_flowdit.envs.tasks import make_task_suite, suite_categories
+
+    return [t for cat in suite_categories("g1") for t in make_task_suite("g1", "val", category=cat)[:per_category]]
+
+
+def imagine_eval_tasks(out: Path, per_category: int) -> dict:
+    """Stage I over the evaluation tasks with the offline backends; writes the goal-video dataset."""
+    from stage1_agent.config import Stage1Config
+    from stage1_agent.dataset import build_goal_dataset
+    from stage1_agent.runner import run_suite, task_dir
+    from stage1_agent.tasks import task_from_nav
+
+    tasks = [task_from_nav(t) for t in eval_tasks(per_category)]
+    outcome = run_suite(Stage1Config(), tasks, out)
+    build_goal_dataset([(task_dir(out, t), r) for t, r in zip(tasks, outcome.reports, strict=True)], out / "dataset")
+    reports = outcome.reports
+    return {"tasks": len(reports), "passed": sum(r["passed"] for r in reports),
+            "mean_iterations": sum(r["iterations"] for r in reports) / max(1, len(reports))}
+
+
 def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
     from lerobot_flowdit import schema
     from lerobot_flowdit.envs.report import format_table, write_report
@@ -71,11 +95,11 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
     logs.mkdir(parents=True, exist_ok=True)
     results: dict = {"sizes": asdict(sizes), "timings_s": {}}
 
-    _say("[1/4] small frozen encoders (random weights, real DINOv2 / CLIP-text architectures)")
+    _say("[1/6] small frozen encoders (random weights, real DINOv2 / CLIP-text architectures)")
     vision, text = save_tiny_backbones(out / "backbones")
 
     data = out / "g1_sim"
-    _say(f"[2/4] expert dataset: {sizes.episodes} G1 episodes -> {data}")
+    _say(f"[2/6] expert dataset: {sizes.episodes} G1 episodes -> {data}")
     if not (data / schema.SIDECAR_FILE).exists():
         results["timings_s"]["dataset"] = _run(
             [sys.executable, "-m", "lerobot_flowdit.datasets.build_sim", "--out", str(data), "--recipe", "g1_sim",
@@ -86,7 +110,7 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
 
     run_dir = out / "train"
     ckpt = run_dir / "checkpoints" / "last" / "pretrained_model"
-    _say(f"[3/4] lerobot-train --policy.type=flowdit, {sizes.train_steps} steps, preset {sizes.model_preset!r}")
+    _say(f"[3/6] lerobot-train --policy.type=flowdit, {sizes.train_steps} steps, preset {sizes.model_preset!r}")
     if not (ckpt / "model.safetensors").exists():
         results["timings_s"]["train"] = _run(
             [_bin("lerobot-train"), "--policy.type=flowdit", "--dataset.repo_id=local/demo_g1_sim",
@@ -101,7 +125,14 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
     losses = _train_losses(logs / "train.log") if (logs / "train.log").exists() else []
     results["train"] = {"first_loss": losses[0] if losses else None, "last_loss": losses[-1] if losses else None}
 
-    _say("[4/4] lerobot-eval on validation scenes, open and closed loop")
+    _say(f"[4/6] Stage I: imagine reference videos for {sizes.eval_tasks} validation task(s) per category")
+    goal_videos = out / "stage1" / "dataset"
+    if not (goal_videos / schema.SIDECAR_FILE).exists():
+        start = time.perf_counter()
+        results["stage1"] = imagine_eval_tasks(out / "stage1", sizes.eval_tasks)
+        results["timings_s"]["stage1"] = time.perf_counter() - start
+
+    _say("[5/6] lerobot-eval on validation scenes with the imagined references, open and closed loop")
     tables = {}
     for mode, closed in (("open_loop", False), ("closed_loop", True)):
         eval_dir = out / f"eval_{mode}"
@@ -110,11 +141,21 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
                 [_bin("lerobot-eval"), f"--policy.path={ckpt}", f"--policy.closed_loop={str(closed).lower()}",
                  "--policy.device=cpu", "--env.type=actionnav", "--env.embodiment=g1", "--env.split=val",
                  f"--env.task_ids={json.dumps(list(range(sizes.eval_tasks)))}", f"--env.metrics_dir={eval_dir}",
+                 f"--env.reference_dataset={goal_videos}",
                  "--eval.n_episodes=1", "--eval.batch_size=1", f"--output_dir={eval_dir}"],
                 logs / f"eval_{mode}.log")
         report = write_report(eval_dir)
         tables[mode] = format_table(report)
         results[mode] = report["per_suite"]
+
+    _say("[6/6] one validation episode, closed loop, recorded for rerun")
+    run_dir = out / "run"
+    if not (run_dir / "episode.rrd").exists():
+        first = eval_tasks(1)[0]
+        results["timings_s"]["run"] = _run(
+            [_bin("action-agent"), "run", "--task", first.task_id, "--policy", str(ckpt), "--out", str(run_dir),
+             "--closed-loop", "--allow-unvalidated"], logs / "run.log")
+    results["rerun"] = str(run_dir / "episode.rrd")
 
     (out / "results.json").write_text(json.dumps(results, indent=2))
     print("\n=== Action Agent demo (CPU, small random frozen encoders: the numbers show the pipeline works, "
@@ -125,5 +166,9 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
     for mode, table in tables.items():
         print(f"\n{mode}:\n{table}")
     print(f"\ntimings (s): { {k: round(v, 1) for k, v in results['timings_s'].items()} }")
+    if "stage1" in results:
+        print(f"Stage I: {results['stage1']['passed']}/{results['stage1']['tasks']} reference videos validated "
+              f"(mean iterations {results['stage1']['mean_iterations']:.2f})")
+    print(f"rerun recording: {results['rerun']}  (open it with: rerun {results['rerun']})")
     print(f"results: {out / 'results.json'}")
     return 0
