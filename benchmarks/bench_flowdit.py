@@ -102,6 +102,9 @@ def main() -> None:
         fp32 = _policy(vision, text, dev)
         bf16 = _policy(vision, text, dev, inference_dtype="bfloat16")
         bf16.load_state_dict(fp32.state_dict())
+        int8 = _policy(vision, text, dev, inference_dtype="int8") if dev == "cpu" else None
+        if int8 is not None:
+            int8.load_state_dict(fp32.state_dict())
         uncached = _policy(vision, text, dev, cache_reference_features=False)
         uncached.load_state_dict(fp32.state_dict())
         closed = _policy(vision, text, dev, closed_loop=True)
@@ -112,18 +115,22 @@ def main() -> None:
         rows.append(("open loop, reference cached, fp32", cached_ms))
         bf16_ms = _time_steps(bf16, obs, args.steps, dev)
         rows.append(("open loop, reference cached, bf16 autocast", bf16_ms))
+        if int8 is not None:
+            rows.append(("open loop, reference cached, int8 dynamic quantization", _time_steps(int8, obs, args.steps, dev)))
         rows.append(("open loop, no cache (re-encode reference every step)",
                      _time_steps(uncached, obs, max(2, args.steps // 10), dev, warmup=1)))
         rows.append(("closed loop (cached reference + live DINOv2)", _time_steps(closed, obs, args.steps, dev)))
 
-        # bf16 error against fp32 on identical noise.
-        errs = []
-        for policy in (fp32, bf16):
+        # Lower-precision error against fp32 on identical noise.
+        errs = {}
+        for label, policy in (("fp32", fp32), ("bf16", bf16), ("int8", int8)):
+            if policy is None:
+                continue
             policy.reset()
             torch.manual_seed(1)
-            errs.append(torch.stack([policy.select_action(obs, noise=torch.randn(1, 8, 3, device=dev))
-                                     for _ in range(5)]))
-        bf16_err = (errs[0] - errs[1]).abs().max().item()
+            errs[label] = torch.stack([policy.select_action(obs, noise=torch.randn(1, 8, 3, device=dev))
+                                       for _ in range(5)])
+        low_precision = {k: (v - errs["fp32"]).abs().max().item() for k, v in errs.items() if k != "fp32"}
 
         # T-frame video -> T commands: sequential select_action calls (first call encodes) vs batched.
         fp32.reset()
@@ -145,7 +152,8 @@ def main() -> None:
     print("| control step | ms | Hz |\n|---|---|---|")
     for label, ms in rows:
         print(f"| {label} | {ms:.1f} | {1000 / ms:.1f} |")
-    print(f"\nbf16 vs fp32: max |action difference| over 5 steps = {bf16_err:.2e} (normalised units)")
+    for label, err in low_precision.items():
+        print(f"\n{label} vs fp32: max |action difference| over 5 steps = {err:.2e} (normalised units)")
     print(f"\n| {args.frames}-frame video -> {args.frames} commands | s |\n|---|---|")
     print(f"| sequential select_action (incl. one-time encoding) | {seq_s:.2f} |")
     print(f"| batched open_loop_commands (incl. encoding) | {batched_s:.2f} |")

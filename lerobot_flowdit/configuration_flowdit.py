@@ -49,6 +49,7 @@ class FlowDiTConfig(PreTrainedConfig):
         cache_reference_features: encode a fixed reference video once per episode, not once per step.
         use_feature_cache: in training, read the frozen encoders' features of every frame and task from
             a cache beside the dataset (built on first use) instead of running the encoders.
+        inference_dtype: "float32"; "bfloat16" (autocast); "int8" (dynamically quantized DiT linears, CPU).
         ema_alpha / yaw_scale / action_limit: post-processing of executed commands (EMA smoothing
             weight on the previous command, omega gain, clamp in normalised units).
     """
@@ -170,8 +171,10 @@ class FlowDiTConfig(PreTrainedConfig):
             raise ValueError(f"ema_alpha={self.ema_alpha} must be in [0, 1); 0 disables smoothing.")
         if not 0.0 < self.action_limit <= 1.0:
             raise ValueError(f"action_limit={self.action_limit} must be in (0, 1] (normalised units).")
-        if self.inference_dtype not in ("float32", "bfloat16"):
-            raise ValueError(f"inference_dtype={self.inference_dtype!r}: use 'float32' or 'bfloat16'.")
+        if self.inference_dtype not in ("float32", "bfloat16", "int8"):
+            raise ValueError(
+                f"inference_dtype={self.inference_dtype!r}: use 'float32', 'bfloat16' or 'int8' (CPU only)."
+            )
         if self.flow_image_size > self.image_size:
             raise ValueError(
                 f"flow_image_size={self.flow_image_size} exceeds image_size={self.image_size}; lower it."

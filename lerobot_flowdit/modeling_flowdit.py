@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import copy
 from collections import deque
 from dataclasses import dataclass
 
@@ -195,6 +196,21 @@ class FlowDiTModel(nn.Module):
             return (loss * valid).sum() / (valid.sum() * loss.shape[-1]).clamp_min(1.0)
         return loss.mean()
 
+    def train(self, mode: bool = True):
+        self._int8 = None  # weights may change: the quantized copy is rebuilt on the next sample
+        return super().train(mode)
+
+    def _sampling_dit(self) -> ActionDiT:
+        """The DiT used for sampling: itself, or a dynamically int8-quantized copy (CPU only)."""
+        if self.config.inference_dtype != "int8":
+            return self.dit
+        if next(self.dit.parameters()).device.type != "cpu":
+            raise ValueError("inference_dtype='int8' is for CPUs; use 'bfloat16' on accelerators.")
+        if getattr(self, "_int8", None) is None:
+            quantized = torch.ao.quantization.quantize_dynamic(copy.deepcopy(self.dit), {nn.Linear}, dtype=torch.qint8)
+            object.__setattr__(self, "_int8", quantized)  # not a submodule: never saved, never trained
+        return self._int8
+
     def _autocast(self):
         if self.config.inference_dtype == "bfloat16":
             return torch.autocast(device_type=next(self.dit.parameters()).device.type, dtype=torch.bfloat16)
@@ -212,12 +228,13 @@ class FlowDiTModel(nn.Module):
         scheduler = self.sample_scheduler
         timesteps = scheduler.timesteps.to(cond.device)
         n = len(timesteps)
+        dit = self._sampling_dit()
         with self._autocast():
-            cond_emb = self.dit.embed_condition(cond)  # (B, D)
-            mods = self.dit.modulations(cond_emb.repeat(n, 1), timesteps.repeat_interleave(b))
+            cond_emb = dit.embed_condition(cond)  # (B, D)
+            mods = dit.modulations(cond_emb.repeat(n, 1), timesteps.repeat_interleave(b))
             mods = [m.view(n, b, *m.shape[1:]) for m in mods]  # each (S, B, 6|2, D)
             for k, t in enumerate(timesteps):
-                eps = self.dit.denoise(x.to(cond_emb.dtype), [m[k] for m in mods]).float()
+                eps = dit.denoise(x.to(cond_emb.dtype), [m[k] for m in mods]).float()
                 x = scheduler.step(eps, t, x).prev_sample
         return x
 

@@ -216,3 +216,24 @@ def test_post_processing_bounds_and_smooths(policy):
 def test_policy_features_roundtrip():
     inputs, outputs = policy_features()
     assert schema.REFERENCE_IMAGE in inputs and schema.ACTION in outputs
+
+
+def test_int8_inference_is_close_to_fp32_and_never_saved(tiny_backbones):
+    torch.manual_seed(0)
+    fp32 = FlowDiTPolicy(tiny_config(tiny_backbones))
+    with torch.no_grad():
+        for p in fp32.parameters():
+            p.add_(0.02 * torch.randn_like(p))
+    int8 = FlowDiTPolicy(tiny_config(tiny_backbones, inference_dtype="int8"))
+    int8.load_state_dict(fp32.state_dict())
+    batch = window_batch()
+    noise = torch.randn(2, 8, 3, generator=torch.Generator().manual_seed(0))
+    a = fp32.eval().predict_action_chunk(batch, noise=noise.clone())
+    b = int8.eval().predict_action_chunk(batch, noise=noise.clone())
+    assert torch.isfinite(b).all() and (a - b).abs().max() < 0.1
+    assert set(int8.state_dict()) == set(fp32.state_dict())  # the quantized copy is not part of the model
+    quantized = int8.model._int8
+    int8.train()
+    assert int8.model._int8 is None  # rebuilt after training may have changed the weights
+    int8.eval().predict_action_chunk(batch, noise=noise.clone())
+    assert int8.model._int8 is not quantized
