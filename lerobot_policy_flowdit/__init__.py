@@ -5,6 +5,7 @@ registers the `flowdit` policy and the `actionnav` navigation env with LeRobot's
 """
 
 import lerobot_flowdit.envs  # noqa: F401  (registers EnvConfig "actionnav")
+import lerobot_flowdit.nav_replay.configuration_nav_replay  # noqa: F401  (registers "nav_replay")
 import lerobot_flowdit.processor_flowdit  # noqa: F401  (registers the processor steps)
 from lerobot_flowdit.configuration_flowdit import FlowDiTConfig  # registers PreTrainedConfig "flowdit"
 

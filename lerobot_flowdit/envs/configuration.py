@@ -41,6 +41,7 @@ class ActionNavEnvConfig(EnvConfig):
     image_size: int = schema.IMAGE_SIZE
     metrics_dir: str | None = None  # where each finished episode appends its metrics (JSON lines)
     terminate_on_collision: bool = True
+    expose_expert_action: bool = False  # adds observation.expert_action, for the nav_replay expert only
     render_mode: str = "rgb_array"
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(
@@ -50,6 +51,7 @@ class ActionNavEnvConfig(EnvConfig):
             f"pixels/{schema.ENV_LIVE_CAMERA}": schema.LIVE_IMAGE,
             schema.ENV_REFERENCE_VIDEO: schema.REFERENCE_VIDEO,
             schema.ENV_REFERENCE_LENGTH: schema.REFERENCE_LENGTH,
+            "expert_action": "observation.expert_action",
         }
     )
 
@@ -73,6 +75,7 @@ class ActionNavEnvConfig(EnvConfig):
             "reference_dataset": self.reference_dataset,
             "metrics_dir": self.metrics_dir,
             "terminate_on_collision": self.terminate_on_collision,
+            "expose_expert_action": self.expose_expert_action,
             "image_size": self.image_size,
             "render_mode": self.render_mode,
         }

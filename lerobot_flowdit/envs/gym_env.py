@@ -23,6 +23,8 @@ from lerobot_flowdit.envs.reference import episode_for_task, load_episode_frames
 from lerobot_flowdit.envs.rehearsal import render_route
 from lerobot_flowdit.envs.sim import NavSim
 from lerobot_flowdit.envs.tasks import NavTask
+
+EXPERT_ACTION = "expert_action"
 from lerobot_flowdit.schema import ENV_LIVE_CAMERA, ENV_REFERENCE_LENGTH, ENV_REFERENCE_VIDEO, FPS, IMAGE_SIZE
 
 METRICS_FILE = "actionnav_episodes.jsonl"
@@ -35,7 +37,7 @@ class ActionNavEnv(gym.Env):
 
     def __init__(self, task: NavTask, suite: str, episode_length: int = 200, reference_frames: int | None = None,
                  reference_dataset: str | None = None, reference_video: np.ndarray | None = None,
-                 metrics_dir: str | None = None,
+                 metrics_dir: str | None = None, expose_expert_action: bool = False,
                  terminate_on_collision: bool = True, image_size: int = IMAGE_SIZE, render_mode: str = "rgb_array") -> None:
         super().__init__()
         self.nav_task = task
@@ -47,6 +49,7 @@ class ActionNavEnv(gym.Env):
         self.reference_frames = int(reference_frames or episode_length)
         self.reference_dataset = reference_dataset
         self.reference_video = reference_video  # (T, H, W, 3) uint8 given directly (e.g. Stage I's output)
+        self.expose_expert_action = expose_expert_action  # for the expert-replay reference policy only
         self.metrics_dir = metrics_dir
         self.terminate_on_collision = terminate_on_collision
         self.image_size = image_size
@@ -57,6 +60,7 @@ class ActionNavEnv(gym.Env):
             "agent_pos": spaces.Box(-np.inf, np.inf, (4,), dtype=np.float32),
             ENV_REFERENCE_VIDEO: spaces.Box(0, 255, (self.reference_frames, *img), dtype=np.uint8),
             ENV_REFERENCE_LENGTH: spaces.Box(0, self.reference_frames, (1,), dtype=np.float32),
+            **({EXPERT_ACTION: spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)} if expose_expert_action else {}),
         })
         self.action_space = spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
         self._sim: NavSim | None = None
@@ -96,12 +100,17 @@ class ActionNavEnv(gym.Env):
         assert self._sim is not None and self._reference is not None
         self._frame = self._sim.render()
         video, n = self._reference
-        return {
+        obs = {
             "pixels": {ENV_LIVE_CAMERA: self._frame},
             "agent_pos": self._sim.pose.astype(np.float32),
             ENV_REFERENCE_VIDEO: video,
             ENV_REFERENCE_LENGTH: np.array([n], dtype=np.float32),
         }
+        if self.expose_expert_action:  # the expert's command for this step (zero once its route is done)
+            commands = self.expert.commands
+            step = self._steps
+            obs[EXPERT_ACTION] = (commands[step] if step < len(commands) else np.zeros(3)).astype(np.float32)
+        return obs
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
