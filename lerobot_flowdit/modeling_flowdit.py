@@ -48,6 +48,14 @@ class ReferenceFeatures:
         )
 
 
+def make_dit(config: FlowDiTConfig, cond_dim: int, action_dim: int = 3) -> ActionDiT:
+    """The action DiT of a FlowDiT config (also used for parameter accounting without encoders)."""
+    return ActionDiT(
+        action_dim=action_dim, horizon=config.horizon, cond_dim=cond_dim, hidden_dim=config.hidden_dim,
+        n_layers=config.n_layers, n_heads=config.n_heads, mlp_ratio=config.mlp_ratio, dropout=config.dropout,
+    )
+
+
 class FlowDiTModel(nn.Module):
     """Condition assembly, DDPM loss and DDIM sampling around the action DiT."""
 
@@ -57,17 +65,7 @@ class FlowDiTModel(nn.Module):
         self.encoders = FrozenEncoders(config.vision_backbone, config.text_encoder, config.encoder_batch_size)
         self.flow = FlowEncoder(config.flow_channels, config.flow_dim)
         self.cond_dim = 2 * self.encoders.vision_dim + config.flow_dim + self.encoders.text_dim
-        action_dim = config.output_features[ACTION].shape[0]
-        self.dit = ActionDiT(
-            action_dim=action_dim,
-            horizon=config.horizon,
-            cond_dim=self.cond_dim,
-            hidden_dim=config.hidden_dim,
-            n_layers=config.n_layers,
-            n_heads=config.n_heads,
-            mlp_ratio=config.mlp_ratio,
-            dropout=config.dropout,
-        )
+        self.dit = make_dit(config, self.cond_dim, config.output_features[ACTION].shape[0])
         scheduler_kwargs = dict(
             num_train_timesteps=config.num_train_timesteps,
             beta_start=config.beta_start,

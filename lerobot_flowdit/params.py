@@ -5,8 +5,8 @@ from __future__ import annotations
 from torch import nn
 
 from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
-from lerobot_flowdit.dit import ActionDiT
 from lerobot_flowdit.encoders import FlowEncoder
+from lerobot_flowdit.modeling_flowdit import make_dit
 
 
 def _count(module: nn.Module) -> int:
@@ -19,11 +19,7 @@ def parameter_table(config: FlowDiTConfig, vision_dim: int = 768, text_dim: int 
     Builds the learned modules exactly as FlowDiTModel does, so the counts are those of a real policy.
     """
     flow = FlowEncoder(config.flow_channels, config.flow_dim)
-    dit = ActionDiT(
-        action_dim=3, horizon=config.horizon, cond_dim=2 * vision_dim + config.flow_dim + text_dim,
-        hidden_dim=config.hidden_dim, n_layers=config.n_layers, n_heads=config.n_heads,
-        mlp_ratio=config.mlp_ratio, dropout=config.dropout,
-    )
+    dit = make_dit(config, cond_dim=2 * vision_dim + config.flow_dim + text_dim)
     table = {
         "flow CNN": _count(flow),
         "condition + timestep embedding": _count(dit.cond_embed) + _count(dit.t_embed),

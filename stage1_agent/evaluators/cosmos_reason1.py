@@ -23,14 +23,11 @@ class CosmosReason1Evaluator:
 
     def _load(self) -> None:
         if self._model is None:
-            from transformers import AutoProcessor, Qwen2_5_VLForConditionalGeneration
+            from transformers import Qwen2_5_VLForConditionalGeneration
 
-            from stage1_agent.generators.diffusers_common import pick_device, pick_dtype
+            from stage1_agent.generators.diffusers_common import load_vl_model
 
-            device = pick_device(self.device_name)
-            self._processor = AutoProcessor.from_pretrained(self.model_id)
-            self._model = Qwen2_5_VLForConditionalGeneration.from_pretrained(
-                self.model_id, dtype=pick_dtype(self.dtype_name, device)).to(device).eval()
+            self._processor, self._model = load_vl_model(self.model_id, Qwen2_5_VLForConditionalGeneration, self.device_name, self.dtype_name)
 
     def evaluate(self, task: Task, video: Video, prompt: Prompt) -> Evaluation:
         import numpy as np

@@ -25,3 +25,13 @@ def seeded(device: str, seed: int) -> Any:
     import torch
 
     return torch.Generator(device="cpu" if not device.startswith("cuda") else device).manual_seed(int(seed))
+
+
+def load_vl_model(model_id: str, model_class: Any, device: str | None, dtype: str | None) -> tuple[Any, Any]:
+    """(processor, model) of a transformers vision-language checkpoint, in eval mode on `device`."""
+    from transformers import AutoProcessor
+
+    resolved = pick_device(device)
+    processor = AutoProcessor.from_pretrained(model_id)
+    model = model_class.from_pretrained(model_id, dtype=pick_dtype(dtype, resolved)).to(resolved).eval()
+    return processor, model

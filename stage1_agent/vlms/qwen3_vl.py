@@ -25,13 +25,11 @@ class Qwen3VLPrompter:
 
     def _load(self) -> None:
         if self._model is None:
-            from transformers import AutoModelForImageTextToText, AutoProcessor
+            from transformers import AutoModelForImageTextToText
 
-            from stage1_agent.generators.diffusers_common import pick_device, pick_dtype
+            from stage1_agent.generators.diffusers_common import load_vl_model
 
-            device = pick_device(self.device_name)
-            self._processor = AutoProcessor.from_pretrained(self.model_id)
-            self._model = AutoModelForImageTextToText.from_pretrained(self.model_id, dtype=pick_dtype(self.dtype_name, device)).to(device).eval()
+            self._processor, self._model = load_vl_model(self.model_id, AutoModelForImageTextToText, self.device_name, self.dtype_name)
 
     def reply(self, text: str, images: list[Any]) -> str:
         """One greedy generation for a user turn of images followed by text."""
