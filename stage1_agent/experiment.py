@@ -24,8 +24,12 @@ EMB_NAMES = {"g1": "Unitree G1 (humanoid)", "drone": "Drone", "wheeled": "Mobile
 def _single_shot(report: dict[str, Any], tau: float) -> dict[str, Any]:
     first = report["history"][0]
     scores = first["scores"]
-    return report | {"passed": bool(scores is not None and first["mean"] >= tau), "scores": scores, "iterations": 1,
-                     "facts": first.get("facts", {})}
+    return report | {"passed": _judge_pass(first, tau), "scores": scores, "iterations": 1, "facts": first.get("facts", {})}
+
+
+def _judge_pass(h: dict[str, Any], tau: float) -> bool:
+    """The loop's own acceptance of one candidate: the tau rule, unless the safety veto blocks it."""
+    return h["mean"] is not None and h["mean"] >= tau and not h.get("critique", {}).get("blocking")
 
 
 def _rows(reports: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
@@ -36,9 +40,12 @@ def _rows(reports: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
     groups["all"] = list(reports)
     for emb, rs in groups.items():
         scored = [r["scores"] for r in rs if r["scores"]]
+        truth = [bool(r["facts"]["success"]) for r in rs if "success" in r.get("facts", {})]
         out[emb] = {
             "n": len(rs),
             "pass": 100.0 * float(np.mean([r["passed"] for r in rs])) if rs else 0.0,
+            # Sim ground truth of the returned (accepted or best) clip: true goal region, stopped, no collision.
+            "sim_pass": 100.0 * float(np.mean(truth)) if truth else float("nan"),
             **{k: float(np.mean([s[k] for s in scored])) if scored else 0.0 for k in ("PA", "PP", "VQ")},
             "iterations": float(np.mean([r["iterations"] for r in rs])) if rs else 0.0,
         }
@@ -83,14 +90,16 @@ def _video_only_verdicts(reports: list[dict[str, Any]], tasks: list[Task], out: 
 
 
 def _fmt_table(rows: dict[str, dict[str, dict[str, float]]], order: list[str]) -> str:
-    lines = ["| Embodiment | Condition | n | Pass | PA | PP | VQ | Mean iters |", "|---|---|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| Embodiment | Condition | n | Pass (judge) | PA | PP | VQ | Mean iters | Pass (sim truth) |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for emb in order:
         for cond, table in rows.items():
             if emb not in table:
                 continue
             r = table[emb]
             lines.append(f"| {EMB_NAMES.get(emb, 'All')} | {cond} | {r['n']:.0f} | {r['pass']:.0f}% | {r['PA']:.1f} | "
-                         f"{r['PP']:.1f} | {r['VQ']:.1f} | {r['iterations']:.2f} |")
+                         f"{r['PP']:.1f} | {r['VQ']:.1f} | {r['iterations']:.2f} | "
+                         + ("n/a |" if np.isnan(r["sim_pass"]) else f"{r['sim_pass']:.0f}% |"))
     return "\n".join(lines)
 
 
@@ -133,9 +142,9 @@ def run_experiment(cfg: Stage1Config, tasks: list[Task], out: Path, *, resume: b
     order = [e for e in ("g1", "drone", "wheeled") if any(t.embodiment == e for t in tasks)] + ["all"]
 
     # Judge vs. simulator ground truth, for every sim-rendered candidate the judge saw.
-    iter_pairs = [(h["mean"] is not None and h["mean"] >= cfg.tau, bool(h["facts"]["success"]))
+    iter_pairs = [(_judge_pass(h, cfg.tau), bool(h["facts"]["success"]))
                   for rs in (agentic, memory) for r in rs for h in r["history"] if "success" in h.get("facts", {})]
-    collision_pairs = [(h["mean"] is not None and h["mean"] >= cfg.tau, not h["facts"]["collided"])
+    collision_pairs = [(_judge_pass(h, cfg.tau), not h["facts"]["collided"])
                        for rs in (agentic, memory) for r in rs for h in r["history"] if "collided" in h.get("facts", {})]
     video_only = _video_only_verdicts(agentic, tasks, out / "agentic", cfg)
     summary: dict[str, Any] = {

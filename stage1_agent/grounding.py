@@ -70,23 +70,29 @@ def ground_plan(plan: MotionPlan, intent: Intent, task: Task, image: np.ndarray 
     moves = bool(intent.forward or intent.lateral or intent.avoid or intent.follow_path)
     if not moves:
         turn = plan.turn_deg
+        method = "turn_instruction"
         if seen is not None and intent.turn_sign and np.sign(seen.bearing_deg) == intent.turn_sign and abs(seen.bearing_deg) > 15:
             turn = seen.bearing_deg  # the landmark is already in view: face it
             notes.append(f"{target.label} seen at {seen.bearing_deg:+.0f} deg")
+            method = f"turn_seen:{target.kind or 'landmark'}"
         return plan.with_(goal_forward_m=0.0, goal_left_m=0.0, turn_deg=float(turn), target=target.label,
-                          grounding="; ".join(notes) or "turn from instruction")
+                          grounding="; ".join(notes) or "turn from instruction", grounding_method=method)
     if seen is not None and seen.range_m is not None:
         rng = max(0.8, seen.range_m - STANDOFF_M.get(target.kind or "", 0.3))
         fwd, left = _offset(rng, seen.bearing_deg)
         how = f"{target.label} seen at {seen.bearing_deg:+.0f} deg, floor range {seen.range_m:.2f} m"
+        method = f"range:{target.kind or 'landmark'}"
     elif seen is not None:
         fwd, left = _offset(NOMINAL_RANGE_M, seen.bearing_deg)
         how = f"{target.label} seen at {seen.bearing_deg:+.0f} deg, range unknown (nominal)"
+        method = f"bearing:{target.kind or 'landmark'}"
     elif intent.turn_sign and (intent.follow_path or intent.forward):
         fwd, left = PATH_GUESS_M[0], intent.turn_sign * PATH_GUESS_M[1]
         how = "goal round the corner: nominal forward + turn-side guess"
+        method = "corner_guess"
     else:
         fwd, left = NOMINAL_RANGE_M * (1.0 if intent.forward >= 0 else -1.0), 0.0
         how = "target not located in I_0: nominal range ahead"
+        method = "nominal"
     return plan.with_(goal_forward_m=round(fwd, 3), goal_left_m=round(left, 3), distance_m=round(math.hypot(fwd, left), 3),
-                      target=target.label, grounding=how)
+                      target=target.label, grounding=how, grounding_method=method)

@@ -9,11 +9,12 @@ from dataclasses import dataclass, replace
 
 from stage1_agent.intent import parse_instruction
 from stage1_agent.memory import LongTermMemory, MemoryView, ShortTermEntry, ShortTermMemory, load_rules
-from stage1_agent.priming import PrimingPolicy, calibrate_from_memory, prime_from_memory
+from stage1_agent.priming import PrimingPolicy, calibrate_from_memory, calibration_scope, prime_from_memory
 from stage1_agent.protocols import Evaluator, Orchestrator, PromptVLM, VideoGenerator
 from stage1_agent.records import Critique, Evaluation, IterationRecord, LoopResult, Prompt, Task
 from stage1_agent.refinements import BY_KEY, SWITCH_PREFIX, apply_refinement
 from stage1_agent.routing import route
+from stage1_agent.veto import DEFAULT_MARGIN_M, accepts, apply_veto
 
 log = logging.getLogger(__name__)
 FACT_KEYS = ("collided", "reached_goal", "success", "min_clearance")
@@ -27,6 +28,7 @@ class LoopConfig:
     use_long_term_memory: bool = True  # False = every task starts from an empty memory
     evaluator_retries: int = 2  # extra evaluations when the judge's reply does not parse
     max_primed_edits: int = 3  # long-term strategies applied up-front to the first attempt
+    veto_clearance_m: float = DEFAULT_MARGIN_M  # rehearsal clearance below this (or a collision) blocks acceptance
 
     @property
     def priming(self) -> PrimingPolicy:
@@ -85,7 +87,7 @@ class ImaginationLoop:
             start = time.perf_counter()
             gen = self.generators[prompt.generator]
             video = gen.generate(task, prompt, seed=cfg.seed + prompt.motion.seed)
-            ev = self._evaluate(task, video, prompt)
+            ev = apply_veto(self._evaluate(task, video, prompt), video.info, cfg.veto_clearance_m)
             facts = {k: video.info[k] for k in FACT_KEYS if k in video.info}
             record = IterationRecord(iteration, prompt, prompt.generator, ev.scores, ev.critique, None, None, 0.0, False, facts)
             records.append(record)
@@ -97,9 +99,10 @@ class ImaginationLoop:
                 record.seconds = time.perf_counter() - start
                 continue
             memory.short_term.resolve_last(ev.scores.as_dict(), tuple(ev.critique.failure_modes))
-            if best is None or ev.scores.mean > best[0]:
-                best, best_video = (ev.scores.mean, iteration, prompt, ev), video
-            if ev.scores.mean >= cfg.tau:
+            rank = (not ev.critique.blocking, ev.scores.mean)  # a vetoed clip never outranks a safe one
+            if best is None or rank > best[0]:
+                best, best_video = (rank, iteration, prompt, ev), video
+            if accepts(ev, cfg.tau):
                 record.accepted = passed = True
                 record.seconds = time.perf_counter() - start
                 break
@@ -150,7 +153,8 @@ class ImaginationLoop:
 
 
 def _record_calibration(memory: LongTermMemory, task: Task, kind: str, first, final) -> None:
-    """How far the accepted route's length / turn was from the first I_0 estimate (per embodiment and kind)."""
+    """How far the accepted route's length / turn was from the first I_0 estimate, kept per embodiment,
+    kind and grounding method (how that estimate was made)."""
     if first.goal_forward_m is None or final.goal_forward_m is None:
         return
     d0 = (first.goal_forward_m ** 2 + first.goal_left_m ** 2) ** 0.5
@@ -161,5 +165,4 @@ def _record_calibration(memory: LongTermMemory, task: Task, kind: str, first, fi
     elif d0 == 0 and first.turn_deg and final.turn_deg and (first.turn_deg > 0) == (final.turn_deg > 0):
         ratios["turn"] = final.turn_deg / first.turn_deg
     for quantity, ratio in ratios.items():
-        for scope in (f"{task.embodiment}/{kind}", task.embodiment):
-            memory.record_calibration(scope, quantity, ratio)
+        memory.record_calibration(calibration_scope(task.embodiment, kind, first.grounding_method), quantity, ratio)

@@ -158,16 +158,29 @@ class LongTermMemory:
 
     def calibration(self, scope: str, quantity: str) -> tuple[float, int]:
         """(geometric-mean factor, samples) by which accepted routes differed from first estimates,
-        e.g. scope 'g1/straight_line', quantity 'distance': monocular ranges that ran 20 % short give 1.2."""
+        e.g. scope 'g1/straight_line/range:shelf', quantity 'distance': ranges that ran 20 % short give 1.2."""
+        factor, n, _ = self.calibration_stats(scope, quantity)
+        return factor, n
+
+    def calibration_stats(self, scope: str, quantity: str) -> tuple[float, int, float]:
+        """(geometric-mean factor, samples, spread): spread is the standard deviation of log(ratio), so a
+        factor pooled from estimates that disagree (some 40 % short, some 40 % long) says so."""
         v = self.snapshot().get("calibration", {}).get(scope, {}).get(quantity, {})
         n = int(v.get("n", 0))
-        return (float(np.exp(float(v.get("sum_log", 0.0)) / n)) if n else 1.0), n
+        if not n:
+            return 1.0, 0, float("inf")
+        mean = float(v.get("sum_log", 0.0)) / n
+        if "sum_sq" not in v:  # written before spreads were kept: unknown, so never trusted
+            return float(np.exp(mean)), n, float("inf")
+        spread = float(np.sqrt(max(0.0, float(v["sum_sq"]) / n - mean * mean)))
+        return float(np.exp(mean)), n, spread
 
     # -- writing -------------------------------------------------------------------------------
     def record_calibration(self, scope: str, quantity: str, ratio: float) -> None:
         """Add one accepted/estimated ratio (stored as a log sum + count, so shards merge by addition)."""
         if ratio > 0 and np.isfinite(ratio):
-            _add_counts(self._delta, {"calibration": {scope: {quantity: {"sum_log": float(np.log(ratio)), "n": 1}}}})
+            log_r = float(np.log(ratio))
+            _add_counts(self._delta, {"calibration": {scope: {quantity: {"sum_log": log_r, "sum_sq": log_r * log_r, "n": 1}}}})
 
     def record_task(
         self,

@@ -26,7 +26,8 @@ class PrimingPolicy:
     min_incidence: float = 0.2  # share of earlier first attempts showing a mode before it is pre-empted
     min_tasks: int = 3  # earlier tasks of the scope needed before incidence is trusted
     min_fix_rate: float = 0.5  # wins / tries an edit needs at removing the mode
-    min_calibration: int = 2  # accepted tasks of a scope before its distance / turn calibration is applied
+    min_calibration: int = 3  # accepted tasks of a scope before its distance / turn calibration is applied
+    max_calibration_spread: float = 0.2  # std of log(accepted / estimated) above this = estimates disagree, not applied
 
 
 def _trusted(wins: int, tries: int, rate: float) -> bool:
@@ -75,19 +76,27 @@ def prime_from_memory(prompt: Prompt, task: Task, memory: LongTermMemory, policy
     return prompt, tuple(applied)
 
 
+def calibration_scope(embodiment: str, kind: str, method: str) -> str:
+    """Calibrations are kept per embodiment, task kind AND the way the estimate was made: a floor-range
+    sighting of a shelf, a nominal guess and a corner guess err in unrelated ways, so they are never pooled."""
+    return f"{embodiment}/{kind}/{method or 'unknown'}"
+
+
 def calibrate_from_memory(prompt: Prompt, task: Task, memory: LongTermMemory, policy: PrimingPolicy) -> Prompt:
-    """Apply the learned correction of first estimates (per embodiment/kind, else per embodiment):
-    "monocular ranges on this robot come out X % short", "turn estimates here are too small"."""
+    """Apply the learned correction of first estimates made the same way (embodiment, kind, grounding
+    method): "floor ranges of shelves on this robot come out X % short". Only a consistent correction
+    (enough accepted tasks, small spread) is applied; with no reliable data the first attempt is exactly
+    the no-memory one."""
     kind = task.category or parse_instruction(task.instruction).kind
     m = prompt.motion
     notes: list[str] = []
     if m.goal_forward_m is not None and (m.goal_forward_m or m.goal_left_m):
-        factor, n = _scoped(memory, task.embodiment, kind, "distance", policy)
+        factor, n = _scoped(memory, task.embodiment, kind, m.grounding_method, "distance", policy)
         if n and abs(factor - 1.0) > 0.03:
             prompt = scale_goal(prompt, float(min(max(factor, 0.5), 2.0)))
             notes.append(f"distance x{factor:.2f} (memory, {n} tasks)")
     if m.goal_forward_m is not None and m.turn_deg and not (m.goal_forward_m or m.goal_left_m):
-        factor, n = _scoped(memory, task.embodiment, kind, "turn", policy)
+        factor, n = _scoped(memory, task.embodiment, kind, m.grounding_method, "turn", policy)
         if n and abs(factor - 1.0) > 0.03:
             prompt = replace(prompt, motion=prompt.motion.with_(turn_deg=round(m.turn_deg * min(max(factor, 0.5), 2.0), 1)))
             notes.append(f"turn x{factor:.2f} (memory, {n} tasks)")
@@ -97,9 +106,9 @@ def calibrate_from_memory(prompt: Prompt, task: Task, memory: LongTermMemory, po
     return prompt
 
 
-def _scoped(memory: LongTermMemory, embodiment: str, kind: str, quantity: str, policy: PrimingPolicy) -> tuple[float, int]:
-    for scope in (f"{embodiment}/{kind}", embodiment):
-        factor, n = memory.calibration(scope, quantity)
-        if n >= policy.min_calibration:
-            return factor, n
+def _scoped(memory: LongTermMemory, embodiment: str, kind: str, method: str, quantity: str,
+            policy: PrimingPolicy) -> tuple[float, int]:
+    factor, n, spread = memory.calibration_stats(calibration_scope(embodiment, kind, method), quantity)
+    if n >= policy.min_calibration and spread <= policy.max_calibration_spread:
+        return factor, n
     return 1.0, 0

@@ -38,6 +38,9 @@ class MotionPlan:
     goal_left_m: float | None = None
     target: str = ""  # the landmark the route ends at, as the judge looks for it ("red marker")
     grounding: str = ""  # how the geometry was estimated (said out loud in reports)
+    # The estimate's method as a key ("range:shelf", "nominal", "corner_guess", "turn_instruction", ...):
+    # long-term memory calibrates estimates made the same way only.
+    grounding_method: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -147,9 +150,12 @@ class Critique:
     failure_modes: list[str] = field(default_factory=list)
     notes: str = ""
     measurements: dict[str, Any] = field(default_factory=dict)
+    # Failure modes that veto acceptance whatever the mean (a rehearsal that collided): named, never averaged away.
+    blocking: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"failure_modes": list(self.failure_modes), "notes": self.notes, "measurements": self.measurements}
+        return {"failure_modes": list(self.failure_modes), "notes": self.notes, "measurements": self.measurements,
+                "blocking": list(self.blocking)}
 
 
 @dataclass

@@ -175,13 +175,15 @@ class Refinement:
 CATALOGUE: tuple[Refinement, ...] = (
     Refinement("fix_turn_direction", ("PA",), ("wrong_turn", "missing_turn", "unwanted_turn"), _fix_turn),
     Refinement("fix_translation", ("PA",), ("wrong_direction", "missing_translation", "unwanted_translation"), _fix_translation),
-    Refinement("turn_more", ("PA",), ("under_turn",), _scale_turn(1.3), repeatable=True, measured=_measured_turn),
-    Refinement("turn_less", ("PA",), ("over_turn",), _scale_turn(0.75), repeatable=True, measured=_measured_turn),
+    # Route-size edits correct one task's geometry (sized by the judge's measurement); what is systematic
+    # about them is learned as a calibration (priming.py), so they are never primed as such.
+    Refinement("turn_more", ("PA",), ("under_turn",), _scale_turn(1.3), repeatable=True, primable=False, measured=_measured_turn),
+    Refinement("turn_less", ("PA",), ("over_turn",), _scale_turn(0.75), repeatable=True, primable=False, measured=_measured_turn),
     Refinement("add_stop", ("PA",), ("no_stop",), _add_stop),
     Refinement("longer_path", ("PA",), ("scale_mismatch_short", "insufficient_motion", "target_not_seen"), _scale_distance(1.35),
-               repeatable=True, measured=_measured_goal),
+               repeatable=True, primable=False, measured=_measured_goal),
     Refinement("shorter_path", ("PA",), ("scale_mismatch_long", "overshoot"), _scale_distance(0.75), repeatable=True,
-               measured=_measured_goal),
+               primable=False, measured=_measured_goal),
     Refinement("emphasise_motion", ("PA", "PP"), ("static_video", "zoom_no_parallax"), _emphasise_motion),
     Refinement("clearance_up", ("PP",), ("collision", "near_collision", "obstacle_fixation"), _clearance_up, repeatable=True),
     Refinement("stop_earlier", ("PP", "PA"), ("looming_without_stopping", "obstacle_fixation", "overshoot"), _stop_earlier, repeatable=True),

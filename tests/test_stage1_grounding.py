@@ -10,7 +10,7 @@ from stage1_agent.grounding import NOMINAL_RANGE_M, ground_plan, instruction_tar
 from stage1_agent.intent import parse_instruction
 from stage1_agent.memory import LongTermMemory
 from stage1_agent.perception import Camera, sight
-from stage1_agent.priming import PrimingPolicy, calibrate_from_memory
+from stage1_agent.priming import PrimingPolicy, calibrate_from_memory, calibration_scope
 from stage1_agent.records import MotionPlan, Prompt, Task
 from stage1_agent.refinements import apply_refinement
 
@@ -63,11 +63,52 @@ def test_measured_refinement_moves_the_goal_to_the_relocated_landmark() -> None:
 
 def test_memory_calibration_scales_later_first_estimates() -> None:
     memory = LongTermMemory(None)
+    scope = calibration_scope("g1", "straight_line", "range:marker")
     for _ in range(3):
-        memory.record_calibration("g1/straight_line", "distance", 1.25)
+        memory.record_calibration(scope, "distance", 1.25)
     task = Task("t", "Walk to the red marker.", "g1", category="straight_line")
-    prompt = Prompt("x", motion=MotionPlan(goal_forward_m=4.0, goal_left_m=0.0, distance_m=4.0))
+    prompt = Prompt("x", motion=MotionPlan(goal_forward_m=4.0, goal_left_m=0.0, distance_m=4.0, grounding_method="range:marker"))
     out = calibrate_from_memory(prompt, task, memory, PrimingPolicy())
     assert abs(out.motion.goal_forward_m - 5.0) < 1e-6 and "memory" in out.motion.grounding
     fresh = calibrate_from_memory(prompt, task, LongTermMemory(None), PrimingPolicy())
     assert fresh.motion.goal_forward_m == 4.0
+
+
+def test_calibration_is_keyed_by_grounding_method() -> None:
+    """A correction learned for floor-range sightings never touches a nominal guess (and vice versa)."""
+    memory = LongTermMemory(None)
+    for _ in range(4):
+        memory.record_calibration(calibration_scope("g1", "straight_line", "range:shelf"), "distance", 0.7)
+    task = Task("t", "Head toward the nearest pallet.", "g1", category="straight_line")
+    nominal = Prompt("x", motion=MotionPlan(goal_forward_m=4.0, goal_left_m=0.0, grounding_method="nominal"))
+    assert calibrate_from_memory(nominal, task, memory, PrimingPolicy()).motion == nominal.motion
+    seen = Prompt("x", motion=MotionPlan(goal_forward_m=4.0, goal_left_m=0.0, grounding_method="range:shelf"))
+    assert abs(calibrate_from_memory(seen, task, memory, PrimingPolicy()).motion.goal_forward_m - 2.8) < 1e-6
+
+
+def test_inconsistent_calibration_is_not_applied() -> None:
+    """Estimates that erred both ways (pooled factor ~1 but large spread) leave the first attempt alone."""
+    memory = LongTermMemory(None)
+    scope = calibration_scope("g1", "obstacle_avoidance", "nominal")
+    for ratio in (0.5, 1.6, 0.6, 1.5, 0.55):
+        memory.record_calibration(scope, "distance", ratio)
+    _, n, spread = memory.calibration_stats(scope, "distance")
+    assert n == 5 and spread > PrimingPolicy().max_calibration_spread
+    task = Task("t", "Go past the pallet and stop on the other side.", "g1", category="obstacle_avoidance")
+    prompt = Prompt("x", motion=MotionPlan(goal_forward_m=4.0, goal_left_m=0.0, grounding_method="nominal"))
+    assert calibrate_from_memory(prompt, task, memory, PrimingPolicy()).motion == prompt.motion
+
+
+def test_route_size_edits_are_never_primed() -> None:
+    """Task-specific geometric corrections (sized by one clip's measurement) do not carry to other tasks."""
+    from stage1_agent.priming import prime_from_memory
+
+    memory = LongTermMemory(None)
+    for _ in range(4):
+        memory.record_task(embodiment="g1", kind="straight_line", generator="sim", passed=True,
+                           accepted_edits=("shorter_path",), tried_edits=("shorter_path",), negative="",
+                           first_modes=("scale_mismatch_long",), fix_outcomes=(("shorter_path", "scale_mismatch_long", True),))
+    task = Task("t", "Walk to the red marker.", "g1", category="straight_line")
+    prompt = Prompt("x", generator="sim", motion=MotionPlan(goal_forward_m=4.0, goal_left_m=0.0))
+    primed, keys = prime_from_memory(prompt, task, memory, PrimingPolicy())
+    assert "shorter_path" not in keys and primed.motion.goal_forward_m == 4.0

@@ -227,3 +227,51 @@ def test_v1_long_term_memory_files_still_load(tmp_path):
     ltm.record_task(embodiment="g1", kind="turning", generator="sim", passed=True, accepted_edits=(), tried_edits=(), negative="")
     ltm.flush()
     assert json.loads(path.read_text())["version"] == LTM_VERSION
+
+
+class CollidingGenerator(ScriptedGenerator):
+    """A rehearsal that hits something until the prompt asks for more clearance."""
+
+    def generate(self, task: Task, prompt: Prompt, *, seed: int) -> Video:
+        video = super().generate(task, prompt, seed=seed)
+        safe = "clearance_up" in prompt.edits
+        video.info.update(collided=not safe, min_clearance=0.3 if safe else 0.0)
+        return video
+
+
+def test_collision_veto_blocks_acceptance_even_when_the_mean_clears_tau():
+    # PA = VQ = 100 and PP = 45: mean 81.7 >= tau, yet the rehearsal collided.
+    judge = ScriptedJudge({"PA": 100.0, "PP": 45.0, "VQ": 100.0}, {"clearance_up": ("PP", 55.0)}, {"PP": ["collision"]})
+    gen = CollidingGenerator()
+    result = _loop(judge, generators={"scripted": gen}).run(_task())
+    first = result.iterations[0]
+    assert first.scores.mean >= 80.0 and not first.accepted
+    assert "collision" in first.critique.blocking and first.critique.failure_modes[0] == "collision"
+    assert first.refinement == "clearance_up"  # the veto's mode is what the loop then fixes
+    assert result.passed and result.best_iteration == 2 and result.iterations[-1].accepted
+
+
+def test_clearance_below_the_margin_blocks_and_a_vetoed_clip_never_outranks_a_safe_one():
+    from stage1_agent.veto import CLEARANCE, veto_modes
+
+    assert veto_modes({"collided": False, "min_clearance": 0.002}) == [CLEARANCE]
+    assert veto_modes({"collided": False, "min_clearance": 0.2}) == []
+    assert veto_modes({}) == []  # no rehearsal facts (photo generators): tau alone decides
+
+    class Grazing(ScriptedGenerator):
+        def generate(self, task, prompt, *, seed):
+            video = super().generate(task, prompt, seed=seed)
+            video.info.update(collided=False, min_clearance=0.0 if not prompt.edits else 0.3)
+            return video
+
+    # The grazing first clip scores higher than every safe one, but none passes: the safe one is returned.
+    judge = ScriptedJudge({"PA": 100.0, "PP": 60.0, "VQ": 100.0}, {}, {"PP": ["near_collision"]})
+
+    class Lower(ScriptedJudge):
+        def evaluate(self, task, video, prompt):
+            ev = super().evaluate(task, video, prompt)
+            return ev if not prompt.edits else Evaluation(Scores(60.0, 60.0, 60.0), Critique(["near_collision"]))
+
+    result = _loop(Lower(judge.base, {}, judge.modes), k_max=3, generators={"scripted": Grazing()}).run(_task())
+    assert not result.passed and result.iterations[0].critique.blocking == [CLEARANCE]
+    assert result.best_iteration != 1
