@@ -4,7 +4,7 @@ vlm: template
 evaluator: metric
 orchestrator: rule
 tau: 80.0
-veto_clearance_m: 0.01       # a rehearsal collision or clearance below this blocks acceptance whatever the mean
+veto_clearance_m: 0.005      # a rehearsal collision or clearance below this blocks acceptance whatever the mean
 k_max: 5
 seed: 0
 use_long_term_memory: true

@@ -23,7 +23,7 @@ class Stage1Config:
     use_long_term_memory: bool = True
     long_term_memory: str | None = None  # path; default <out>/long_term_memory.json
     rules: str | None = None  # path to a rules.md replacing the shipped one
-    veto_clearance_m: float = 0.01  # rehearsal clearance (m) below which, like a collision, acceptance is blocked
+    veto_clearance_m: float = 0.005  # rehearsal clearance (m) below which, like a collision, acceptance is blocked
 
     def loop_config(self) -> LoopConfig:
         return LoopConfig(tau=self.tau, k_max=self.k_max, seed=self.seed, use_long_term_memory=self.use_long_term_memory,

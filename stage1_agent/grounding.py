@@ -23,30 +23,53 @@ from stage1_agent.records import MotionPlan, Task
 NOMINAL_RANGE_M = 4.0  # goal distance assumed when the landmark cannot be located in I_0
 PATH_GUESS_M = (3.0, 2.5)  # forward, sideways guess for a route whose goal is round a corner
 # Where the robot should stop relative to the landmark's visible floor contact: beyond the near edge
-# of a floor pad (its centre), short of a solid face (doors, shelves) by a comfortable standoff.
-STANDOFF_M = {"marker": -0.3, "door": 0.45, "shelf": 0.45}
+# of a floor pad (its centre), short of a solid face (shelves, pallets, boxes) by a comfortable standoff.
+# A doorway is an opening: "at the door" is in the doorway, at the floor line of its frame.
+STANDOFF_M = {"marker": -0.3, "door": 0.0, "shelf": 0.45, "pallet": 0.45, "box": 0.45}
 _KINDS = ("marker", "door", "shelf")
+# Unpainted landmarks found by their material instead of a paint colour (perception.MATERIALS).
+UNPAINTED = {"pallet": "cardboard", "box": "cardboard"}
+# "Stop on the other side" of an obstacle: its footprint along the way (a pallet ~1.1 m, a box stack
+# ~0.7 m) and how far past its far face the route is taken to end. The words fix neither, so these are
+# priors; the judge checks the clip against the same reading, and the sim's goal may lie elsewhere.
+OBSTACLE_DEPTH_M = {"pallet": 1.1, "box": 0.7}
+BEYOND_M = 2.0
 
 
 @dataclass(frozen=True)
 class Target:
-    """The landmark the instruction ends at, as far as words alone say (colour + kind)."""
+    """The landmark the instruction ends at (or the obstacle it ends beyond), as far as words alone say."""
 
     colour: str | None
     kind: str | None
+    beyond: bool = False  # the route ends past this obstacle ("... and stop on the other side")
+
+    @property
+    def look(self) -> str | None:
+        """What to look for in pixels: the paint colour, else the material of an unpainted kind."""
+        return self.colour or UNPAINTED.get(self.kind or "")
 
     @property
     def label(self) -> str:
+        if self.kind == "box" and not self.colour:
+            return "stack of boxes"
         return " ".join(w for w in (self.colour, self.kind) if w)
 
 
 def instruction_target(instruction: str) -> Target:
-    """The last coloured landmark named (instructions end at their goal: "... then stop at the X")."""
-    words = re.findall(r"[a-z]+", instruction.lower())
+    """The last coloured landmark named (instructions end at their goal: "... then stop at the X"); else
+    the last pallet / stack of boxes named, flagged `beyond` when the route ends on its other side."""
+    text = instruction.lower()
+    words = re.findall(r"[a-z]+", text)
     for i in range(len(words) - 1, -1, -1):
         if words[i] in PAINT:
             kind = next((w for w in words[i + 1:i + 4] if w in _KINDS), None)
             return Target(words[i], kind)
+    for i in range(len(words) - 1, -1, -1):
+        kind = "pallet" if words[i] in ("pallet", "pallets") else "box" if words[i] in ("boxes", "crates") else None
+        if kind:
+            beyond = bool(re.search(r"\b(other side|beyond)\b", text))
+            return Target(None, kind, beyond)
     return Target(None, None)
 
 
@@ -64,8 +87,8 @@ def start_height(task: Task) -> float | None:
 def ground_plan(plan: MotionPlan, intent: Intent, task: Task, image: np.ndarray | None) -> MotionPlan:
     """Fill the plan's goal offset, turn and target from the instruction and I_0."""
     target = instruction_target(task.instruction)
-    seen = sight(image, target.colour, camera_for(task.embodiment, start_height(task))) if (
-        image is not None and target.colour) else None
+    seen = sight(image, target.look, camera_for(task.embodiment, start_height(task))) if (
+        image is not None and target.look) else None
     notes: list[str] = []
     moves = bool(intent.forward or intent.lateral or intent.avoid or intent.follow_path)
     if not moves:
@@ -77,7 +100,13 @@ def ground_plan(plan: MotionPlan, intent: Intent, task: Task, image: np.ndarray 
             method = f"turn_seen:{target.kind or 'landmark'}"
         return plan.with_(goal_forward_m=0.0, goal_left_m=0.0, turn_deg=float(turn), target=target.label,
                           grounding="; ".join(notes) or "turn from instruction", grounding_method=method)
-    if seen is not None and seen.range_m is not None:
+    if seen is not None and seen.range_m is not None and target.beyond:
+        # Past the obstacle: its near face, its depth, then the stretch beyond it, on the same bearing.
+        rng = seen.range_m + OBSTACLE_DEPTH_M.get(target.kind or "", 1.0) + BEYOND_M
+        fwd, left = _offset(rng, seen.bearing_deg)
+        how = f"{target.label} seen at {seen.bearing_deg:+.0f} deg, {seen.range_m:.2f} m; goal {BEYOND_M:.1f} m past it"
+        method = f"beyond:{target.kind}"
+    elif seen is not None and seen.range_m is not None:
         rng = max(0.8, seen.range_m - STANDOFF_M.get(target.kind or "", 0.3))
         fwd, left = _offset(rng, seen.bearing_deg)
         how = f"{target.label} seen at {seen.bearing_deg:+.0f} deg, floor range {seen.range_m:.2f} m"

@@ -22,7 +22,9 @@ PAINT: dict[str, tuple[float, float, float]] = {
     "red": (0.85, 0.12, 0.12), "green": (0.1, 0.7, 0.2), "blue": (0.12, 0.3, 0.9),
     "yellow": (0.95, 0.85, 0.1), "orange": (0.95, 0.5, 0.1), "purple": (0.55, 0.2, 0.75),
 }
-CHROMA_TOL = 0.09  # max distance in normalised-chromaticity space to count as the paint colour
+HUE_TOL_DEG = 16.0  # max hue distance to the paint (and it must be the nearest paint hue)
+MIN_SATURATION = 0.6  # HSV saturation (max-min)/max: paints ~0.75-0.9, cardboard / wood browns ~0.45-0.55 when lit
+MIN_CHROMA = 50.0  # max-min in 0..255: drops dark, noisy pixels whose saturation means nothing
 MIN_PIXELS = 10  # smaller blobs are noise at 224 px
 
 
@@ -67,39 +69,88 @@ def paint_of(phrase: str) -> str | None:
     return None
 
 
+def _hue_deg(rgb: np.ndarray) -> np.ndarray:
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    mx, mn = rgb.max(axis=-1), rgb.min(axis=-1)
+    d = np.maximum(mx - mn, 1e-6)
+    h = np.where(mx == r, ((g - b) / d) % 6.0, np.where(mx == g, (b - r) / d + 2.0, (r - g) / d + 4.0))
+    return 60.0 * h
+
+
+PAINT_HUE = {name: float(_hue_deg(np.asarray(rgb, np.float64))) for name, rgb in PAINT.items()}
+PAINT_SAT = {name: (max(rgb) - min(rgb)) / max(rgb) for name, rgb in PAINT.items()}
+
+
+def _hue_gap(h: np.ndarray, ref: float) -> np.ndarray:
+    d = np.abs(h - ref) % 360.0
+    return np.minimum(d, 360.0 - d)
+
+
 def colour_mask(image: np.ndarray, colour: str) -> np.ndarray:
-    """Pixels whose chromaticity matches the paint (shading changes brightness, not chromaticity)."""
+    """Pixels of the paint `colour`, matched in a lighting-robust space: hue (unchanged by shading and by
+    the grey ambient that desaturates a shadowed face) with a relative-saturation floor (value-normalised,
+    so a dim face counts like a lit one) that keeps cardboard and wood browns out of orange. A pixel
+    belongs to the paint whose hue is nearest, so a shadowed orange is never counted as yellow or red."""
     rgb = image.astype(np.float32)
-    total = rgb.sum(axis=-1, keepdims=True) + 1e-3
-    chroma = rgb / total
-    target = np.asarray(PAINT[colour], np.float32)
-    target = target / target.sum()
-    close = np.linalg.norm(chroma - target, axis=-1) < CHROMA_TOL
-    saturated = (rgb.max(axis=-1) - rgb.min(axis=-1)) > 35.0
-    return close & saturated & (rgb.max(axis=-1) > 40.0)
+    mx, mn = rgb.max(axis=-1), rgb.min(axis=-1)
+    sat = (mx - mn) / np.maximum(mx, 1e-3)
+    hue = _hue_deg(rgb)
+    own = _hue_gap(hue, PAINT_HUE[colour])
+    nearest = np.min(np.stack([_hue_gap(hue, h) for h in PAINT_HUE.values()]), axis=0)
+    floor = MIN_SATURATION * min(1.0, PAINT_SAT[colour] / 0.85)
+    return (own <= HUE_TOL_DEG) & (own <= nearest + 1e-6) & (sat >= floor) & ((mx - mn) >= MIN_CHROMA)
 
 
-def sight(image: np.ndarray, colour: str, camera: Camera) -> Sighting | None:
-    """The largest blob of `colour`, as bearing and floor range; None when it is not in view."""
+# Unpainted landmarks a colour cannot name but a material can: pallets (wrapped goods on a wooden base)
+# and stacks of boxes are cardboard / wood brown, duller than any paint (saturation ~0.35-0.6).
+MATERIALS = ("cardboard",)
+CARDBOARD_HUE = (20.0, 42.0)
+CARDBOARD_SAT = (0.3, 0.66)
+
+
+def material_mask(image: np.ndarray, material: str) -> np.ndarray:
+    if material != "cardboard":
+        raise ValueError(f"unknown material {material!r}; known: {MATERIALS}")
+    rgb = image.astype(np.float32)
+    mx, mn = rgb.max(axis=-1), rgb.min(axis=-1)
+    sat = (mx - mn) / np.maximum(mx, 1e-3)
+    hue = _hue_deg(rgb)
+    return ((hue >= CARDBOARD_HUE[0]) & (hue <= CARDBOARD_HUE[1]) & (sat >= CARDBOARD_SAT[0]) & (sat <= CARDBOARD_SAT[1])
+            & ((mx - mn) >= 22.0) & (mx >= 45.0))
+
+
+def target_mask(image: np.ndarray, look: str) -> np.ndarray:
+    """Pixels of what the judge / grounding looks for: a paint colour name, or a material."""
+    return material_mask(image, look) if look in MATERIALS else colour_mask(image, look)
+
+
+def sight_all(image: np.ndarray, look: str, camera: Camera, limit: int = 4) -> list[Sighting]:
+    """The blobs of `look` (paint colour or material), largest first, as bearing and floor range."""
     import cv2
 
-    mask = colour_mask(image, colour).astype(np.uint8)
+    mask = target_mask(image, look).astype(np.uint8)
     if int(mask.sum()) < MIN_PIXELS:
-        return None
+        return []
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    if n <= 1:
-        return None
-    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    if stats[k, cv2.CC_STAT_AREA] < MIN_PIXELS:
-        return None
-    rows, cols = np.nonzero(labels == k)
+    order = [k for k in (1 + np.argsort(-stats[1:, cv2.CC_STAT_AREA])) if stats[k, cv2.CC_STAT_AREA] >= MIN_PIXELS]
     h, w = mask.shape
     f = camera.focal_px(h)
-    bearing = math.degrees(math.atan2((w - 1) / 2.0 - float(cols.mean()), f))
-    bottom = int(rows.max())
-    rng: float | None = None
-    if bottom < h - 2:  # a blob cut off by the bottom border has no visible floor contact
-        below = math.radians(-camera.pitch_deg) + math.atan2(bottom + 0.5 - h / 2.0, f)
-        if below > math.radians(1.0):
-            rng = camera.height_m / math.tan(below) / max(math.cos(math.radians(bearing)), 0.2)
-    return Sighting(bearing_deg=bearing, range_m=rng, area_fraction=float(len(rows)) / (h * w), bottom_row=bottom)
+    out = []
+    for k in order[:limit]:
+        rows, cols = np.nonzero(labels == k)
+        bearing = math.degrees(math.atan2((w - 1) / 2.0 - float(cols.mean()), f))
+        bottom = int(rows.max())
+        rng: float | None = None
+        if bottom < h - 2:  # a blob cut off by the bottom border has no visible floor contact
+            below = math.radians(-camera.pitch_deg) + math.atan2(bottom + 0.5 - h / 2.0, f)
+            if below > math.radians(1.0):
+                rng = camera.height_m / math.tan(below) / max(math.cos(math.radians(bearing)), 0.2)
+        out.append(Sighting(bearing_deg=bearing, range_m=rng, area_fraction=float(len(rows)) / (h * w), bottom_row=bottom))
+    return out
+
+
+def sight(image: np.ndarray, look: str, camera: Camera) -> Sighting | None:
+    """The largest blob of `look` (a paint colour, or a material such as cardboard), as bearing and
+    floor range; None when it is not in view."""
+    found = sight_all(image, look, camera, limit=1)
+    return found[0] if found else None

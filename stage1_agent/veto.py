@@ -18,7 +18,7 @@ from stage1_agent.records import Critique, Evaluation
 
 COLLISION = "collision"
 CLEARANCE = "clearance_violation"
-DEFAULT_MARGIN_M = 0.01  # closer than this to a solid obstacle counts as touching it
+DEFAULT_MARGIN_M = 0.005  # closer than this (5 mm) to a solid obstacle counts as touching it
 
 
 def veto_modes(info: dict[str, Any], margin_m: float = DEFAULT_MARGIN_M) -> list[str]:

@@ -112,3 +112,69 @@ def test_route_size_edits_are_never_primed() -> None:
     prompt = Prompt("x", generator="sim", motion=MotionPlan(goal_forward_m=4.0, goal_left_m=0.0))
     primed, keys = prime_from_memory(prompt, task, memory, PrimingPolicy())
     assert "shorter_path" not in keys and primed.motion.goal_forward_m == 4.0
+
+
+def _row_for_range(rng: float) -> int:
+    f = CAM.focal_px(224)
+    return int(round(111.5 + f * math.tan(math.atan2(1.2, rng) - math.radians(12.0))))
+
+
+def test_lighting_robust_colour_match_finds_a_shadowed_orange_as_orange() -> None:
+    """Orange paint in shadow with grey ambient light (desaturated, dark) is still orange, never yellow
+    or red; lit cardboard brown (same hue family, duller) is not orange."""
+    row = _row_for_range(3.0)
+    shadowed = tuple(int(round(255 * (0.35 * c + 0.08))) for c in (0.95, 0.5, 0.1))
+    s = sight(_image_with_blob(112, row, shadowed), "orange", CAM)
+    assert s is not None and abs(s.range_m - 3.0) < 0.3
+    assert sight(_image_with_blob(112, row, shadowed), "yellow", CAM) is None
+    assert sight(_image_with_blob(112, row, shadowed), "red", CAM) is None
+    dim_yellow = tuple(int(round(255 * 0.35 * c)) for c in (0.95, 0.85, 0.1))
+    assert sight(_image_with_blob(112, row, dim_yellow), "yellow", CAM) is not None
+    assert sight(_image_with_blob(112, row, dim_yellow), "orange", CAM) is None
+    cardboard = (111, 83, 54)
+    assert sight(_image_with_blob(112, row, cardboard), "orange", CAM) is None
+    assert sight(_image_with_blob(112, row, cardboard), "cardboard", CAM) is not None
+
+
+def test_unpainted_obstacle_is_grounded_and_the_route_ends_beyond_it() -> None:
+    from stage1_agent.grounding import BEYOND_M, OBSTACLE_DEPTH_M
+
+    task = Task("t", "Walk around the pallet and stop on the other side.", "g1")
+    target = instruction_target(task.instruction)
+    assert (target.kind, target.look, target.beyond) == ("pallet", "cardboard", True)
+    plan = ground_plan(MotionPlan(), parse_instruction(task.instruction), task, _image_with_blob(112, _row_for_range(2.0), (111, 83, 54)))
+    want = 2.0 + OBSTACLE_DEPTH_M["pallet"] + BEYOND_M
+    assert abs(plan.goal_forward_m - want) < 0.35 and plan.grounding_method == "beyond:pallet"
+    assert instruction_target("Head toward the nearest pallet.").beyond is False
+
+
+def _approach_clip(stop_x: float, face_x: float = 3.0, n: int = 24):
+    """Frames of a straight walk from x=0 to stop_x past a brown block whose near face is at face_x."""
+    from stage1_agent.records import Video
+
+    xs = np.linspace(0.0, stop_x, n)
+    frames = []
+    for x in xs:
+        img = np.full((224, 224, 3), 128, np.uint8)
+        if face_x - x >= 1.0:  # in view (and with a floor contact) until the robot is nearly level with it
+            row = _row_for_range(face_x - x)
+            img[max(0, row - 30):row + 1, 92:133] = (111, 83, 54)
+        frames.append(img)
+    poses = [[float(x), 0.0, 1.2, 0.0] for x in xs]
+    return Video(np.stack(frames), 8, "sim", info={"poses": poses})
+
+
+def test_arrival_judge_checks_stopping_beyond_an_unpainted_obstacle() -> None:
+    from stage1_agent.evaluators.arrival import judge_arrival
+    from stage1_agent.grounding import BEYOND_M, OBSTACLE_DEPTH_M
+
+    task = Task("t", "Walk around the pallet and stop on the other side.", "g1")
+    intent = parse_instruction(task.instruction)
+    goal_x = 3.0 + OBSTACLE_DEPTH_M["pallet"] + BEYOND_M
+    good = judge_arrival(task, _approach_clip(goal_x), Prompt("x"), intent)
+    assert not good.modes
+    short = judge_arrival(task, _approach_clip(2.5), Prompt("x"), intent)
+    assert "scale_mismatch_short" in short.modes
+    assert abs(short.measurements["goal_correction"][0] - goal_x) < 0.4  # the fix the loop will apply
+    long = judge_arrival(task, _approach_clip(goal_x + 1.5), Prompt("x"), intent)
+    assert "scale_mismatch_long" in long.modes

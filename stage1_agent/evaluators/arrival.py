@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from stage1_agent.grounding import STANDOFF_M, instruction_target
+from stage1_agent.grounding import BEYOND_M, OBSTACLE_DEPTH_M, STANDOFF_M, instruction_target
 from stage1_agent.intent import Intent
-from stage1_agent.perception import camera_for, sight
+from stage1_agent.perception import camera_for, sight, sight_all
 from stage1_agent.records import Prompt, Task, Video
 
 ARRIVE_TOL_M = 0.6  # stop within this of the re-located goal point
@@ -55,16 +55,18 @@ def _penalty(excess: float, per_unit: float) -> float:
 def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stride: int = 2) -> ArrivalVerdict:
     target = instruction_target(task.instruction)
     poses_raw = video.info.get("poses")
-    if not target.colour or poses_raw is None or len(poses_raw) != len(video.frames):
-        return ArrivalVerdict(note="arrival unverifiable (no coloured landmark or no camera path)")
+    if not target.look or poses_raw is None or len(poses_raw) != len(video.frames):
+        return ArrivalVerdict(note="arrival unverifiable (no landmark it can find in pixels, or no camera path)")
     poses = _start_frame(np.asarray(poses_raw, dtype=np.float64))
     moves = bool(intent.forward or intent.lateral or intent.avoid or intent.follow_path)
     last = len(video.frames) - 1
     idx = sorted(set(range(0, last + 1, stride)) | {last})
+    cams = {k: camera_for(task.embodiment, float(poses[k, 2]) if task.embodiment == "drone" else None) for k in idx}
+    if moves and target.beyond:
+        return _judge_beyond(poses, [(k, sight_all(video.frames[k], target.look, cams[k])) for k in idx], last, target)
     sightings = []
     for k in idx:
-        cam = camera_for(task.embodiment, float(poses[k, 2]) if task.embodiment == "drone" else None)
-        s = sight(video.frames[k], target.colour, cam)
+        s = sight(video.frames[k], target.look, cams[k])
         if s is not None:
             sightings.append((k, s))
     if not moves:
@@ -101,21 +103,77 @@ def _judge_approach(poses: np.ndarray, sightings: list, last: int, target) -> Ar
     return v
 
 
+TRACK_RADIUS_M = 1.5  # a later blob within this of the first sighting's floor point is the same obstacle
+
+
+def _floor_point(pose: np.ndarray, s) -> np.ndarray:
+    b = pose[3] + math.radians(s.bearing_deg)
+    return np.array([pose[0] + s.range_m * math.cos(b), pose[1] + s.range_m * math.sin(b)])
+
+
+def _judge_beyond(poses: np.ndarray, per_frame: list, last: int, target) -> ArrivalVerdict:
+    """'... and stop on the other side' of an obstacle: re-locate its near face from the clip's closest
+    look (tracking the blob first seen, so another brown thing later in view is not taken for it), then
+    check the clip stops past it, BEYOND_M beyond its far face along the way in."""
+    v = ArrivalVerdict()
+    if not any(found for _, found in per_frame):
+        v.modes["target_not_seen"] = 65.0
+        v.note = f"{target.label} never in view"
+        return v
+    anchor = None
+    track = []
+    for k, found in per_frame:
+        ranged = [s for s in found if s.range_m is not None and s.range_m >= MIN_RANGE_M]
+        if not ranged:
+            continue
+        if anchor is None:
+            anchor = _floor_point(poses[k], ranged[0])  # the largest blob of the first ranged look
+        pts = [(float(np.linalg.norm(_floor_point(poses[k], s) - anchor)), s) for s in ranged]
+        dist, s = min(pts, key=lambda p: p[0])
+        if dist <= TRACK_RADIUS_M:
+            track.append((k, s))
+    if not track:
+        v.note = f"{target.label} seen but no floor contact measurable; arrival abstained"
+        v.measurements["arrival_abstained"] = True
+        return v
+    k, s = min(track, key=lambda ks: (ks[1].range_m, -ks[0]))
+    # The way in is the obstacle's direction as first seen (a close look from beside it sees a side face);
+    # the closest look fixes how far along that line its near face is.
+    u = anchor - poses[0, :2]
+    u = u / max(float(np.linalg.norm(u)), 1e-6)
+    along = float((_floor_point(poses[k], s) - poses[0, :2]) @ u)
+    goal = poses[0, :2] + u * (along + OBSTACLE_DEPTH_M.get(target.kind or "", 1.0) + BEYOND_M)
+    d = goal - poses[last, :2]
+    ahead = float(d @ u)
+    miss = float(np.linalg.norm(d))
+    v.measurements.update(arrival_miss_m=round(miss, 3), arrival_ahead_m=round(ahead, 3),
+                          goal_correction=[round(float(goal[0]), 3), round(float(goal[1]), 3)], relocated_from_frame=int(k))
+    if miss > ARRIVE_TOL_M:
+        mode = "scale_mismatch_short" if ahead > 0 else "scale_mismatch_long"
+        v.modes[mode] = _penalty(miss - ARRIVE_TOL_M, 10.0)
+        v.note = f"{mode}: stops {miss:.2f} m from {BEYOND_M:.1f} m past the re-located {target.label}"
+    return v
+
+
 def _judge_turn(poses: np.ndarray, sightings: list, last: int, prompt: Prompt, label: str) -> ArrivalVerdict:
     v = ArrivalVerdict()
     turned = float(np.rad2deg(poses[last, 3]))
-    sign = 1.0 if prompt.motion.turn_deg >= 0 else -1.0
+    if not sightings:
+        # Never in view (occluded, or not findable in these pixels): the turn is judged from the
+        # instruction by the flow checks alone; charging a turn error here would only make the loop
+        # keep turning past a target it cannot see.
+        v.measurements.update(turned_deg=round(turned, 1), arrival_abstained=True)
+        v.note = f"{label} never in view; facing it is not verifiable, arrival abstained"
+        return v
     final = [s for k, s in sightings if k == last]
     if final:
         desired = turned + final[0].bearing_deg
-    elif sightings:
+    else:  # seen on the way but not at the end: the look closest to the image centre says where it is
         k, s = min(sightings, key=lambda ks: abs(ks[1].bearing_deg))
         desired = float(np.rad2deg(poses[k, 3])) + s.bearing_deg
-    else:
-        desired = turned + sign * 45.0  # never seen: keep turning the way the instruction says
     residual = desired - turned
     v.measurements.update(turned_deg=round(turned, 1), turn_correction_deg=round(desired, 1))
-    if abs(residual) > FACING_TOL_DEG or not sightings:
+    if abs(residual) > FACING_TOL_DEG:
         mode = "under_turn" if abs(desired) > abs(turned) else "over_turn"
         v.modes[mode] = _penalty(abs(residual) - FACING_TOL_DEG, 0.5)
         v.note = f"{mode}: {label} {'not in view' if not final else f'at {final[0].bearing_deg:+.0f} deg'} at the end"

@@ -52,7 +52,7 @@ def turn_penalties(intent: Intent, turn: float, tolerance: float) -> dict[str, f
         if np.sign(turn) != intent.turn_sign and abs(turn) > 10.0:
             return {"wrong_turn": 65.0}
         if abs(turn) < (0.2 * asked if intent.turn_explicit else 15.0):
-            return {"missing_turn": 55.0}
+            return {"missing_turn": 62.0}  # no turn where one is asked: fails adherence on its own
         if not intent.turn_explicit:
             return {"over_turn": 30.0} if abs(turn) > 200.0 else {}
         ratio = np.log2(max(abs(turn), 1e-3) / asked)
