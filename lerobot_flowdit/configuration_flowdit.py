@@ -41,11 +41,18 @@ class FlowDiTConfig(PreTrainedConfig):
         vision_backbone / text_encoder: `from_pretrained` names or local paths of the frozen encoders.
         model_preset: DiT and flow-CNN size ("paper", "small", "tiny"); `n_layers`, `hidden_dim`,
             `n_heads` override it when set.
+        normalize_condition: standardise the frozen parts of c with running statistics (saved with the
+            checkpoint) and LayerNorm the flow embedding, so that no part dominates by scale alone.
+        num_noise_samples: (t, noise) draws per training sample; the condition (encoders, flow CNN) is
+            computed once and shared, so more draws lower the variance of the gradient that reaches
+            the conditioning at little cost.
         closed_loop: condition on the live camera frame (`observation.images.front`).
         track_progress: in closed loop, estimate where along the reference the robot is from the live
             frame instead of trusting the clock.
         use_goal_vision / use_goal_flow / use_obs_vision / use_language: modality switches; a switched
             off modality is zeroed in the condition, so one checkpoint runs the whole ablation table.
+        modality_dropout: in training, zero each part of c for this share of samples, so the model learns
+            to act on every part alone and the zeroed-modality ablation stays in distribution.
         cache_reference_features: encode a fixed reference video once per episode, not once per step.
         use_feature_cache: in training, read the frozen encoders' features of every frame and task from
             a cache beside the dataset (built on first use) instead of running the encoders.
@@ -84,14 +91,18 @@ class FlowDiTConfig(PreTrainedConfig):
     mlp_ratio: float = 4.0
     dropout: float = 0.0
     flow_dim: int = 256
+    normalize_condition: bool = True
 
     # Diffusion (DDPM training, DDIM inference).
     num_train_timesteps: int = 100
     beta_start: float = 1e-4
     beta_end: float = 2e-2
-    beta_schedule: str = "linear"
+    # The paper's linear 1e-4..2e-2 over 100 steps ends at alpha_bar = 0.37: training never sees pure noise
+    # although sampling starts from it. The cosine schedule reaches ~0; "linear" gives the paper's setting.
+    beta_schedule: str = "squaredcos_cap_v2"
     prediction_type: str = "epsilon"
     num_inference_steps: int = 10
+    num_noise_samples: int = 8
     clip_sample: bool = True
     clip_sample_range: float = 1.0
     do_mask_loss_for_padding: bool = True
@@ -104,6 +115,7 @@ class FlowDiTConfig(PreTrainedConfig):
     use_goal_flow: bool = True
     use_obs_vision: bool = True
     use_language: bool = True
+    modality_dropout: float = 0.1
     cache_reference_features: bool = True
     inference_dtype: str = "float32"
 
@@ -162,6 +174,10 @@ class FlowDiTConfig(PreTrainedConfig):
                 f"num_inference_steps={self.num_inference_steps} must be in [1, num_train_timesteps="
                 f"{self.num_train_timesteps}]."
             )
+        if not 0.0 <= self.modality_dropout < 1.0:
+            raise ValueError(f"modality_dropout={self.modality_dropout} must be in [0, 1); 0 disables it.")
+        if self.num_noise_samples < 1:
+            raise ValueError(f"num_noise_samples={self.num_noise_samples} must be >= 1 (1 is plain DDPM training).")
         if not any((self.use_goal_vision, self.use_goal_flow, self.use_obs_vision, self.use_language)):
             raise ValueError(
                 "All modality switches (use_goal_vision, use_goal_flow, use_obs_vision, use_language) are "

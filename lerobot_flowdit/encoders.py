@@ -127,3 +127,54 @@ class FlowEncoder(nn.Module):
         first = frames[:, :-1].reshape(b * (k - 1), *frames.shape[2:])
         second = frames[:, 1:].reshape(b * (k - 1), *frames.shape[2:])
         return self.pool(self.pair_features(first, second).view(b, k - 1, -1))
+
+
+class RunningStandardize(nn.Module):
+    """Per-dimension standardisation of a frozen feature with running statistics kept as buffers.
+
+    Frozen backbone features share a large common component across samples (a CLS token after the
+    final LayerNorm), so the differences that carry information are small next to it. Subtracting
+    the running mean and dividing by the running std gives every part of the condition unit spread.
+    Statistics update only in training mode (EMA; the first batch initialises them) and are saved
+    with the checkpoint, so training and inference normalise identically.
+    """
+
+    def __init__(self, dim: int, momentum: float = 0.01, eps: float = 1e-6) -> None:
+        super().__init__()
+        self.momentum = momentum
+        self.eps = eps
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("var", torch.ones(dim))
+        self.register_buffer("initialised", torch.zeros((), dtype=torch.bool))
+
+    def forward(self, x: Tensor) -> Tensor:
+        if self.training and x.shape[0] > 1:
+            with torch.no_grad():
+                flat = x.detach().reshape(-1, x.shape[-1]).float()
+                mean, var = flat.mean(0), flat.var(0, unbiased=False)
+                if not bool(self.initialised):
+                    self.mean.copy_(mean)
+                    self.var.copy_(var)
+                    self.initialised.fill_(True)
+                else:
+                    self.mean.lerp_(mean, self.momentum)
+                    self.var.lerp_(var, self.momentum)
+        return (x - self.mean) / torch.sqrt(self.var + self.eps)
+
+
+class ConditionNorm(nn.Module):
+    """Brings the four parts of c to a common scale before they are concatenated.
+
+    Frozen parts (goal vision, observation vision, language) are standardised with running statistics;
+    the learned flow embedding gets a LayerNorm, since its statistics move while it trains.
+    """
+
+    def __init__(self, vision_dim: int, flow_dim: int, text_dim: int) -> None:
+        super().__init__()
+        self.goal_vision = RunningStandardize(vision_dim)
+        self.flow = nn.LayerNorm(flow_dim)
+        self.obs_vision = RunningStandardize(vision_dim)
+        self.language = RunningStandardize(text_dim)
+
+    def forward(self, goal_vision: Tensor, flow: Tensor, obs_vision: Tensor, language: Tensor) -> tuple[Tensor, ...]:
+        return self.goal_vision(goal_vision), self.flow(flow), self.obs_vision(obs_vision), self.language(language)

@@ -19,7 +19,7 @@ from lerobot_flowdit import processor_flowdit  # noqa: F401  (registers the step
 from lerobot_flowdit import schema
 from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
 from lerobot_flowdit.dit import ActionDiT
-from lerobot_flowdit.encoders import FlowEncoder, FrozenEncoders, prepare_frames
+from lerobot_flowdit.encoders import ConditionNorm, FlowEncoder, FrozenEncoders, prepare_frames
 from lerobot_flowdit.feature_cache import FeatureCache, build_cache
 from lerobot_flowdit.model_card import load_eval_report, make_model_card
 from lerobot_flowdit.postprocess import VelocityPostProcess
@@ -65,6 +65,10 @@ class FlowDiTModel(nn.Module):
         self.encoders = FrozenEncoders(config.vision_backbone, config.text_encoder, config.encoder_batch_size)
         self.flow = FlowEncoder(config.flow_channels, config.flow_dim)
         self.cond_dim = 2 * self.encoders.vision_dim + config.flow_dim + self.encoders.text_dim
+        self.cond_norm = (
+            ConditionNorm(self.encoders.vision_dim, config.flow_dim, self.encoders.text_dim)
+            if config.normalize_condition else None
+        )
         self.dit = make_dit(config, self.cond_dim, config.output_features[ACTION].shape[0])
         scheduler_kwargs = dict(
             num_train_timesteps=config.num_train_timesteps,
@@ -100,13 +104,23 @@ class FlowDiTModel(nn.Module):
     def assemble(self, goal_vision: Tensor, goal_flow: Tensor, obs_vision: Tensor, language: Tensor) -> Tensor:
         """Concatenate the four parts into c (B, 2304 by default), zeroing the switched-off ones."""
         cfg = self.config
+        if self.cond_norm is not None:
+            goal_vision, goal_flow, obs_vision, language = self.cond_norm(goal_vision, goal_flow, obs_vision, language)
         parts = (
             (goal_vision, cfg.use_goal_vision),
             (goal_flow, cfg.use_goal_flow),
             (obs_vision, cfg.use_obs_vision),
             (language, cfg.use_language),
         )
-        return torch.cat([p if on else torch.zeros_like(p) for p, on in parts], dim=-1)
+        out = []
+        for part, on in parts:
+            if not on:
+                part = torch.zeros_like(part)
+            elif self.training and cfg.modality_dropout > 0:  # drop whole parts per sample, as the ablation does
+                keep = torch.rand(part.shape[0], 1, device=part.device) >= cfg.modality_dropout
+                part = part * keep.to(part.dtype)
+            out.append(part)
+        return torch.cat(out, dim=-1)
 
     def encode_language(self, batch: dict[str, Tensor]) -> Tensor:
         if OBS_LANGUAGE_TOKENS not in batch:
@@ -181,16 +195,17 @@ class FlowDiTModel(nn.Module):
 
     # ---- diffusion -----------------------------------------------------------------------------
     def compute_loss(self, batch: dict[str, Tensor]) -> Tensor:
-        """Epsilon-prediction MSE; steps padded past the episode end do not count."""
-        cond = self.condition_from_window(batch)
-        actions = batch[ACTION]  # (B, H, A)
+        """Epsilon-prediction MSE over `num_noise_samples` (t, noise) draws per sample; padded steps do not count."""
+        k = self.config.num_noise_samples
+        cond = self.condition_from_window(batch).repeat_interleave(k, dim=0)  # (B*k, C): encoders run once
+        actions = batch[ACTION].repeat_interleave(k, dim=0)  # (B*k, H, A)
         noise = torch.randn_like(actions)
         t = torch.randint(0, self.config.num_train_timesteps, (actions.shape[0],), device=actions.device)
         noisy = self.train_scheduler.add_noise(actions, noise, t)
-        loss = F.mse_loss(self.dit(noisy, t, cond), noise, reduction="none")  # (B, H, A)
+        loss = F.mse_loss(self.dit(noisy, t, cond), noise, reduction="none")  # (B*k, H, A)
         pad = batch.get("action_is_pad")
         if self.config.do_mask_loss_for_padding and pad is not None:
-            valid = (~pad).unsqueeze(-1).to(loss.dtype)  # (B, H, 1)
+            valid = (~pad).repeat_interleave(k, dim=0).unsqueeze(-1).to(loss.dtype)  # (B*k, H, 1)
             return (loss * valid).sum() / (valid.sum() * loss.shape[-1]).clamp_min(1.0)
         return loss.mean()
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from torch import nn
 
 from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
-from lerobot_flowdit.encoders import FlowEncoder
+from lerobot_flowdit.encoders import ConditionNorm, FlowEncoder
 from lerobot_flowdit.modeling_flowdit import make_dit
 
 
@@ -20,9 +20,10 @@ def parameter_table(config: FlowDiTConfig, vision_dim: int = 768, text_dim: int 
     """
     flow = FlowEncoder(config.flow_channels, config.flow_dim)
     dit = make_dit(config, cond_dim=2 * vision_dim + config.flow_dim + text_dim)
+    norm = _count(ConditionNorm(vision_dim, config.flow_dim, text_dim)) if config.normalize_condition else 0
     table = {
         "flow CNN": _count(flow),
-        "condition + timestep embedding": _count(dit.cond_embed) + _count(dit.t_embed),
+        "condition + timestep embedding": _count(dit.cond_embed) + _count(dit.t_embed) + norm,
         "DiT blocks": _count(dit.blocks),
         "action in/out + positions": _count(dit.action_in) + _count(dit.final) + dit.pos_embed.numel(),
     }

@@ -17,6 +17,7 @@ TASK = "task"  # the natural-language instruction L
 
 # Env observation keys (before LeRobot's `preprocess_observation` adds the `observation.` prefix).
 ENV_LIVE_CAMERA = "front"  # inside obs["pixels"]
+ENV_REFERENCE_CAMERA = "reference"  # inside obs["pixels"]: the reference frame of the current step (clock)
 ENV_REFERENCE_VIDEO = "reference_video"  # (T_ref, H, W, 3) uint8, padded with its last frame
 ENV_REFERENCE_LENGTH = "reference_length"  # (1,) number of real frames in reference_video
 REFERENCE_VIDEO = "observation.reference_video"  # what the policy receives: (B, T_ref, H, W, 3) float 0..255

@@ -11,7 +11,10 @@ from pathlib import Path
 
 import torch
 from tokenizers import Tokenizer, models, normalizers, pre_tokenizers, processors
-from transformers import CLIPTextConfig, CLIPTextModelWithProjection, Dinov2Config, Dinov2Model, PreTrainedTokenizerFast
+from transformers import (
+    CLIPTextConfig, CLIPTextModelWithProjection, CLIPVisionConfig, CLIPVisionModel, Dinov2Config, Dinov2Model,
+    PreTrainedTokenizerFast,
+)
 
 SPECIAL = ["<pad>", "<unk>", "<|startoftext|>", "<|endoftext|>"]
 _WORDS = """a an the to of and or then until past around toward towards into through along left right forward
@@ -71,3 +74,18 @@ def save_tiny_backbones(root: str | Path, *, hidden: int = 32, seed: int = 0) ->
     text.save_pretrained(text_dir)
     tokenizer.save_pretrained(text_dir)
     return vision_dir, text_dir
+
+
+def save_tiny_clip_vision(root: str | Path, *, hidden: int = 32, image_size: int = 224, seed: int = 0) -> Path:
+    """A tiny random CLIP vision tower under `root` (the vision encoder LeRobot's `multi_task_dit` loads)."""
+    path = Path(root) / "clip-vision-tiny"
+    if (path / "config.json").exists():
+        return path
+    torch.manual_seed(seed)
+    CLIPVisionModel(
+        CLIPVisionConfig(
+            hidden_size=hidden, intermediate_size=2 * hidden, num_hidden_layers=2, num_attention_heads=2,
+            image_size=image_size, patch_size=32, projection_dim=hidden,
+        )
+    ).save_pretrained(path)
+    return path

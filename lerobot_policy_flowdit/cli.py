@@ -31,6 +31,10 @@ def main(argv: list[str] | None = None) -> int:
         from lerobot_policy_flowdit.run import main as run_main
 
         return run_main(argv[1:])
+    if argv and argv[0] == "report":
+        from lerobot_policy_flowdit.report import main as report_main
+
+        return report_main(argv[1:])
     if argv and argv[0] in STAGE1_COMMANDS:
         from stage1_agent.cli import main as stage1_main
 
@@ -46,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--quick", action="store_true", help="smallest sizes (a smoke run, not a measurement)")
     demo.set_defaults(func=_demo)
     sub.add_parser("run", help="instruction + photo or sim task -> Stage I video -> FlowDiT commands")
+    sub.add_parser("report", help="the paper's results tables for a checkpoint, from lerobot-eval runs")
     for name in STAGE1_COMMANDS:
         sub.add_parser(name, help=f"Stage I: {name} (see `action-agent {name} --help`)")
     args = parser.parse_args(argv)

@@ -14,23 +14,20 @@ Every step is resumable: a finished step is skipped on a rerun with the same --o
 from __future__ import annotations
 
 import json
-import os
-import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-
-
-def _say(message: str) -> None:
-    print(f"[{time.strftime('%H:%M:%S')}] {message}", flush=True)
+from lerobot_policy_flowdit.subprocs import entry_point as _bin
+from lerobot_policy_flowdit.subprocs import run_logged as _run
+from lerobot_policy_flowdit.subprocs import say as _say
 
 
 @dataclass(frozen=True)
 class DemoSizes:
-    episodes: int = 24
-    train_steps: int = 600
+    episodes: int = 40
+    train_steps: int = 1500
     batch_size: int = 8
     model_preset: str = "small"
     flow_image_size: int = 64
@@ -38,23 +35,6 @@ class DemoSizes:
 
 
 QUICK = DemoSizes(episodes=6, train_steps=20, batch_size=4, model_preset="tiny", flow_image_size=32, eval_tasks=1)
-
-
-def _bin(name: str) -> str:
-    return str(Path(sys.executable).with_name(name))
-
-
-def _run(cmd: list[str], log_file: Path) -> float:
-    """Run a subprocess, teeing its output into `log_file`; raise with the log's tail on failure."""
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "HF_HUB_OFFLINE": "1",
-           "WANDB_MODE": "disabled"}
-    start = time.perf_counter()
-    with log_file.open("w") as fh:
-        proc = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env)
-    if proc.returncode:
-        tail = "".join(log_file.read_text().splitlines(keepends=True)[-25:])
-        raise RuntimeError(f"{' '.join(cmd[:3])} ... failed (exit {proc.returncode}); see {log_file}:\n{tail}")
-    return time.perf_counter() - start
 
 
 def _train_losses(log_file: Path) -> list[float]:
@@ -117,7 +97,7 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
              f"--dataset.root={data}", f"--dataset.episodes={json.dumps(sidecar['splits']['train'])}",
              f"--policy.vision_backbone={vision}", f"--policy.text_encoder={text}",
              f"--policy.model_preset={sizes.model_preset}", f"--policy.flow_image_size={sizes.flow_image_size}",
-             "--policy.use_feature_cache=true", "--policy.device=cpu", "--policy.push_to_hub=false",
+             "--policy.use_feature_cache=true", "--policy.closed_loop=true", "--policy.device=cpu", "--policy.push_to_hub=false",
              "--wandb.enable=false", f"--steps={sizes.train_steps}", f"--batch_size={sizes.batch_size}",
              f"--save_freq={sizes.train_steps}", "--log_freq=20", "--num_workers=0", f"--output_dir={run_dir}",
              "--policy.optimizer_lr=3e-4"],

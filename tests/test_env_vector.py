@@ -21,12 +21,13 @@ def test_registered_with_features():
     assert cfg.features[schema.ACTION].type is FeatureType.ACTION and cfg.features[schema.ACTION].shape == (3,)
     pf = env_to_policy_features(cfg)
     assert pf[schema.LIVE_IMAGE].shape == (3, 224, 224) and pf[schema.STATE].shape == (4,)
+    assert pf[schema.REFERENCE_IMAGE].shape == (3, 224, 224)  # the clock-aligned reference frame
     assert cfg.gym_kwargs["episode_length"] == cfg.episode_length
     with pytest.raises(ValueError):
         ActionNavEnvConfig(embodiment="g1", suite="banking")
 
 
-def _check_obs(obs, n, t_ref):
+def _check_obs(obs, n, t_ref, step=0):
     assert obs["pixels"]["front"].shape == (n, 224, 224, 3) and obs["pixels"]["front"].dtype == np.uint8
     assert obs["agent_pos"].shape == (n, 4)
     assert obs[schema.ENV_REFERENCE_VIDEO].shape == (n, t_ref, 224, 224, 3)
@@ -37,6 +38,8 @@ def _check_obs(obs, n, t_ref):
     length = int(p[schema.REFERENCE_LENGTH][0, 0])
     video = obs[schema.ENV_REFERENCE_VIDEO][0]
     np.testing.assert_array_equal(video[length - 1], video[-1])  # padded with its last frame
+    np.testing.assert_array_equal(obs["pixels"][schema.ENV_REFERENCE_CAMERA][0], video[min(step, length - 1)])
+    assert p[schema.REFERENCE_IMAGE].shape == (n, 3, 224, 224)
 
 
 @pytest.mark.parametrize("n_envs,use_async", [(1, False), (2, True)])
@@ -51,9 +54,10 @@ def test_short_rollout_through_create_envs(tmp_path, n_envs, use_async):
         _check_obs(obs, n_envs, 64)
         assert list(env.call("task_description"))[0].endswith(".")
         assert env.call("_max_episode_steps")[0] <= 60
-        for _ in range(5):
+        for step in range(1, 6):
             obs, reward, term, trunc, info = env.step(np.array([[np.nan, 5.0, -0.3]] * n_envs, dtype=np.float32))
             assert "is_success" in info
+            _check_obs(obs, n_envs, 64, step)
         assert env.call("render")[0].shape == (224, 224, 3)
     finally:
         env.close()

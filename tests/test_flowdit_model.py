@@ -41,6 +41,8 @@ def test_paper_defaults():
         ({"num_inference_steps": 500}, "num_inference_steps"),
         ({"beta_start": 0.1, "beta_end": 0.01}, "beta_start"),
         ({"prediction_type": "sample"}, "prediction_type"),
+        ({"num_noise_samples": 0}, "num_noise_samples"),
+        ({"modality_dropout": 1.0}, "modality_dropout"),
         (dict(use_goal_vision=False, use_goal_flow=False, use_obs_vision=False, use_language=False), "switch"),
     ],
 )
@@ -118,7 +120,7 @@ def test_padded_steps_do_not_count(policy):
 def test_each_modality_switch_changes_the_condition(tiny_backbones):
     batch = window_batch()
     torch.manual_seed(0)
-    full = FlowDiTPolicy(tiny_config(tiny_backbones))
+    full = FlowDiTPolicy(tiny_config(tiny_backbones)).eval()  # switches are an inference-time ablation
     reference = full.model.condition_from_window(batch)
     dims = full.model.encoders.vision_dim, 256, full.model.encoders.vision_dim, full.model.encoders.text_dim
     bounds = torch.tensor((0, *dims)).cumsum(0).tolist()
@@ -237,3 +239,45 @@ def test_int8_inference_is_close_to_fp32_and_never_saved(tiny_backbones):
     assert int8.model._int8 is None  # rebuilt after training may have changed the weights
     int8.eval().predict_action_chunk(batch, noise=noise.clone())
     assert int8.model._int8 is not quantized
+
+
+def test_running_standardize_learns_in_training_and_is_saved():
+    from lerobot_flowdit.encoders import RunningStandardize
+
+    torch.manual_seed(0)
+    norm = RunningStandardize(4, momentum=0.5)
+    data = torch.randn(256, 4) * torch.tensor([0.01, 1.0, 5.0, 0.1]) + torch.tensor([3.0, -1.0, 0.0, 10.0])
+    for chunk in data.split(32):
+        norm(chunk)
+    out = norm.eval()(data)
+    assert torch.allclose(out.mean(0), torch.zeros(4), atol=0.3)
+    assert torch.allclose(out.std(0), torch.ones(4), atol=0.3)
+    frozen = norm.mean.clone()
+    norm(data + 100.0)  # eval mode: statistics do not move
+    assert torch.equal(norm.mean, frozen)
+    assert {"mean", "var", "initialised"} <= set(norm.state_dict())
+
+
+def test_modality_dropout_zeroes_whole_parts_only_in_training(tiny_backbones):
+    torch.manual_seed(0)
+    policy = FlowDiTPolicy(tiny_config(tiny_backbones, modality_dropout=0.5))
+    batch = window_batch(batch_size=16)
+    flow = slice(policy.model.encoders.vision_dim, policy.model.encoders.vision_dim + 256)
+    train_cond = policy.model.condition_from_window(batch)[:, flow]
+    dropped = (train_cond == 0).all(dim=1)
+    assert 0 < dropped.sum() < 16  # some rows lose the whole flow part, others keep it
+    eval_cond = policy.eval().model.condition_from_window(batch)[:, flow]
+    assert not (eval_cond == 0).all(dim=1).any()
+
+
+def test_noise_samples_share_one_condition(tiny_backbones, monkeypatch):
+    torch.manual_seed(0)
+    policy = FlowDiTPolicy(tiny_config(tiny_backbones, num_noise_samples=4))
+    calls = []
+    original = policy.model.condition_from_window
+    monkeypatch.setattr(policy.model, "condition_from_window", lambda b: calls.append(1) or original(b))
+    seen = []
+    dit_forward = policy.model.dit.forward
+    monkeypatch.setattr(policy.model.dit, "forward", lambda x, t, c: seen.append(x.shape[0]) or dit_forward(x, t, c))
+    loss, _ = policy.forward(window_batch(batch_size=2))
+    assert torch.isfinite(loss) and len(calls) == 1 and seen == [8]

@@ -49,6 +49,7 @@ class ActionNavEnvConfig(EnvConfig):
             ACTION: ACTION,
             "agent_pos": OBS_STATE,
             f"pixels/{schema.ENV_LIVE_CAMERA}": schema.LIVE_IMAGE,
+            f"pixels/{schema.ENV_REFERENCE_CAMERA}": schema.REFERENCE_IMAGE,
             schema.ENV_REFERENCE_VIDEO: schema.REFERENCE_VIDEO,
             schema.ENV_REFERENCE_LENGTH: schema.REFERENCE_LENGTH,
             "expert_action": "observation.expert_action",
@@ -64,6 +65,7 @@ class ActionNavEnvConfig(EnvConfig):
         self.features = {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(3,)),
             f"pixels/{schema.ENV_LIVE_CAMERA}": PolicyFeature(type=FeatureType.VISUAL, shape=(size, size, 3)),
+            f"pixels/{schema.ENV_REFERENCE_CAMERA}": PolicyFeature(type=FeatureType.VISUAL, shape=(size, size, 3)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(len(schema.STATE_NAMES),)),
         }
 

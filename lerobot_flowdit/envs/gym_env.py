@@ -25,7 +25,9 @@ from lerobot_flowdit.envs.sim import NavSim
 from lerobot_flowdit.envs.tasks import NavTask
 
 EXPERT_ACTION = "expert_action"
-from lerobot_flowdit.schema import ENV_LIVE_CAMERA, ENV_REFERENCE_LENGTH, ENV_REFERENCE_VIDEO, FPS, IMAGE_SIZE
+from lerobot_flowdit.schema import (
+    ENV_LIVE_CAMERA, ENV_REFERENCE_CAMERA, ENV_REFERENCE_LENGTH, ENV_REFERENCE_VIDEO, FPS, IMAGE_SIZE,
+)
 
 METRICS_FILE = "actionnav_episodes.jsonl"
 
@@ -56,7 +58,8 @@ class ActionNavEnv(gym.Env):
         self.render_mode = render_mode
         img = (image_size, image_size, 3)
         self.observation_space = spaces.Dict({
-            "pixels": spaces.Dict({ENV_LIVE_CAMERA: spaces.Box(0, 255, img, dtype=np.uint8)}),
+            "pixels": spaces.Dict({ENV_LIVE_CAMERA: spaces.Box(0, 255, img, dtype=np.uint8),
+                                   ENV_REFERENCE_CAMERA: spaces.Box(0, 255, img, dtype=np.uint8)}),
             "agent_pos": spaces.Box(-np.inf, np.inf, (4,), dtype=np.float32),
             ENV_REFERENCE_VIDEO: spaces.Box(0, 255, (self.reference_frames, *img), dtype=np.uint8),
             ENV_REFERENCE_LENGTH: spaces.Box(0, self.reference_frames, (1,), dtype=np.float32),
@@ -101,7 +104,8 @@ class ActionNavEnv(gym.Env):
         self._frame = self._sim.render()
         video, n = self._reference
         obs = {
-            "pixels": {ENV_LIVE_CAMERA: self._frame},
+            # The time-aligned reference frame too, for policies that take it as a second camera.
+            "pixels": {ENV_LIVE_CAMERA: self._frame, ENV_REFERENCE_CAMERA: video[min(self._steps, n - 1)]},
             "agent_pos": self._sim.pose.astype(np.float32),
             ENV_REFERENCE_VIDEO: video,
             ENV_REFERENCE_LENGTH: np.array([n], dtype=np.float32),

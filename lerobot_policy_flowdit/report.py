@@ -1,0 +1,227 @@
+"""`action-agent report`: the paper's results tables for one FlowDiT checkpoint, from lerobot-eval runs.
+
+    action-agent report --policy outputs/demo/train/checkpoints/last/pretrained_model --out outputs/report
+
+Every row is one `lerobot-eval` run on the `actionnav` env (per-episode metrics -> SR / ATE / DA):
+
+1. open vs closed loop on the G1 validation split and on held-out test scenes,
+2. the modality ablation from the same checkpoint (parts of c zeroed at inference),
+3. LeRobot's own `diffusion` and `multi_task_dit`, trained with `lerobot-train` on the checkpoint's
+   training data for the same steps and batch size (read from its `train_config.json`),
+4. the per-embodiment table (humanoid, drone, wheeled): the one checkpoint, no retraining.
+
+Writes `report.md`, `report.json` and `report.png`; finished runs are reused on a rerun.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from lerobot_policy_flowdit.subprocs import entry_point, run_logged, say
+
+METRICS = ("SR", "ATE_m", "DA")
+
+# The paper's ablation rows (Table IV): which parts of c stay on.
+ABLATION = {
+    "Vision-only": ("DINOv2", dict(use_goal_flow=False, use_language=False)),
+    "No flow": ("DINOv2+CLIP", dict(use_goal_flow=False)),
+    "No language": ("DINOv2+Flow", dict(use_language=False)),
+    "Full FlowDiT": ("All three", {}),
+}
+
+
+@dataclass(frozen=True)
+class EvalRun:
+    """One lerobot-eval run: a policy on one embodiment / split, with `--policy.*` overrides."""
+
+    name: str
+    policy: Path
+    embodiment: str = "g1"
+    split: str = "val"
+    policy_args: dict[str, Any] = field(default_factory=dict)
+
+    def args(self, out: Path, tasks_per_category: int, reference_dataset: str | None, device: str) -> list[str]:
+        args = [f"--policy.path={self.policy}", f"--policy.device={device}", "--env.type=actionnav",
+                f"--env.embodiment={self.embodiment}", f"--env.split={self.split}",
+                f"--env.task_ids={json.dumps(list(range(tasks_per_category)))}", f"--env.metrics_dir={out}",
+                "--eval.n_episodes=1", "--eval.batch_size=1", f"--output_dir={out}"]
+        args += [f"--policy.{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in self.policy_args.items()]
+        if reference_dataset and self.embodiment == "g1" and self.split == "val":
+            args.append(f"--env.reference_dataset={reference_dataset}")
+        return args
+
+
+def evaluate(run: EvalRun, out: Path, tasks_per_category: int, reference_dataset: str | None,
+             device: str) -> dict[str, float]:
+    """SR / ATE / DA (and the rest of the suite summary) of one run; reuses a finished run's report."""
+    from lerobot_flowdit.envs.report import REPORT_FILE, write_report
+
+    eval_dir = out / "evals" / run.name
+    if not (eval_dir / REPORT_FILE).exists():
+        say(f"lerobot-eval: {run.name}")
+        run_logged([entry_point("lerobot-eval"), *run.args(eval_dir, tasks_per_category, reference_dataset, device)],
+                   out / "logs" / f"eval_{run.name}.log")
+    report = write_report(eval_dir)
+    return report["per_suite"][f"{run.embodiment}/all"]
+
+
+def train_baseline(kind: str, checkpoint: Path, out: Path, device: str) -> Path:
+    """Train LeRobot's `diffusion` or `multi_task_dit` on the FlowDiT checkpoint's data, steps and batch size.
+
+    Both see the same cameras as FlowDiT in closed loop (live and the time-aligned reference frame), the
+    state, and (multi_task_dit) the instruction. Sizes are scaled to FlowDiT's: one observation step, an
+    8-step horizon, receding-horizon execution (1 action per plan) and 10 denoising steps.
+    """
+    from lerobot_flowdit.tiny_backbones import save_tiny_clip_vision
+
+    run_dir = out / "baselines" / kind
+    ckpt = run_dir / "checkpoints" / "last" / "pretrained_model"
+    if (ckpt / "model.safetensors").exists():
+        return ckpt
+    train_cfg = json.loads((checkpoint / "train_config.json").read_text())
+    flowdit = json.loads((checkpoint / "config.json").read_text())
+    data = train_cfg["dataset"]
+    common = [f"--dataset.repo_id={data['repo_id']}", f"--dataset.root={data['root']}",
+              f"--dataset.episodes={json.dumps(data['episodes'])}", f"--steps={train_cfg['steps']}",
+              f"--batch_size={train_cfg['batch_size']}", f"--save_freq={train_cfg['steps']}", "--log_freq=50",
+              "--num_workers=0", "--wandb.enable=false", "--policy.push_to_hub=false", f"--policy.device={device}",
+              f"--output_dir={run_dir}", "--policy.n_obs_steps=1", "--policy.horizon=8", "--policy.n_action_steps=1",
+              "--policy.num_inference_steps=10"]
+    if kind == "diffusion":
+        specific = ["--policy.type=diffusion", "--policy.pretrained_backbone_weights=null",
+                    "--policy.use_group_norm=true", "--policy.resize_shape=[96,96]", "--policy.crop_ratio=1.0",
+                    "--policy.down_dims=[64,128,256]", "--policy.drop_n_last_frames=0"]
+    elif kind == "multi_task_dit":
+        text = Path(flowdit["text_encoder"])
+        local = text.exists()  # FlowDiT trained with local (offline) encoders: give the baseline the same kind
+        vision = save_tiny_clip_vision(out / "backbones") if local else "openai/clip-vit-base-patch16"
+        specific = ["--policy.type=multi_task_dit", f"--policy.vision_encoder_name={vision}",
+                    f"--policy.text_encoder_name={text if local else 'openai/clip-vit-base-patch16'}",
+                    f"--policy.hidden_dim={flowdit['hidden_dim']}", f"--policy.num_layers={flowdit['n_layers']}",
+                    f"--policy.num_heads={flowdit['n_heads']}", "--policy.noise_scheduler_type=DDIM",
+                    "--policy.drop_n_last_frames=0"]
+    else:
+        raise ValueError(f"unknown baseline {kind!r}: use 'diffusion' or 'multi_task_dit'")
+    say(f"lerobot-train --policy.type={kind} ({train_cfg['steps']} steps, batch {train_cfg['batch_size']})")
+    run_logged([entry_point("lerobot-train"), *specific, *common], out / "logs" / f"train_{kind}.log")
+    return ckpt
+
+
+def _row(name: str, result: dict[str, float], extra: str = "") -> str:
+    cells = f"{result['SR']:.1f} | {result['ATE_m']:.3f} | {result['DA']:.1f} | {result['n_episodes']}"
+    return f"| {name} |{' ' + extra + ' |' if extra else ''} {cells} |"
+
+
+def format_report(results: dict[str, dict[str, dict[str, float]]], meta: dict[str, Any]) -> str:
+    head = "| SR (%) | ATE (m) | DA (%) | episodes |"
+    lines = [f"# FlowDiT results: {meta['policy']}", "",
+             f"References: {meta['references']}. Tasks per category: {meta['tasks_per_category']}. "
+             "Metrics: SR success rate, ATE RMSE of time-matched positions against the expert path, "
+             "DA share of steps moving within 30 deg of the expert's direction (docs/simulation.md).", ""]
+    tables = {
+        "modes": ("Open vs closed loop (G1)", "| split | mode "),
+        "ablation": (f"Modality ablation (G1 val, {meta['ablation_mode']} loop, one checkpoint, parts zeroed)",
+                     "| variant | components "),
+        "baselines": ("Baselines (G1 val, same data, steps and batch size)", "| policy "),
+        "embodiments": ("Per embodiment (val, one checkpoint, no retraining)", "| embodiment "),
+    }
+    for key, (title, first) in tables.items():
+        if key not in results:
+            continue
+        lines += [f"## {title}", "", first + head, "|" + "---|" * (first.count("|") - 1 + 4)]
+        for name, result in results[key].items():
+            if key == "ablation":
+                lines.append(_row(name, result, ABLATION[name][0]))
+            elif key == "modes":
+                split, mode = name.split("/")
+                lines.append(_row(split, result, mode))
+            else:
+                lines.append(_row(name, result))
+        lines.append("")
+    return "\n".join(lines)
+
+
+def plot_report(results: dict[str, dict[str, dict[str, float]]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = [k for k in ("modes", "ablation", "baselines", "embodiments") if k in results]
+    fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6), squeeze=False)
+    for ax, key in zip(axes[0], keys, strict=True):
+        names = list(results[key])
+        x = range(len(names))
+        ax.bar([i - 0.2 for i in x], [results[key][n]["SR"] for n in names], width=0.4, label="SR %")
+        ax.bar([i + 0.2 for i in x], [results[key][n]["DA"] for n in names], width=0.4, label="DA %")
+        ax.set_xticks(list(x), names, rotation=30, ha="right", fontsize=8)
+        ax.set_ylim(0, 100)
+        ax.set_title(key)
+    axes[0][0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run_report(policy: Path, out: Path, tasks_per_category: int = 4, reference_dataset: str | None = None,
+               baselines: tuple[str, ...] = ("diffusion", "multi_task_dit"), embodiments: tuple[str, ...] = ("g1", "drone", "wheeled"),
+               ablation_mode: str = "closed", device: str = "cpu") -> dict[str, Any]:
+    policy, out = Path(policy).resolve(), Path(out).resolve()
+    if not (policy / "config.json").exists():
+        raise FileNotFoundError(f"{policy} is not a saved policy (no config.json); pass the pretrained_model folder.")
+    if ablation_mode not in ("open", "closed"):
+        raise ValueError(f"ablation_mode={ablation_mode!r}: use 'open' or 'closed'.")
+    out.mkdir(parents=True, exist_ok=True)
+    ev = lambda run: evaluate(run, out, tasks_per_category, reference_dataset, device)  # noqa: E731
+    results: dict[str, dict[str, dict[str, float]]] = {"modes": {}, "ablation": {}}
+    for split in ("val", "test"):
+        for mode in ("open", "closed"):
+            results["modes"][f"{split}/{mode}"] = ev(
+                EvalRun(f"flowdit_{split}_{mode}", policy, split=split, policy_args={"closed_loop": mode == "closed"}))
+    closed = ablation_mode == "closed"
+    for name, (_, switches) in ABLATION.items():
+        slug = name.lower().replace(" ", "_").replace("-", "_")
+        results["ablation"][name] = (
+            results["modes"][f"val/{ablation_mode}"] if not switches
+            else ev(EvalRun(f"ablation_{slug}_{ablation_mode}", policy, policy_args={"closed_loop": closed, **switches})))
+    if baselines:
+        results["baselines"] = {"flowdit (closed loop)": results["modes"]["val/closed"]}
+        for kind in baselines:
+            results["baselines"][kind] = ev(EvalRun(f"baseline_{kind}", train_baseline(kind, policy, out, device)))
+    if embodiments:
+        results["embodiments"] = {
+            emb: results["modes"]["val/closed"] if emb == "g1"
+            else ev(EvalRun(f"embodiment_{emb}", policy, embodiment=emb, policy_args={"closed_loop": True}))
+            for emb in embodiments
+        }
+    meta = {"policy": str(policy), "tasks_per_category": tasks_per_category, "ablation_mode": ablation_mode,
+            "references": f"Stage I goal videos ({reference_dataset}) on G1 val, expert rehearsals elsewhere"
+            if reference_dataset else "the expert's rendered rehearsal of each task"}
+    (out / "report.json").write_text(json.dumps({"meta": meta, "results": results}, indent=2))
+    (out / "report.md").write_text(format_report(results, meta))
+    plot_report(results, out / "report.png")
+    return {"meta": meta, "results": results}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="action-agent report", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--policy", required=True, type=Path, help="a FlowDiT pretrained_model folder from lerobot-train")
+    ap.add_argument("--out", default="outputs/report", type=Path)
+    ap.add_argument("--tasks-per-category", type=int, default=4)
+    ap.add_argument("--reference-dataset", default=None,
+                    help="Stage I goal-video dataset for the G1 val tasks (default: the expert's rehearsal)")
+    ap.add_argument("--baselines", default="diffusion,multi_task_dit", help="comma list; '' to skip")
+    ap.add_argument("--embodiments", default="g1,drone,wheeled", help="comma list; '' to skip")
+    ap.add_argument("--ablation-mode", default="closed", choices=["open", "closed"])
+    ap.add_argument("--device", default="cpu")
+    a = ap.parse_args(argv)
+    split = lambda s: tuple(x for x in s.split(",") if x)  # noqa: E731
+    run_report(a.policy, a.out, a.tasks_per_category, a.reference_dataset, split(a.baselines), split(a.embodiments),
+               a.ablation_mode, a.device)
+    print((a.out / "report.md").read_text())
+    print(f"plot: {a.out / 'report.png'}")
+    return 0

@@ -1,0 +1,84 @@
+"""`action-agent report`: which lerobot-eval runs it makes, the tables it writes, the baselines it trains."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from lerobot_policy_flowdit import report
+from lerobot_policy_flowdit.report import ABLATION, EvalRun
+
+
+def test_eval_run_args_lowercase_switches_and_use_stage1_references_only_where_they_exist(tmp_path):
+    run = EvalRun("x", Path("/ckpt"), policy_args={"closed_loop": True, "use_goal_flow": False})
+    args = run.args(tmp_path, 2, "/goal_videos", "cpu")
+    assert "--policy.closed_loop=true" in args and "--policy.use_goal_flow=false" in args
+    assert "--env.task_ids=[0, 1]" in args and "--env.reference_dataset=/goal_videos" in args
+    held_out = EvalRun("y", Path("/ckpt"), split="test").args(tmp_path, 2, "/goal_videos", "cpu")
+    drone = EvalRun("z", Path("/ckpt"), embodiment="drone").args(tmp_path, 2, "/goal_videos", "cpu")
+    assert not any(a.startswith("--env.reference_dataset") for a in held_out + drone)
+
+
+def test_report_runs_every_table_and_writes_markdown_json_and_plot(tmp_path, monkeypatch):
+    ckpt = tmp_path / "ckpt"
+    ckpt.mkdir()
+    (ckpt / "config.json").write_text("{}")
+    runs: list[EvalRun] = []
+
+    def fake_evaluate(run, out, tasks, refs, device):
+        runs.append(run)
+        sr = 10.0 * len(runs)  # distinct numbers per run, so the tables can be checked row by row
+        return {"SR": sr, "ATE_m": 1.0 / len(runs), "DA": 50.0 + len(runs), "n_episodes": 4 * tasks}
+
+    monkeypatch.setattr(report, "evaluate", fake_evaluate)
+    monkeypatch.setattr(report, "train_baseline", lambda kind, policy, out, device: tmp_path / kind)
+    out = report.run_report(ckpt, tmp_path / "out", tasks_per_category=2)
+    names = [r.name for r in runs]
+    assert names[:4] == ["flowdit_val_open", "flowdit_val_closed", "flowdit_test_open", "flowdit_test_closed"]
+    ablations = {r.name: r.policy_args for r in runs if r.name.startswith("ablation_")}
+    assert len(ablations) == len(ABLATION) - 1  # "Full FlowDiT" reuses the closed-loop val run
+    assert ablations["ablation_vision_only_closed"] == {"closed_loop": True, "use_goal_flow": False, "use_language": False}
+    assert [r.policy for r in runs if r.name.startswith("baseline_")] == [tmp_path / "diffusion", tmp_path / "multi_task_dit"]
+    assert {r.embodiment for r in runs if r.name.startswith("embodiment_")} == {"drone", "wheeled"}
+    results = out["results"]
+    assert results["ablation"]["Full FlowDiT"] == results["modes"]["val/closed"]
+    assert results["embodiments"]["g1"] == results["baselines"]["flowdit (closed loop)"] == results["modes"]["val/closed"]
+    md = (tmp_path / "out" / "report.md").read_text()
+    for title in ("Open vs closed loop", "Modality ablation", "Baselines", "Per embodiment"):
+        assert title in md
+    val_open = results["modes"]["val/open"]
+    assert f"| val | open | {val_open['SR']:.1f} | {val_open['ATE_m']:.3f} | {val_open['DA']:.1f} | 8 |" in md
+    assert json.loads((tmp_path / "out" / "report.json").read_text())["results"] == results
+    assert (tmp_path / "out" / "report.png").stat().st_size > 1000
+
+
+def test_report_rejects_what_is_not_a_checkpoint(tmp_path):
+    with pytest.raises(FileNotFoundError, match="pretrained_model"):
+        report.run_report(tmp_path, tmp_path / "out")
+
+
+def test_unknown_baseline_is_named(tmp_path):
+    ckpt = tmp_path / "ckpt"
+    ckpt.mkdir()
+    (ckpt / "train_config.json").write_text(json.dumps({"dataset": {"repo_id": "a", "root": "b", "episodes": None},
+                                                        "steps": 2, "batch_size": 2}))
+    (ckpt / "config.json").write_text(json.dumps({"text_encoder": "x", "hidden_dim": 64, "n_layers": 2, "n_heads": 2}))
+    with pytest.raises(ValueError, match="act"):
+        report.train_baseline("act", ckpt, tmp_path / "out", "cpu")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["diffusion", "multi_task_dit"])
+def test_baselines_train_with_lerobot_train_on_the_flowdit_data(kind, tiny_backbones, toy_dataset, tmp_path):
+    repo_id, root = toy_dataset
+    ckpt = tmp_path / "ckpt"
+    ckpt.mkdir()
+    (ckpt / "train_config.json").write_text(json.dumps(
+        {"dataset": {"repo_id": repo_id, "root": str(root), "episodes": [0, 1]}, "steps": 2, "batch_size": 2}))
+    (ckpt / "config.json").write_text(json.dumps(
+        {"text_encoder": str(tiny_backbones[1]), "hidden_dim": 64, "n_layers": 2, "n_heads": 2}))
+    trained = report.train_baseline(kind, ckpt, tmp_path / "out", "cpu")
+    assert json.loads((trained / "config.json").read_text())["type"] == kind
+    assert (trained / "model.safetensors").exists()
