@@ -320,7 +320,11 @@ class FlowDiTPolicy(PreTrainedPolicy):
         span = torch.arange(self.config.progress_search + 1, device=live.device)
         cand = torch.minimum(self._position[:, None] + span[None], (ref.length - 1)[:, None])  # (B, S)
         rows = torch.arange(cand.shape[0], device=live.device)[:, None]
-        sims = F.cosine_similarity(ref.vision[rows, cand], live[:, None], dim=-1)  # (B, S)
+        ref_feats, live_feats = ref.vision[rows, cand], live[:, None]
+        if self.model.cond_norm is not None:  # compare centred features: the shared component says nothing
+            standardize = self.model.cond_norm.obs_vision
+            ref_feats, live_feats = standardize(ref_feats), standardize(live_feats)
+        sims = F.cosine_similarity(ref_feats, live_feats, dim=-1)  # (B, S)
         self._position = cand[rows[:, 0], sims.argmax(dim=1)]
         return self._position
 

@@ -95,3 +95,98 @@ def save_recording(episodes: Iterable[EpisodeLog], path: str | Path, live: str |
     rec.flush()
     rec.disconnect()
     return path
+
+
+def _read_streams(path: str | Path) -> dict[str, dict[str, list]]:
+    """{entity path: {component column: values ordered by step}} for every stream in an .rrd file."""
+    from rerun.experimental import RrdReader
+
+    streams: dict[str, dict[str, list]] = {}
+    for chunk in RrdReader(str(path)).store().stream():
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        steps = batch.column("step").to_pylist() if "step" in names else [0] * batch.num_rows
+        entry = streams.setdefault(str(chunk.entity_path), {})
+        for name in (n for n in names if ":" in n):
+            entry.setdefault(name, []).extend(zip(steps, batch.column(name).to_pylist(), strict=True))
+    for entry in streams.values():
+        for name, rows in entry.items():
+            entry[name] = [value for _, value in sorted(rows, key=lambda r: r[0])]
+    return streams
+
+
+def _image(column: list, fmt: list, index: int) -> np.ndarray:
+    spec = fmt[min(index, len(fmt) - 1)][0]
+    return np.asarray(column[index][0], dtype=np.uint8).reshape(spec["height"], spec["width"], -1)
+
+
+def frame_dump(path: str | Path, out: str | Path, n_frames: int = 4) -> Path:
+    """Read a recording back from its .rrd and draw what the viewer shows into one PNG per episode.
+
+    Rows: reference and live camera at `n_frames` evenly spaced steps; the top-down map (expert path,
+    executed path, goal region); the executed velocities. Everything comes from the file, not memory.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle
+
+    streams = _read_streams(path)
+    episodes = sorted({p.split("/")[2] for p in streams if p.startswith("/episodes/")})
+    if not episodes:
+        raise ValueError(f"{path} holds no episodes/<name>/ streams: was it written by lerobot_flowdit.viz?")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig = plt.figure(figsize=(3 * n_frames, 6.6 * len(episodes)))
+    grid = fig.add_gridspec(3 * len(episodes), n_frames)
+    for e, name in enumerate(episodes):
+        base = f"/episodes/{name}"
+        for r, cam in enumerate(("reference", "live")):
+            images = streams.get(f"{base}/camera/{cam}", {})
+            count = len(images.get("Image:buffer", []))
+            for k, idx in enumerate(np.linspace(0, max(count - 1, 0), n_frames).astype(int)):
+                ax = fig.add_subplot(grid[3 * e + r, k])
+                ax.axis("off")
+                if count:
+                    ax.imshow(_image(images["Image:buffer"], images["Image:format"], int(idx)))
+                    ax.set_title(f"{cam}, step {idx}", fontsize=8)
+        ax = fig.add_subplot(grid[3 * e + 2, : n_frames // 2])
+        for sub, color, label in (("expert_path", "tab:blue", "expert"), ("executed_path", "tab:orange", "executed")):
+            strips = streams.get(f"{base}/map/{sub}", {}).get("LineStrips2D:strips", [])
+            if strips:
+                xy = np.asarray(strips[-1][0])
+                ax.plot(xy[:, 0], xy[:, 1], color=color, label=label)
+        goal = streams.get(f"{base}/map/goal", {})
+        if goal.get("Ellipses2D:centers"):
+            (gx, gy), (gr, _) = goal["Ellipses2D:centers"][0][0], goal["Ellipses2D:half_sizes"][0][0]
+            ax.add_patch(Circle((gx, gy), gr, color="tab:green", alpha=0.4, label="goal"))
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.legend(fontsize=7)
+        ax.set_title(f"{name}: top-down map (m)", fontsize=9)
+        ax = fig.add_subplot(grid[3 * e + 2, n_frames // 2 :])
+        for axis in AXES:
+            values = streams.get(f"{base}/velocity/executed/{axis}", {}).get("Scalars:scalars", [])
+            ax.plot([v[0] for v in values], label=axis)
+        ax.set_ylim(-1.05, 1.05)
+        ax.legend(fontsize=7)
+        ax.set_title("executed velocities (normalised)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    import argparse
+
+    ap = argparse.ArgumentParser(description="draw what a recording holds, read back from its .rrd, into a PNG")
+    ap.add_argument("rrd", type=Path)
+    ap.add_argument("--out", type=Path, default=None, help="PNG path (default: beside the .rrd)")
+    ap.add_argument("--frames", type=int, default=4)
+    a = ap.parse_args(argv)
+    print(frame_dump(a.rrd, a.out or a.rrd.with_suffix(".png"), a.frames))
+
+
+if __name__ == "__main__":
+    main()

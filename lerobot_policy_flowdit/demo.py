@@ -136,6 +136,7 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
             [_bin("action-agent"), "run", "--task", first.task_id, "--policy", str(ckpt), "--out", str(run_dir),
              "--closed-loop", "--allow-unvalidated"], logs / "run.log")
     results["rerun"] = str(run_dir / "episode.rrd")
+    results["rerun_frames"] = str(run_dir / "episode.png")
 
     (out / "results.json").write_text(json.dumps(results, indent=2))
     print("\n=== Action Agent demo (CPU, small random frozen encoders: the numbers show the pipeline works, "
@@ -149,6 +150,7 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
     if "stage1" in results:
         print(f"Stage I: {results['stage1']['passed']}/{results['stage1']['tasks']} reference videos validated "
               f"(mean iterations {results['stage1']['mean_iterations']:.2f})")
-    print(f"rerun recording: {results['rerun']}  (open it with: rerun {results['rerun']})")
+    print(f"rerun recording: {results['rerun']}  (open it with: rerun {results['rerun']}; "
+          f"what it shows, read back from the file: {results['rerun_frames']})")
     print(f"results: {out / 'results.json'}")
     return 0

@@ -98,7 +98,7 @@ def execute_in_sim(policy, pre, post, nav_task, frames: np.ndarray, out: Path, s
     from lerobot.envs.utils import preprocess_observation
 
     from lerobot_flowdit.envs.gym_env import ActionNavEnv
-    from lerobot_flowdit.viz import EpisodeLog, save_recording
+    from lerobot_flowdit.viz import EpisodeLog, frame_dump, save_recording
 
     env = ActionNavEnv(nav_task, nav_task.category, reference_video=frames,
                        episode_length=max_steps or nav_task.max_steps, reference_frames=len(frames))
@@ -126,7 +126,7 @@ def execute_in_sim(policy, pre, post, nav_task, frames: np.ndarray, out: Path, s
         expert_path=expert.poses[:, :2], goal=(*nav_task.goal.position, nav_task.goal.radius), metrics=metrics,
         stage1_iterations=stage1_iterations,
     )
-    save_recording([episode], out / "episode.rrd")
+    frame_dump(save_recording([episode], out / "episode.rrd"), out / "episode.png")
     env.close()
     return metrics
 
@@ -178,6 +178,7 @@ def main(argv: list[str] | None = None) -> int:
                                               report.get("history", []), args.max_steps)
         summary["execution"]["mode"] = "closed_loop" if args.closed_loop else "open_loop"
         summary["rerun"] = str(args.out / "episode.rrd")
+        summary["rerun_frames"] = str(args.out / "episode.png")
     (args.out / "run.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary, indent=2))
     return 0
