@@ -120,8 +120,9 @@ class ImaginationLoop:
                 prompt, key = step
                 record.refinement = key
                 addressed = tuple(m for m in base_ev.critique.failure_modes if key in BY_KEY and m in BY_KEY[key].modes)
+                lead = base_ev.critique.failure_modes[0] if base_ev.critique.failure_modes else ""
                 memory.short_term.add(ShortTermEntry(iteration, key, bottleneck, float(base_ev.scores.as_dict()[bottleneck]),
-                                                     modes=addressed))
+                                                     modes=addressed, lead_mode=lead))
             record.seconds = time.perf_counter() - start
 
         result = LoopResult(
@@ -145,6 +146,7 @@ class ImaginationLoop:
             fix_outcomes=memory.short_term.fix_outcomes(),
             primed_edits=primed,
             first_accepted=bool(records and records[0].accepted),
+            edit_outcomes=memory.short_term.edit_outcomes(),
         )
         if passed:
             _record_calibration(long_term, task, task.category or intent.kind, estimate, final_prompt.motion)

@@ -32,7 +32,7 @@ def load_rules(path: str | Path | None = None) -> str:
 
 def _empty() -> dict[str, Any]:
     return {"version": LTM_VERSION, "pairings": {}, "strategies": {}, "negatives": {}, "fixes": {}, "incidence": {},
-            "primed": {}, "calibration": {}, "tasks": 0}
+            "primed": {}, "calibration": {}, "outcomes": {}, "tasks": 0}
 
 
 def _add_counts(into: dict[str, Any], delta: dict[str, Any]) -> None:
@@ -98,7 +98,8 @@ class LongTermMemory:
     generalises: which edit removed which named failure mode (`fixes`, per embodiment), how often each
     failure mode shows up on first attempts (`incidence`, per embodiment and per embodiment/kind), and
     how first attempts that memory primed turned out (`primed`), so a priming that stops paying off
-    is dropped again.
+    is dropped again; and for every refinement, whether it raised the bottleneck of a clip led by a
+    given failure mode (`outcomes`, per embodiment/kind), so edits that never help are not tried again.
 
     Everything is a count, and a process only ever adds its own delta on `flush`, after re-reading the
     file under a lock: concurrent suite shards sharing one file lose nothing, and the temp-file +
@@ -151,6 +152,12 @@ class LongTermMemory:
         v = self.snapshot()["primed"].get(embodiment, {}).get(edit, {})
         return int(v.get("wins", 0)), int(v.get("tries", 0))
 
+    def outcome(self, scope: str, mode: str, edit: str) -> tuple[int, int]:
+        """(times it helped, times tried): refinement `edit` applied to a clip whose leading failure mode
+        was `mode`, in scope 'emb/kind' or 'emb'; helped = it raised the bottleneck score."""
+        v = self.snapshot().get("outcomes", {}).get(scope, {}).get(mode, {}).get(edit, {})
+        return int(v.get("wins", 0)), int(v.get("tries", 0))
+
     def negatives(self, embodiment: str) -> list[str]:
         """Negative-prompt phrases seen in accepted prompts, most used first."""
         table = self.snapshot()["negatives"].get(embodiment, {})
@@ -196,6 +203,7 @@ class LongTermMemory:
         fix_outcomes: tuple[tuple[str, str, bool], ...] = (),
         primed_edits: tuple[str, ...] = (),
         first_accepted: bool = False,
+        edit_outcomes: tuple[tuple[str, str, bool], ...] = (),
     ) -> None:
         """Record one finished task: the pairing outcome, which edits were tried and which won, the
         failure modes of its first attempt, (edit, mode, removed?) per refinement, and priming outcome."""
@@ -220,6 +228,13 @@ class LongTermMemory:
             delta["fixes"] = {embodiment: fixes}
         seen = {m: 1 for m in first_modes}
         delta["incidence"] = {embodiment: {"_tasks": 1, **seen}, f"{embodiment}/{kind}": {"_tasks": 1, **seen}}
+        outcomes: dict[str, Any] = {}
+        for mode, edit, helped in edit_outcomes:
+            cell = outcomes.setdefault(mode, {}).setdefault(edit, {"tries": 0, "wins": 0})
+            cell["tries"] += 1
+            cell["wins"] += int(helped)
+        if outcomes:
+            delta["outcomes"] = {f"{embodiment}/{kind}": outcomes, embodiment: json.loads(json.dumps(outcomes))}
         if primed_edits:
             delta["primed"] = {embodiment: {e: {"tries": 1, "wins": int(first_accepted)} for e in primed_edits}}
         _add_counts(self._delta, delta)
@@ -253,6 +268,7 @@ class ShortTermEntry:
     score_after: float | None = None  # bottleneck score of the clip the refinement produced
     modes: tuple[str, ...] = ()  # failure modes of the base clip that this refinement addresses
     modes_after: tuple[str, ...] | None = None  # failure modes of the clip it produced
+    lead_mode: str = ""  # the base clip's leading (worst) failure mode
 
     def fix_outcomes(self) -> list[tuple[str, str, bool]]:
         """(refinement, mode, removed?) for each addressed mode, once the new clip has been judged."""
@@ -288,6 +304,10 @@ class ShortTermMemory:
 
     def fix_outcomes(self) -> tuple[tuple[str, str, bool], ...]:
         return tuple(o for e in self.entries for o in e.fix_outcomes())
+
+    def edit_outcomes(self) -> tuple[tuple[str, str, bool], ...]:
+        """(leading failure mode, refinement, helped?) for every judged refinement."""
+        return tuple((e.lead_mode, e.refinement, not e.failed) for e in self.entries if e.score_after is not None and e.lead_mode)
 
     def to_list(self) -> list[dict[str, Any]]:
         return [e.__dict__ | {"failed": e.failed} for e in self.entries]

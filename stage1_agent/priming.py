@@ -27,6 +27,7 @@ class PrimingPolicy:
     min_tasks: int = 3  # earlier tasks of the scope needed before incidence is trusted
     min_fix_rate: float = 0.5  # wins / tries an edit needs at removing the mode
     min_calibration: int = 3  # accepted tasks of a scope before its distance / turn calibration is applied
+    min_calibration_change: float = 0.1  # smaller corrections are within the judge's tolerance: not applied
     max_calibration_spread: float = 0.2  # std of log(accepted / estimated) above this = estimates disagree, not applied
 
 
@@ -92,12 +93,12 @@ def calibrate_from_memory(prompt: Prompt, task: Task, memory: LongTermMemory, po
     notes: list[str] = []
     if m.goal_forward_m is not None and (m.goal_forward_m or m.goal_left_m):
         factor, n = _scoped(memory, task.embodiment, kind, m.grounding_method, "distance", policy)
-        if n and abs(factor - 1.0) > 0.03:
+        if n and abs(factor - 1.0) > policy.min_calibration_change:
             prompt = scale_goal(prompt, float(min(max(factor, 0.5), 2.0)))
             notes.append(f"distance x{factor:.2f} (memory, {n} tasks)")
     if m.goal_forward_m is not None and m.turn_deg and not (m.goal_forward_m or m.goal_left_m):
         factor, n = _scoped(memory, task.embodiment, kind, m.grounding_method, "turn", policy)
-        if n and abs(factor - 1.0) > 0.03:
+        if n and abs(factor - 1.0) > policy.min_calibration_change:
             prompt = replace(prompt, motion=prompt.motion.with_(turn_deg=round(m.turn_deg * min(max(factor, 0.5), 2.0), 1)))
             notes.append(f"turn x{factor:.2f} (memory, {n} tasks)")
     if notes:

@@ -275,3 +275,32 @@ def test_clearance_below_the_margin_blocks_and_a_vetoed_clip_never_outranks_a_sa
     result = _loop(Lower(judge.base, {}, judge.modes), k_max=3, generators={"scripted": Grazing()}).run(_task())
     assert not result.passed and result.iterations[0].critique.blocking == [CLEARANCE]
     assert result.best_iteration != 1
+
+
+def test_long_term_memory_rules_out_edits_that_never_helped():
+    from stage1_agent.intent import parse_instruction
+    from stage1_agent.orchestrators.candidates import FUTILE_AFTER, allowed
+
+    ltm = LongTermMemory(None)
+    for _ in range(FUTILE_AFTER):
+        ltm.record_task(embodiment="g1", kind="straight", generator="scripted", passed=False, accepted_edits=(),
+                        tried_edits=("add_stop",), negative="", edit_outcomes=(("no_stop", "add_stop", False),))
+    task = _task()
+    intent = parse_instruction(task.instruction)
+    with_memory = MemoryView(load_rules(), ltm, ShortTermMemory())
+    assert "add_stop" not in [r.key for r in allowed(task, Prompt("x"), "PA", with_memory, intent, "no_stop")]
+    # ... only for clips led by that failure mode, and never without memory.
+    assert "add_stop" in [r.key for r in allowed(task, Prompt("x"), "PA", with_memory, intent, "wrong_turn")]
+    fresh = MemoryView(load_rules(), LongTermMemory(None), ShortTermMemory())
+    assert "add_stop" in [r.key for r in allowed(task, Prompt("x"), "PA", fresh, intent, "no_stop")]
+
+
+def test_memory_stops_spending_iterations_on_refinements_that_never_help():
+    judge = ScriptedJudge({"PA": 40.0, "PP": 90.0, "VQ": 90.0}, {}, {"PA": ["no_stop"]})  # nothing ever helps
+    ltm = LongTermMemory(None)
+    loop = _loop(judge, ltm=ltm)
+    counts = [loop.run(replace(_task(), task_id=f"t{i}")).num_iterations for i in range(5)]
+    assert counts[0] == 5 and counts[-1] < counts[0]
+    no_memory = ImaginationLoop({"scripted": ScriptedGenerator()}, FixedPrompter(), judge, RuleOrchestrator(), long_term=ltm,
+                                rules=load_rules(), config=LoopConfig(use_long_term_memory=False))
+    assert no_memory.run(_task()).num_iterations == 5  # the ablation never reads memory

@@ -26,14 +26,32 @@ def applicable(ref: Refinement, prompt: Prompt, task: Task, intent: Intent) -> b
     return True
 
 
-def allowed(task: Task, prompt: Prompt, bottleneck: str, memory: MemoryView, intent: Intent) -> list[Refinement]:
+FUTILE_AFTER = 3  # tries with no gain, across earlier tasks, after which long-term memory rules an edit out
+
+
+def futile(memory: MemoryView, task: Task, intent: Intent, lead_mode: str | None, key: str) -> bool:
+    """Long-term memory says this edit never helped a clip led by this failure mode (tried >= FUTILE_AFTER
+    times, bottleneck never raised), on this embodiment and task kind, or where the kind has too few
+    tries yet, on this embodiment: not worth an iteration."""
+    if not lead_mode:
+        return False
+    for scope in (f"{task.embodiment}/{task.category or intent.kind}", task.embodiment):
+        wins, tries = memory.long_term.outcome(scope, lead_mode, key)
+        if tries >= FUTILE_AFTER:
+            return wins == 0
+    return False
+
+
+def allowed(task: Task, prompt: Prompt, bottleneck: str, memory: MemoryView, intent: Intent,
+            lead_mode: str | None = None) -> list[Refinement]:
     """Catalogue edits aimed at `bottleneck` that short-term memory has not seen fail (or, if not
-    repeatable, seen at all), in catalogue order."""
+    repeatable, seen at all) and long-term memory does not know as futile for the clip's leading
+    failure mode, in catalogue order."""
     failed = memory.short_term.failed()
     tried = memory.short_term.tried()
     out = []
     for ref in CATALOGUE:
-        if bottleneck not in ref.targets or ref.key in failed:
+        if bottleneck not in ref.targets or ref.key in failed or futile(memory, task, intent, lead_mode, ref.key):
             continue
         if ref.key in tried and not ref.repeatable:
             continue

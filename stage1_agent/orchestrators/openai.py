@@ -22,7 +22,8 @@ class OpenAIOrchestrator:
     def refine(self, task: Task, prompt: Prompt, bottleneck: str, evaluation: Evaluation, memory: MemoryView,
                generators: tuple[str, ...]) -> tuple[Prompt, str] | None:
         intent = parse_instruction(task.instruction)
-        options = [r.key for r in allowed(task, prompt, bottleneck, memory, intent)] + switch_options(prompt, memory, generators)
+        lead = evaluation.critique.failure_modes[0] if evaluation.critique.failure_modes else None
+        options = [r.key for r in allowed(task, prompt, bottleneck, memory, intent, lead)] + switch_options(prompt, memory, generators)
         if not options:
             return None
         scores = evaluation.scores.as_dict() if evaluation.scores else {}

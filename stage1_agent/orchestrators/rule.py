@@ -26,7 +26,8 @@ class RuleOrchestrator:
         modes = set(evaluation.critique.failure_modes)
         kind = task.category or intent.kind
         wins = {k: (w / max(t, 1), w) for k, w, t in memory.long_term.strategies(task.embodiment, kind, prompt.generator)}
-        candidates = allowed(task, prompt, bottleneck, memory, intent)
+        lead = evaluation.critique.failure_modes[0] if evaluation.critique.failure_modes else None
+        candidates = allowed(task, prompt, bottleneck, memory, intent, lead)
         addressed = [r for r in candidates if modes.intersection(r.modes)]
         if addressed:
             # Among edits that name an observed failure mode, prefer what memory says rescued similar tasks.
