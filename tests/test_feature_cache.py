@@ -37,8 +37,8 @@ def test_cached_features_give_the_same_condition(dataset_copy, tiny_backbones):
     loader = torch.utils.data.DataLoader(dataset, batch_size=6, shuffle=True, generator=torch.Generator().manual_seed(0))
     batch = pre(next(iter(loader)))
     assert "index" in batch and "task_index" in batch
-    a = cached.model.condition_from_window(batch)
-    b = plain.model.condition_from_window(batch)
+    a = cached.eval().model.condition_from_window(batch)  # eval: no modality dropout, frozen statistics
+    b = plain.eval().model.condition_from_window(batch)
     assert torch.allclose(a, b, atol=1e-4), (a - b).abs().max()
 
 
