@@ -43,6 +43,11 @@ class FlowDiTConfig(PreTrainedConfig):
             `n_heads` override it when set.
         normalize_condition: standardise the frozen parts of c with running statistics (saved with the
             checkpoint) and LayerNorm the flow embedding, so that no part dominates by scale alone.
+        inference_noise_scale: temperature of the initial DDIM noise; 1 samples the learned distribution,
+            lower values move towards its deterministic mode (0), trading diversity for steadier commands.
+        flow_cost_volume: feed the flow CNN's pair features with the pair's regional correlation volume.
+        flow_aux_weight: weight of an auxiliary MSE that regresses the action block from the flow
+            embedding alone (0 disables it); it trains the flow encoder with a direct ego-motion signal.
         num_noise_samples: (t, noise) draws per training sample; the condition (encoders, flow CNN) is
             computed once and shared, so more draws lower the variance of the gradient that reaches
             the conditioning at little cost.
@@ -91,6 +96,7 @@ class FlowDiTConfig(PreTrainedConfig):
     mlp_ratio: float = 4.0
     dropout: float = 0.0
     flow_dim: int = 256
+    flow_cost_volume: bool = True
     normalize_condition: bool = True
 
     # Diffusion (DDPM training, DDIM inference).
@@ -102,7 +108,9 @@ class FlowDiTConfig(PreTrainedConfig):
     beta_schedule: str = "squaredcos_cap_v2"
     prediction_type: str = "epsilon"
     num_inference_steps: int = 10
+    inference_noise_scale: float = 1.0
     num_noise_samples: int = 8
+    flow_aux_weight: float = 1.0
     clip_sample: bool = True
     clip_sample_range: float = 1.0
     do_mask_loss_for_padding: bool = True
@@ -176,6 +184,10 @@ class FlowDiTConfig(PreTrainedConfig):
             )
         if not 0.0 <= self.modality_dropout < 1.0:
             raise ValueError(f"modality_dropout={self.modality_dropout} must be in [0, 1); 0 disables it.")
+        if not 0.0 <= self.inference_noise_scale <= 1.0:
+            raise ValueError(f"inference_noise_scale={self.inference_noise_scale} must be in [0, 1].")
+        if self.flow_aux_weight < 0:
+            raise ValueError(f"flow_aux_weight={self.flow_aux_weight} must be >= 0; 0 disables the auxiliary loss.")
         if self.num_noise_samples < 1:
             raise ValueError(f"num_noise_samples={self.num_noise_samples} must be >= 1 (1 is plain DDPM training).")
         if not any((self.use_goal_vision, self.use_goal_flow, self.use_obs_vision, self.use_language)):

@@ -89,14 +89,53 @@ class FrozenEncoders:
         return out.text_embeds.float()
 
 
+def _local_contrast(gray: Tensor, k: int = 5) -> Tensor:
+    """Subtract the local mean and divide by the local std, so matching scores do not depend on lighting."""
+    mean = F.avg_pool2d(gray, k, stride=1, padding=k // 2, count_include_pad=False)
+    var = F.avg_pool2d((gray - mean) ** 2, k, stride=1, padding=k // 2, count_include_pad=False)
+    return (gray - mean) / (var + 1e-3).sqrt()
+
+
+class CostVolume(nn.Module):
+    """Correlation of two frames at a grid of displacements, averaged per image region (FlowNetC-style).
+
+    For each of `regions` x `regions` cells the result says how well the second frame matches the
+    first shifted by (dy, dx): a turn moves every cell's peak sideways, forward motion moves the cells'
+    peaks outwards, standing still keeps them at zero. Products of the two frames make this independent
+    of edge polarity, which a stacked-frame CNN followed by average pooling has to learn first.
+    """
+
+    def __init__(self, max_shift: float = 0.125, steps: int = 4, regions: int = 3) -> None:
+        super().__init__()
+        self.max_shift, self.steps, self.regions = max_shift, steps, regions
+
+    @property
+    def out_dim(self) -> int:
+        return (2 * self.steps + 1) * (self.steps + 1) * self.regions**2
+
+    def forward(self, first: Tensor, second: Tensor) -> Tensor:
+        """(N, 3, h, w) x 2 -> (N, out_dim)."""
+        a, b = (_local_contrast(x.mean(dim=1, keepdim=True)) for x in (first, second))
+        h, w = a.shape[-2:]
+        mx = max(1, round(self.max_shift * w))
+        my = max(1, round(self.max_shift * h / 2))
+        xs = torch.linspace(-mx, mx, 2 * self.steps + 1).round().long().tolist()
+        ys = torch.linspace(-my, my, self.steps + 1).round().long().tolist()
+        padded = F.pad(b, (mx, mx, my, my), mode="replicate")
+        scores = [a * padded[..., my + dy : my + dy + h, mx + dx : mx + dx + w] for dy in ys for dx in xs]
+        return F.adaptive_avg_pool2d(torch.cat(scores, dim=1), self.regions).flatten(1)
+
+
 class FlowEncoder(nn.Module):
     """Learned ego-motion encoder: a 6-channel CNN on stacked frame pairs, mean-pooled over time.
 
     A pair (I_k, I_k+1) is stacked along channels so that the first convolutions can compare the
     two frames pixel by pixel, which is what optical flow needs and a per-frame encoder cannot do.
+    With `cost_volume`, the pair's regional correlation volume (`CostVolume`) goes through a small
+    learned MLP and joins the CNN's features.
     """
 
-    def __init__(self, channels: tuple[int, ...], out_dim: int) -> None:
+    def __init__(self, channels: tuple[int, ...], out_dim: int, cost_volume: bool = True) -> None:
         super().__init__()
 
         def conv(c_in: int, c_out: int, k: int, stride: int) -> nn.Sequential:
@@ -110,12 +149,19 @@ class FlowEncoder(nn.Module):
         for c_in, c_out in zip(channels[:-1], channels[1:], strict=True):
             layers += [conv(c_in, c_out, 3, 2), conv(c_out, c_out, 3, 1)]
         self.cnn = nn.Sequential(*layers, nn.AdaptiveAvgPool2d(1), nn.Flatten())
-        self.head = nn.Sequential(nn.Linear(channels[-1], channels[-1]), nn.SiLU(), nn.Linear(channels[-1], out_dim))
-        self.pair_dim = channels[-1]
+        self.cost_volume = CostVolume() if cost_volume else None
+        corr_dim = channels[-1] // 2 if cost_volume else 0
+        if self.cost_volume is not None:
+            self.corr = nn.Sequential(nn.Linear(self.cost_volume.out_dim, corr_dim), nn.SiLU())
+        self.pair_dim = channels[-1] + corr_dim
+        self.head = nn.Sequential(nn.Linear(self.pair_dim, self.pair_dim), nn.SiLU(), nn.Linear(self.pair_dim, out_dim))
 
     def pair_features(self, first: Tensor, second: Tensor) -> Tensor:
         """(N, 3, h, w) x 2 -> (N, pair_dim) motion features of each pair (before temporal pooling)."""
-        return self.cnn(torch.cat([first, second], dim=1))
+        feats = self.cnn(torch.cat([first, second], dim=1))
+        if self.cost_volume is None:
+            return feats
+        return torch.cat([feats, self.corr(self.cost_volume(first, second))], dim=1)
 
     def pool(self, pair_feats: Tensor) -> Tensor:
         """(B, P, pair_dim) -> (B, out_dim): temporal mean pooling then projection."""

@@ -63,13 +63,15 @@ class FlowDiTModel(nn.Module):
         super().__init__()
         self.config = config
         self.encoders = FrozenEncoders(config.vision_backbone, config.text_encoder, config.encoder_batch_size)
-        self.flow = FlowEncoder(config.flow_channels, config.flow_dim)
+        self.flow = FlowEncoder(config.flow_channels, config.flow_dim, config.flow_cost_volume)
         self.cond_dim = 2 * self.encoders.vision_dim + config.flow_dim + self.encoders.text_dim
         self.cond_norm = (
             ConditionNorm(self.encoders.vision_dim, config.flow_dim, self.encoders.text_dim)
             if config.normalize_condition else None
         )
         self.dit = make_dit(config, self.cond_dim, config.output_features[ACTION].shape[0])
+        action_dim = config.output_features[ACTION].shape[0]
+        self.flow_head = nn.Linear(config.flow_dim, config.horizon * action_dim) if config.flow_aux_weight > 0 else None
         scheduler_kwargs = dict(
             num_train_timesteps=config.num_train_timesteps,
             beta_start=config.beta_start,
@@ -161,6 +163,7 @@ class FlowDiTModel(nn.Module):
             language = self.encode_language(batch)
             obs = self.encode_live(batch) if self.config.closed_loop else vision[:, 0]
         flow = self.flow(self._flow_frames(window))  # (B, flow_dim)
+        self._last_flow = flow
         return self.assemble(vision.mean(dim=1), flow, obs, language)
 
     def encode_reference(self, video: Tensor, length: Tensor, language: Tensor) -> ReferenceFeatures:
@@ -202,10 +205,17 @@ class FlowDiTModel(nn.Module):
         noise = torch.randn_like(actions)
         t = torch.randint(0, self.config.num_train_timesteps, (actions.shape[0],), device=actions.device)
         noisy = self.train_scheduler.add_noise(actions, noise, t)
-        loss = F.mse_loss(self.dit(noisy, t, cond), noise, reduction="none")  # (B*k, H, A)
-        pad = batch.get("action_is_pad")
+        loss = self._masked_mean(F.mse_loss(self.dit(noisy, t, cond), noise, reduction="none"),
+                                 batch.get("action_is_pad"), k)  # (B*k, H, A) -> scalar
+        if self.flow_head is not None:  # the ego-motion embedding regresses the action block directly
+            target = batch[ACTION]
+            aux = F.mse_loss(self.flow_head(self._last_flow).view_as(target), target, reduction="none")
+            loss = loss + self.config.flow_aux_weight * self._masked_mean(aux, batch.get("action_is_pad"), 1)
+        return loss
+
+    def _masked_mean(self, loss: Tensor, pad: Tensor | None, repeats: int) -> Tensor:
         if self.config.do_mask_loss_for_padding and pad is not None:
-            valid = (~pad).repeat_interleave(k, dim=0).unsqueeze(-1).to(loss.dtype)  # (B*k, H, 1)
+            valid = (~pad).repeat_interleave(repeats, dim=0).unsqueeze(-1).to(loss.dtype)  # (N, H, 1)
             return (loss * valid).sum() / (valid.sum() * loss.shape[-1]).clamp_min(1.0)
         return loss.mean()
 
@@ -237,7 +247,9 @@ class FlowDiTModel(nn.Module):
         """
         b = cond.shape[0]
         action_dim = self.dit.final.linear.out_features
-        x = noise if noise is not None else torch.randn(b, self.config.horizon, action_dim, device=cond.device)
+        if noise is None:  # the initial noise, scaled by the sampling temperature (0: the deterministic mode)
+            noise = self.config.inference_noise_scale * torch.randn(b, self.config.horizon, action_dim, device=cond.device)
+        x = noise
         scheduler = self.sample_scheduler
         timesteps = scheduler.timesteps.to(cond.device)
         n = len(timesteps)

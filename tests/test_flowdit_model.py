@@ -281,3 +281,30 @@ def test_noise_samples_share_one_condition(tiny_backbones, monkeypatch):
     monkeypatch.setattr(policy.model.dit, "forward", lambda x, t, c: seen.append(x.shape[0]) or dit_forward(x, t, c))
     loss, _ = policy.forward(window_batch(batch_size=2))
     assert torch.isfinite(loss) and len(calls) == 1 and seen == [8]
+
+
+@pytest.mark.parametrize(("dx", "dy"), [(4, 0), (-6, 0), (0, 3), (2, -3)])
+def test_cost_volume_peaks_at_the_true_shift(dx, dy):
+    from lerobot_flowdit.encoders import CostVolume
+
+    torch.manual_seed(0)
+    cv = CostVolume(max_shift=0.125, steps=4, regions=1)
+    first = torch.rand(1, 3, 48, 64)
+    second = torch.roll(first, shifts=(dy, dx), dims=(-2, -1))
+    scores = cv(first, second).view(5, 9)  # rows: dy in linspace(-3, 3, 5); cols: dx in linspace(-8, 8, 9)
+    ys = torch.linspace(-3, 3, 5).round()
+    xs = torch.linspace(-8, 8, 9).round()
+    best = scores.argmax()
+    near = lambda grid, v: (grid - v).abs().argmin()  # noqa: E731  (nearest grid displacement)
+    assert best // 9 == near(ys, dy) and best % 9 == near(xs, dx)
+
+
+def test_flow_auxiliary_loss_trains_the_flow_head(tiny_backbones):
+    torch.manual_seed(0)
+    policy = FlowDiTPolicy(tiny_config(tiny_backbones, flow_aux_weight=1.0))
+    assert policy.model.flow_head is not None
+    batch = window_batch(batch_size=2)
+    loss, _ = policy.forward(batch)
+    loss.backward()
+    assert policy.model.flow_head.weight.grad.abs().sum() > 0
+    assert FlowDiTPolicy(tiny_config(tiny_backbones, flow_aux_weight=0.0)).model.flow_head is None
