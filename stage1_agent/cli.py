@@ -99,6 +99,10 @@ def cmd_suite(args: argparse.Namespace) -> int:
         rows = [(task_dir(out, t), r) for t, r in zip(tasks, outcome.reports, strict=True)]
         n = build_goal_dataset(rows, out / "dataset", repo_id=args.repo_id)
         log.info("wrote %d episodes to %s", n, out / "dataset")
+        if args.push_to_hub:
+            from stage1_agent.dataset import push_goal_dataset
+
+            push_goal_dataset(out / "dataset", args.repo_id, private=args.private)
     passed = sum(r["passed"] for r in outcome.reports)
     print(json.dumps({"tasks": len(outcome.reports), "passed": passed, "skipped_finished": outcome.skipped,
                       "dataset": None if args.no_dataset else str(out / "dataset")}))
@@ -111,6 +115,10 @@ def cmd_merge(args: argparse.Namespace) -> int:
 
     roots = [(p / "dataset") if (p / "dataset" / "meta").exists() else p for p in args.inputs]
     n = merge_goal_datasets(roots, args.out, repo_id=args.repo_id)
+    if args.push_to_hub:
+        from stage1_agent.dataset import push_goal_dataset
+
+        push_goal_dataset(args.out, args.repo_id, private=args.private)
     memories = [p / "long_term_memory.json" for p in args.inputs if (p / "long_term_memory.json").exists()]
     if memories:
         LongTermMemory.merge_files(memories, args.out.parent / f"{args.out.name}_long_term_memory.json")
@@ -157,13 +165,20 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--shard", help="I/N: run every N-th task starting at I")
             p.add_argument("--no-dataset", action="store_true")
             p.add_argument("--repo-id", default="local/stage1_goal_videos")
+            _hub_args(p)
         p.set_defaults(func=func)
     p = sub.add_parser("merge", help="merge shard outputs into one dataset (LeRobot aggregate)")
     p.add_argument("inputs", nargs="+", type=Path, help="shard output folders or datasets")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--repo-id", default="local/stage1_goal_videos")
+    _hub_args(p)
     p.set_defaults(func=cmd_merge)
     return parser
+
+
+def _hub_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--push-to-hub", action="store_true", help="publish the dataset as --repo-id (token: HF_TOKEN)")
+    p.add_argument("--private", action="store_true")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -105,3 +105,20 @@ def merge_goal_datasets(roots: list[Path], out: Path, repo_id: str = "local/stag
         offset += len(side)
     write_sidecar(out, episodes)
     return offset
+
+
+HUB_FILES = ["data/**", "meta/**", "videos/**"]  # never caches or logs
+
+
+def push_goal_dataset(root: Path, repo_id: str, private: bool = False) -> None:
+    """Publish a goal-video dataset (with its side-car in meta/) through LeRobot's `push_to_hub`.
+
+    The Hub token comes from the environment (`HF_TOKEN`) or the huggingface-cli login, never from here.
+    """
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    if "/" not in repo_id or repo_id.startswith("local/"):
+        raise ValueError(f"--repo-id {repo_id!r} is not a Hub repository: give one like 'you/stage1_goal_videos'.")
+    dataset = LeRobotDataset(repo_id, root=root)
+    dataset.push_to_hub(tags=["action-agent", "stage1", "goal-videos", "navigation"], private=private,
+                        allow_patterns=HUB_FILES)
