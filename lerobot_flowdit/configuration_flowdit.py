@@ -54,6 +54,8 @@ class FlowDiTConfig(PreTrainedConfig):
         closed_loop: condition on the live camera frame (`observation.images.front`).
         track_progress: in closed loop, estimate where along the reference the robot is from the live
             frame instead of trusting the clock.
+        progress_search / progress_prior: how many reference frames ahead the tracker looks, and the
+            cosine-similarity penalty per frame of departure from advancing one frame per step.
         use_goal_vision / use_goal_flow / use_obs_vision / use_language: modality switches; a switched
             off modality is zeroed in the condition, so one checkpoint runs the whole ablation table.
         modality_dropout: in training, zero each part of c for this share of samples, so the model learns
@@ -119,6 +121,7 @@ class FlowDiTConfig(PreTrainedConfig):
     closed_loop: bool = False
     track_progress: bool = True
     progress_search: int = 6
+    progress_prior: float = 0.02
     use_goal_vision: bool = True
     use_goal_flow: bool = True
     use_obs_vision: bool = True
@@ -182,6 +185,9 @@ class FlowDiTConfig(PreTrainedConfig):
                 f"num_inference_steps={self.num_inference_steps} must be in [1, num_train_timesteps="
                 f"{self.num_train_timesteps}]."
             )
+        if self.progress_search < 1 or self.progress_prior < 0:
+            raise ValueError(f"progress_search={self.progress_search} must be >= 1 and progress_prior="
+                             f"{self.progress_prior} >= 0.")
         if not 0.0 <= self.modality_dropout < 1.0:
             raise ValueError(f"modality_dropout={self.modality_dropout} must be in [0, 1); 0 disables it.")
         if not 0.0 <= self.inference_noise_scale <= 1.0:

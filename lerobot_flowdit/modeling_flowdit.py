@@ -326,9 +326,11 @@ class FlowDiTPolicy(PreTrainedPolicy):
         clock = torch.full_like(ref.length, self._step)
         if live is None or not self.config.track_progress:
             return torch.minimum(clock, ref.length - 1)
-        if self._position is None:
+        if self._position is None:  # the first frame of the reference is where the robot starts
             self._position = torch.zeros_like(ref.length)
-        # Search forward from the last estimate for the reference frame the live view resembles most.
+            return self._position
+        # Search forward (the robot may also stand still) for the reference frame the live view resembles
+        # most, with a prior on advancing one frame per step, so that noisy similarities cannot race ahead.
         span = torch.arange(self.config.progress_search + 1, device=live.device)
         cand = torch.minimum(self._position[:, None] + span[None], (ref.length - 1)[:, None])  # (B, S)
         rows = torch.arange(cand.shape[0], device=live.device)[:, None]
@@ -337,6 +339,7 @@ class FlowDiTPolicy(PreTrainedPolicy):
             standardize = self.model.cond_norm.obs_vision
             ref_feats, live_feats = standardize(ref_feats), standardize(live_feats)
         sims = F.cosine_similarity(ref_feats, live_feats, dim=-1)  # (B, S)
+        sims = sims - self.config.progress_prior * (span[None] - 1).abs()
         self._position = cand[rows[:, 0], sims.argmax(dim=1)]
         return self._position
 

@@ -124,10 +124,10 @@ def format_report(results: dict[str, dict[str, dict[str, float]]], meta: dict[st
              "DA share of steps moving within 30 deg of the expert's direction (docs/simulation.md).", ""]
     tables = {
         "modes": ("Open vs closed loop (G1)", "| split | mode "),
-        "ablation": (f"Modality ablation (G1 val, {meta['ablation_mode']} loop, one checkpoint, parts zeroed)",
+        "ablation": (f"Modality ablation (G1 val, {meta['mode']} loop, one checkpoint, parts zeroed)",
                      "| variant | components "),
         "baselines": ("Baselines (G1 val, same data, steps and batch size)", "| policy "),
-        "embodiments": ("Per embodiment (val, one checkpoint, no retraining)", "| embodiment "),
+        "embodiments": (f"Per embodiment (val, {meta['mode']} loop, one checkpoint, no retraining)", "| embodiment "),
     }
     for key, (title, first) in tables.items():
         if key not in results:
@@ -169,12 +169,12 @@ def plot_report(results: dict[str, dict[str, dict[str, float]]], path: Path) -> 
 
 def run_report(policy: Path, out: Path, tasks_per_category: int = 4, reference_dataset: str | None = None,
                baselines: tuple[str, ...] = ("diffusion", "multi_task_dit"), embodiments: tuple[str, ...] = ("g1", "drone", "wheeled"),
-               ablation_mode: str = "closed", device: str = "cpu") -> dict[str, Any]:
+               mode: str = "open", device: str = "cpu") -> dict[str, Any]:
     policy, out = Path(policy).resolve(), Path(out).resolve()
     if not (policy / "config.json").exists():
         raise FileNotFoundError(f"{policy} is not a saved policy (no config.json); pass the pretrained_model folder.")
-    if ablation_mode not in ("open", "closed"):
-        raise ValueError(f"ablation_mode={ablation_mode!r}: use 'open' or 'closed'.")
+    if mode not in ("open", "closed"):
+        raise ValueError(f"mode={mode!r}: use 'open' or 'closed'.")
     out.mkdir(parents=True, exist_ok=True)
     ev = lambda run: evaluate(run, out, tasks_per_category, reference_dataset, device)  # noqa: E731
     results: dict[str, dict[str, dict[str, float]]] = {"modes": {}, "ablation": {}}
@@ -182,23 +182,23 @@ def run_report(policy: Path, out: Path, tasks_per_category: int = 4, reference_d
         for mode in ("open", "closed"):
             results["modes"][f"{split}/{mode}"] = ev(
                 EvalRun(f"flowdit_{split}_{mode}", policy, split=split, policy_args={"closed_loop": mode == "closed"}))
-    closed = ablation_mode == "closed"
+    closed = mode == "closed"
     for name, (_, switches) in ABLATION.items():
         slug = name.lower().replace(" ", "_").replace("-", "_")
         results["ablation"][name] = (
-            results["modes"][f"val/{ablation_mode}"] if not switches
-            else ev(EvalRun(f"ablation_{slug}_{ablation_mode}", policy, policy_args={"closed_loop": closed, **switches})))
+            results["modes"][f"val/{mode}"] if not switches
+            else ev(EvalRun(f"ablation_{slug}_{mode}", policy, policy_args={"closed_loop": closed, **switches})))
     if baselines:
-        results["baselines"] = {"flowdit (closed loop)": results["modes"]["val/closed"]}
+        results["baselines"] = {f"flowdit ({mode} loop)": results["modes"][f"val/{mode}"]}
         for kind in baselines:
             results["baselines"][kind] = ev(EvalRun(f"baseline_{kind}", train_baseline(kind, policy, out, device)))
     if embodiments:
         results["embodiments"] = {
-            emb: results["modes"]["val/closed"] if emb == "g1"
-            else ev(EvalRun(f"embodiment_{emb}", policy, embodiment=emb, policy_args={"closed_loop": True}))
+            emb: results["modes"][f"val/{mode}"] if emb == "g1"
+            else ev(EvalRun(f"embodiment_{emb}_{mode}", policy, embodiment=emb, policy_args={"closed_loop": closed}))
             for emb in embodiments
         }
-    meta = {"policy": str(policy), "tasks_per_category": tasks_per_category, "ablation_mode": ablation_mode,
+    meta = {"policy": str(policy), "tasks_per_category": tasks_per_category, "mode": mode,
             "references": f"Stage I goal videos ({reference_dataset}) on G1 val, expert rehearsals elsewhere"
             if reference_dataset else "the expert's rendered rehearsal of each task"}
     (out / "report.json").write_text(json.dumps({"meta": meta, "results": results}, indent=2))
@@ -216,12 +216,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="Stage I goal-video dataset for the G1 val tasks (default: the expert's rehearsal)")
     ap.add_argument("--baselines", default="diffusion,multi_task_dit", help="comma list; '' to skip")
     ap.add_argument("--embodiments", default="g1,drone,wheeled", help="comma list; '' to skip")
-    ap.add_argument("--ablation-mode", default="closed", choices=["open", "closed"])
+    ap.add_argument("--mode", default="open", choices=["open", "closed"],
+                    help="execution mode of the ablation, baseline comparison and per-embodiment rows")
     ap.add_argument("--device", default="cpu")
     a = ap.parse_args(argv)
     split = lambda s: tuple(x for x in s.split(",") if x)  # noqa: E731
     run_report(a.policy, a.out, a.tasks_per_category, a.reference_dataset, split(a.baselines), split(a.embodiments),
-               a.ablation_mode, a.device)
+               a.mode, a.device)
     print((a.out / "report.md").read_text())
     print(f"plot: {a.out / 'report.png'}")
     return 0

@@ -34,7 +34,7 @@ def test_report_runs_every_table_and_writes_markdown_json_and_plot(tmp_path, mon
 
     monkeypatch.setattr(report, "evaluate", fake_evaluate)
     monkeypatch.setattr(report, "train_baseline", lambda kind, policy, out, device: tmp_path / kind)
-    out = report.run_report(ckpt, tmp_path / "out", tasks_per_category=2)
+    out = report.run_report(ckpt, tmp_path / "out", tasks_per_category=2, mode="closed")
     names = [r.name for r in runs]
     assert names[:4] == ["flowdit_val_open", "flowdit_val_closed", "flowdit_test_open", "flowdit_test_closed"]
     ablations = {r.name: r.policy_args for r in runs if r.name.startswith("ablation_")}
