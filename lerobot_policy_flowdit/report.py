@@ -179,9 +179,9 @@ def run_report(policy: Path, out: Path, tasks_per_category: int = 4, reference_d
     ev = lambda run: evaluate(run, out, tasks_per_category, reference_dataset, device)  # noqa: E731
     results: dict[str, dict[str, dict[str, float]]] = {"modes": {}, "ablation": {}}
     for split in ("val", "test"):
-        for mode in ("open", "closed"):
-            results["modes"][f"{split}/{mode}"] = ev(
-                EvalRun(f"flowdit_{split}_{mode}", policy, split=split, policy_args={"closed_loop": mode == "closed"}))
+        for loop in ("open", "closed"):
+            results["modes"][f"{split}/{loop}"] = ev(
+                EvalRun(f"flowdit_{split}_{loop}", policy, split=split, policy_args={"closed_loop": loop == "closed"}))
     closed = mode == "closed"
     for name, (_, switches) in ABLATION.items():
         slug = name.lower().replace(" ", "_").replace("-", "_")

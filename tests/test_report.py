@@ -69,6 +69,19 @@ def test_unknown_baseline_is_named(tmp_path):
         report.train_baseline("act", ckpt, tmp_path / "out", "cpu")
 
 
+def test_mode_open_runs_the_ablation_and_embodiments_open(tmp_path, monkeypatch):
+    ckpt = tmp_path / "ckpt"
+    ckpt.mkdir()
+    (ckpt / "config.json").write_text("{}")
+    runs: list[EvalRun] = []
+    monkeypatch.setattr(report, "evaluate", lambda run, *a: runs.append(run) or {
+        "SR": 0.0, "ATE_m": 1.0, "DA": 50.0, "n_episodes": 4})
+    out = report.run_report(ckpt, tmp_path / "out", baselines=())
+    late = [r for r in runs if not r.name.startswith("flowdit_")]
+    assert late and all(r.name.endswith("_open") and r.policy_args["closed_loop"] is False for r in late)
+    assert out["meta"]["mode"] == "open" and "flowdit (open loop)" not in out["results"].get("baselines", {})
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["diffusion", "multi_task_dit"])
 def test_baselines_train_with_lerobot_train_on_the_flowdit_data(kind, tiny_backbones, toy_dataset, tmp_path):
