@@ -132,7 +132,7 @@ def format_report(results: dict[str, dict[str, dict[str, float]]], meta: dict[st
     for key, (title, first) in tables.items():
         if key not in results:
             continue
-        lines += [f"## {title}", "", first + head, "|" + "---|" * (first.count("|") - 1 + 4)]
+        lines += [f"## {title}", "", first + head, "|" + "---|" * (first.count("|") + 4)]
         for name, result in results[key].items():
             if key == "ablation":
                 lines.append(_row(name, result, ABLATION[name][0]))

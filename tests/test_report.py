@@ -49,6 +49,7 @@ def test_report_runs_every_table_and_writes_markdown_json_and_plot(tmp_path, mon
     for title in ("Open vs closed loop", "Modality ablation", "Baselines", "Per embodiment"):
         assert title in md
     val_open = results["modes"]["val/open"]
+    assert "| split | mode | SR (%) | ATE (m) | DA (%) | episodes |\n|---|---|---|---|---|---|\n" in md
     assert f"| val | open | {val_open['SR']:.1f} | {val_open['ATE_m']:.3f} | {val_open['DA']:.1f} | 8 |" in md
     assert json.loads((tmp_path / "out" / "report.json").read_text())["results"] == results
     assert (tmp_path / "out" / "report.png").stat().st_size > 1000
