@@ -139,7 +139,11 @@ class FlowDiTModel(nn.Module):
         return self.encoders.encode_images(live)  # (B, Dv)
 
     def condition_from_window(self, batch: dict[str, Tensor]) -> Tensor:
-        """Condition from a dataset batch whose reference window is (B, K, 3, S, S).
+        """Condition from a dataset batch whose reference window is (B, K, 3, S, S)."""
+        return self.assemble(*self.window_parts(batch))
+
+    def window_parts(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """The four parts of c (goal vision, goal flow, observation vision, language) for a dataset batch.
 
         With a feature cache, the frozen features come from it (looked up by the batch's frame and task
         indices) and only the learned flow CNN sees pixels.
@@ -163,8 +167,7 @@ class FlowDiTModel(nn.Module):
             language = self.encode_language(batch)
             obs = self.encode_live(batch) if self.config.closed_loop else vision[:, 0]
         flow = self.flow(self._flow_frames(window))  # (B, flow_dim)
-        self._last_flow = flow
-        return self.assemble(vision.mean(dim=1), flow, obs, language)
+        return vision.mean(dim=1), flow, obs, language
 
     def encode_reference(self, video: Tensor, length: Tensor, language: Tensor) -> ReferenceFeatures:
         """(B, T, ...) whole reference video -> per-frame and per-pair features (once per episode)."""
@@ -200,7 +203,8 @@ class FlowDiTModel(nn.Module):
     def compute_loss(self, batch: dict[str, Tensor]) -> Tensor:
         """Epsilon-prediction MSE over `num_noise_samples` (t, noise) draws per sample; padded steps do not count."""
         k = self.config.num_noise_samples
-        cond = self.condition_from_window(batch).repeat_interleave(k, dim=0)  # (B*k, C): encoders run once
+        parts = self.window_parts(batch)
+        cond = self.assemble(*parts).repeat_interleave(k, dim=0)  # (B*k, C): encoders run once
         actions = batch[ACTION].repeat_interleave(k, dim=0)  # (B*k, H, A)
         noise = torch.randn_like(actions)
         t = torch.randint(0, self.config.num_train_timesteps, (actions.shape[0],), device=actions.device)
@@ -209,7 +213,7 @@ class FlowDiTModel(nn.Module):
                                  batch.get("action_is_pad"), k)  # (B*k, H, A) -> scalar
         if self.flow_head is not None:  # the ego-motion embedding regresses the action block directly
             target = batch[ACTION]
-            aux = F.mse_loss(self.flow_head(self._last_flow).view_as(target), target, reduction="none")
+            aux = F.mse_loss(self.flow_head(parts[1]).view_as(target), target, reduction="none")
             loss = loss + self.config.flow_aux_weight * self._masked_mean(aux, batch.get("action_is_pad"), 1)
         return loss
 

@@ -274,8 +274,8 @@ def test_noise_samples_share_one_condition(tiny_backbones, monkeypatch):
     torch.manual_seed(0)
     policy = FlowDiTPolicy(tiny_config(tiny_backbones, num_noise_samples=4))
     calls = []
-    original = policy.model.condition_from_window
-    monkeypatch.setattr(policy.model, "condition_from_window", lambda b: calls.append(1) or original(b))
+    original = policy.model.window_parts
+    monkeypatch.setattr(policy.model, "window_parts", lambda b: calls.append(1) or original(b))
     seen = []
     dit_forward = policy.model.dit.forward
     monkeypatch.setattr(policy.model.dit, "forward", lambda x, t, c: seen.append(x.shape[0]) or dit_forward(x, t, c))
