@@ -90,6 +90,16 @@ def _locked(path: Path) -> Iterator[None]:
                 fcntl.flock(lock.fileno(), fcntl.LOCK_UN)
 
 
+
+def _tally(rows) -> dict[str, Any]:
+    """(failure mode, edit, won) rows -> {mode: {edit: {"tries": n, "wins": k}}}."""
+    table: dict[str, Any] = {}
+    for mode, edit, won in rows:
+        cell = table.setdefault(mode, {}).setdefault(edit, {"tries": 0, "wins": 0})
+        cell["tries"] += 1
+        cell["wins"] += int(won)
+    return table
+
 class LongTermMemory:
     """Counts of what worked, across tasks and runs: generator/embodiment pairings, negative-prompt
     templates, and recovery strategies (refinements that led to acceptance) per embodiment/task kind.
@@ -219,20 +229,12 @@ class LongTermMemory:
                 delta["negatives"] = {embodiment: {p: 1 for p in phrases}}
         if strat:
             delta["strategies"] = {f"{embodiment}/{kind}/{generator}": strat}
-        fixes: dict[str, Any] = {}
-        for edit, mode, removed in fix_outcomes:
-            cell = fixes.setdefault(mode, {}).setdefault(edit, {"tries": 0, "wins": 0})
-            cell["tries"] += 1
-            cell["wins"] += int(removed)
+        fixes = _tally((mode, edit, removed) for edit, mode, removed in fix_outcomes)
         if fixes:
             delta["fixes"] = {embodiment: fixes}
         seen = {m: 1 for m in first_modes}
         delta["incidence"] = {embodiment: {"_tasks": 1, **seen}, f"{embodiment}/{kind}": {"_tasks": 1, **seen}}
-        outcomes: dict[str, Any] = {}
-        for mode, edit, helped in edit_outcomes:
-            cell = outcomes.setdefault(mode, {}).setdefault(edit, {"tries": 0, "wins": 0})
-            cell["tries"] += 1
-            cell["wins"] += int(helped)
+        outcomes = _tally(edit_outcomes)
         if outcomes:
             delta["outcomes"] = {f"{embodiment}/{kind}": outcomes, embodiment: json.loads(json.dumps(outcomes))}
         if primed_edits:

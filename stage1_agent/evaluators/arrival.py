@@ -90,16 +90,23 @@ def _judge_approach(poses: np.ndarray, sightings: list, last: int, target) -> Ar
     x, y, _, yaw = poses[k]
     b = yaw + math.radians(s.bearing_deg)
     goal = np.array([x + rng * math.cos(b), y + rng * math.sin(b)])
-    xf, yf, _, yawf = poses[last]
-    d = goal - np.array([xf, yf])
-    ahead = math.cos(yawf) * d[0] + math.sin(yawf) * d[1]  # + = goal still ahead of the final pose
+    yawf = poses[last, 3]
+    forward = np.array([math.cos(yawf), math.sin(yawf)])  # + ahead = goal still ahead of the final pose
+    return _charge_miss(v, goal, poses[last, :2], forward, k, f"the re-located {target.label}")
+
+
+def _charge_miss(v: ArrivalVerdict, goal: np.ndarray, final_xy: np.ndarray, forward: np.ndarray, k: int,
+                 where: str) -> ArrivalVerdict:
+    """Record how far the clip stops from `goal` and charge a scale mismatch beyond the tolerance."""
+    d = goal - final_xy
+    ahead = float(d @ forward)
     miss = float(np.linalg.norm(d))
     v.measurements.update(arrival_miss_m=round(miss, 3), arrival_ahead_m=round(ahead, 3),
                           goal_correction=[round(float(goal[0]), 3), round(float(goal[1]), 3)], relocated_from_frame=int(k))
     if miss > ARRIVE_TOL_M:
         mode = "scale_mismatch_short" if ahead > 0 else "scale_mismatch_long"
         v.modes[mode] = _penalty(miss - ARRIVE_TOL_M, 10.0)
-        v.note = f"{mode}: stops {miss:.2f} m from the re-located {target.label}"
+        v.note = f"{mode}: stops {miss:.2f} m from {where}"
     return v
 
 
@@ -143,16 +150,7 @@ def _judge_beyond(poses: np.ndarray, per_frame: list, last: int, target) -> Arri
     u = u / max(float(np.linalg.norm(u)), 1e-6)
     along = float((_floor_point(poses[k], s) - poses[0, :2]) @ u)
     goal = poses[0, :2] + u * (along + OBSTACLE_DEPTH_M.get(target.kind or "", 1.0) + BEYOND_M)
-    d = goal - poses[last, :2]
-    ahead = float(d @ u)
-    miss = float(np.linalg.norm(d))
-    v.measurements.update(arrival_miss_m=round(miss, 3), arrival_ahead_m=round(ahead, 3),
-                          goal_correction=[round(float(goal[0]), 3), round(float(goal[1]), 3)], relocated_from_frame=int(k))
-    if miss > ARRIVE_TOL_M:
-        mode = "scale_mismatch_short" if ahead > 0 else "scale_mismatch_long"
-        v.modes[mode] = _penalty(miss - ARRIVE_TOL_M, 10.0)
-        v.note = f"{mode}: stops {miss:.2f} m from {BEYOND_M:.1f} m past the re-located {target.label}"
-    return v
+    return _charge_miss(v, goal, poses[last, :2], u, k, f"{BEYOND_M:.1f} m past the re-located {target.label}")
 
 
 def _judge_turn(poses: np.ndarray, sightings: list, last: int, prompt: Prompt, label: str) -> ArrivalVerdict:
