@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from stage1_agent.intent import Intent
-from stage1_agent.perception import PAINT, camera_for, sight
+from stage1_agent.perception import PAINT, Camera, camera_for, door_colour_ahead, sight
 from stage1_agent.records import MotionPlan, Task
 
 NOMINAL_RANGE_M = 4.0  # goal distance assumed when the landmark cannot be located in I_0
@@ -70,7 +70,18 @@ def instruction_target(instruction: str) -> Target:
         if kind:
             beyond = bool(re.search(r"\b(other side|beyond)\b", text))
             return Target(None, kind, beyond)
+    if "door" in words or "doors" in words:
+        return Target(None, "door")  # a door named without its colour; `resolve_target` may find it in I_0
     return Target(None, None)
+
+
+def resolve_target(target: Target, first_image: np.ndarray | None, camera: Camera) -> Target:
+    """Give a door named without its colour ("the exit door") the paint of the door panel straight ahead in
+    I_0. Prompter and judge call this on the same first image, so both look for the same thing."""
+    if target.colour or target.kind != "door" or first_image is None:
+        return target
+    colour = door_colour_ahead(first_image, camera)
+    return replace(target, colour=colour) if colour else target
 
 
 def _offset(range_m: float, bearing_deg: float) -> tuple[float, float]:
@@ -86,11 +97,11 @@ def start_height(task: Task) -> float | None:
 
 def ground_plan(plan: MotionPlan, intent: Intent, task: Task, image: np.ndarray | None) -> MotionPlan:
     """Fill the plan's goal offset, turn and target from the instruction and I_0."""
-    target = instruction_target(task.instruction)
-    seen = sight(image, target.look, camera_for(task.embodiment, start_height(task))) if (
-        image is not None and target.look) else None
+    camera = camera_for(task.embodiment, start_height(task))
+    target = resolve_target(instruction_target(task.instruction), image, camera)
+    seen = sight(image, target.look, camera) if (image is not None and target.look) else None
     notes: list[str] = []
-    moves = bool(intent.forward or intent.lateral or intent.avoid or intent.follow_path)
+    moves = intent.moves
     if not moves:
         turn = plan.turn_deg
         method = "turn_instruction"

@@ -31,6 +31,14 @@ class Intent:
     turn_explicit: bool = False  # magnitude stated (degrees, "around"); else only sign + "some turn" are checked
 
     @property
+    def moves(self) -> bool:
+        """Whether the route translates; a turn in place that names a corridor or path ("rotate right
+        until you face the end of the corridor") stays in place."""
+        if self.turn_sign and self.forward == 0 and not self.lateral:
+            return False
+        return bool(self.forward or self.lateral or self.avoid or self.follow_path)
+
+    @property
     def kind(self) -> str:
         """Coarse task kind, used as the long-term-memory key next to the embodiment."""
         if self.turn_sign and self.forward == 0:

@@ -154,3 +154,31 @@ def sight(image: np.ndarray, look: str, camera: Camera) -> Sighting | None:
     floor range; None when it is not in view."""
     found = sight_all(image, look, camera, limit=1)
     return found[0] if found else None
+
+
+DOOR_BEARING_MAX_DEG = 15.0  # a door named without its colour is the painted panel (nearly) straight ahead
+DOOR_ASPECT_MIN = 1.2  # height / width of a door panel's bounding box
+
+
+def door_colour_ahead(image: np.ndarray, camera: Camera) -> str | None:
+    """The paint of the door-shaped panel closest to straight ahead ("the exit door" at a corridor's end):
+    a blob of one paint, taller than wide, with its floor contact in view, within a few degrees of the
+    optical axis. None when there is no such panel."""
+    import cv2
+
+    h, w = image.shape[:2]
+    f = camera.focal_px(h)
+    best: tuple[float, str] | None = None
+    for colour in PAINT:
+        mask = colour_mask(image, colour).astype(np.uint8)
+        if int(mask.sum()) < 4 * MIN_PIXELS:
+            continue
+        n, _, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        for k in range(1, n):
+            x, y, bw, bh, area = (int(v) for v in stats[k])
+            if area < 4 * MIN_PIXELS or bh < DOOR_ASPECT_MIN * bw or y + bh >= h - 2:
+                continue
+            bearing = abs(math.degrees(math.atan2((w - 1) / 2.0 - float(cents[k][0]), f)))
+            if bearing <= DOOR_BEARING_MAX_DEG and (best is None or bearing < best[0]):
+                best = (bearing, colour)
+    return None if best is None else best[1]

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from stage1_agent.grounding import BEYOND_M, OBSTACLE_DEPTH_M, STANDOFF_M, instruction_target
+from stage1_agent.grounding import BEYOND_M, OBSTACLE_DEPTH_M, STANDOFF_M, instruction_target, resolve_target
 from stage1_agent.intent import Intent
 from stage1_agent.perception import camera_for, sight, sight_all
 from stage1_agent.records import Prompt, Task, Video
@@ -53,12 +53,13 @@ def _penalty(excess: float, per_unit: float) -> float:
 
 
 def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stride: int = 2) -> ArrivalVerdict:
-    target = instruction_target(task.instruction)
     poses_raw = video.info.get("poses")
+    first = video.frames[0] if len(video.frames) else None
+    target = resolve_target(instruction_target(task.instruction), first, camera_for(task.embodiment, _start_z(poses_raw, task)))
     if not target.look or poses_raw is None or len(poses_raw) != len(video.frames):
         return ArrivalVerdict(note="arrival unverifiable (no landmark it can find in pixels, or no camera path)")
     poses = _start_frame(np.asarray(poses_raw, dtype=np.float64))
-    moves = bool(intent.forward or intent.lateral or intent.avoid or intent.follow_path)
+    moves = intent.moves
     last = len(video.frames) - 1
     idx = sorted(set(range(0, last + 1, stride)) | {last})
     cams = {k: camera_for(task.embodiment, float(poses[k, 2]) if task.embodiment == "drone" else None) for k in idx}
@@ -70,8 +71,15 @@ def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stri
         if s is not None:
             sightings.append((k, s))
     if not moves:
-        return _judge_turn(poses, sightings, last, prompt, target.label)
+        sign = float(intent.turn_sign or np.sign(poses[last, 3]) or 1.0)
+        if intent.turn_sign and not intent.turn_any:
+            sightings = [(k, s) for k, s in sightings if _asked_side(poses, k, s, sign)]
+        return _judge_turn(poses, sightings, last, prompt, target.label, sign, cams[last].fovy_deg)
     return _judge_approach(poses, sightings, last, target)
+
+
+def _start_z(poses_raw, task: Task) -> float | None:
+    return float(poses_raw[0][2]) if task.embodiment == "drone" and poses_raw is not None and len(poses_raw) else None
 
 
 def _judge_approach(poses: np.ndarray, sightings: list, last: int, target) -> ArrivalVerdict:
@@ -153,14 +161,39 @@ def _judge_beyond(poses: np.ndarray, per_frame: list, last: int, target) -> Arri
     return _charge_miss(v, goal, poses[last, :2], u, k, f"{BEYOND_M:.1f} m past the re-located {target.label}")
 
 
-def _judge_turn(poses: np.ndarray, sightings: list, last: int, prompt: Prompt, label: str) -> ArrivalVerdict:
+MIN_ASKED_TURN_DEG = 20.0  # "turn left toward X": X lies at least this far round on the asked side
+
+
+def _asked_side(poses: np.ndarray, k: int, s, sign: float) -> bool:
+    """Whether a sighting can be the landmark an instructed turn ends facing: the turn it implies is on
+    the asked side and a real turn (something of the same colour straight ahead, or behind the other
+    shoulder, is not what "turn left toward the yellow marker" means)."""
+    desired = float(np.rad2deg(poses[k, 3])) + s.bearing_deg
+    return desired * sign >= MIN_ASKED_TURN_DEG
+
+
+MAX_TURN_DEG = 180.0  # a turn toward a landmark never needs more than half a revolution
+SEARCH_STEP = 0.6  # of the field of view: how much further a search turn looks when the landmark never showed
+
+
+def _judge_turn(poses: np.ndarray, sightings: list, last: int, prompt: Prompt, label: str, sign: float,
+                fov_deg: float) -> ArrivalVerdict:
     v = ArrivalVerdict()
     turned = float(np.rad2deg(poses[last, 3]))
     if not sightings:
-        # Never in view (occluded, or not findable in these pixels): the turn is judged from the
-        # instruction by the flow checks alone; charging a turn error here would only make the loop
-        # keep turning past a target it cannot see.
-        v.measurements.update(turned_deg=round(turned, 1), arrival_abstained=True)
+        v.measurements.update(turned_deg=round(turned, 1))
+        if abs(turned) + 0.5 * fov_deg < MAX_TURN_DEG:
+            # The clip swept the start view out to `turned` +- half the field of view without the landmark
+            # ever showing: unless it is hidden, it lies further round, so the turn is charged as short and
+            # the correction looks a fraction of a field of view further (bounded by half a revolution).
+            search = float(np.clip(abs(turned) + SEARCH_STEP * fov_deg, 0.0, MAX_TURN_DEG))
+            v.modes["target_not_seen"] = 65.0
+            v.measurements["turn_correction_deg"] = round(sign * search, 1)
+            v.note = f"{label} never in view in a {turned:+.0f} deg turn; turning further to find it"
+            return v
+        # Swept (nearly) all round and still not seen: occluded or not findable; the turn is judged from
+        # the instruction by the flow checks alone.
+        v.measurements["arrival_abstained"] = True
         v.note = f"{label} never in view; facing it is not verifiable, arrival abstained"
         return v
     final = [s for k, s in sightings if k == last]
@@ -176,3 +209,24 @@ def _judge_turn(poses: np.ndarray, sightings: list, last: int, prompt: Prompt, l
         v.modes[mode] = _penalty(abs(residual) - FACING_TOL_DEG, 0.5)
         v.note = f"{mode}: {label} {'not in view' if not final else f'at {final[0].bearing_deg:+.0f} deg'} at the end"
     return v
+
+
+STALL_M = 1.0  # a clip ending this much short of its own plan's goal (past any asked stop distance) stalled
+
+
+def plan_shortfall(video: Video, prompt: Prompt, intent: Intent) -> float | None:
+    """How far (m) the clip stops short of the goal its own prompt plans (start frame, less the asked
+    stopping distance); None when the route does not move or has no planned goal or camera path.
+    Compares the clip with its prompt only (prompt adherence), never with the task's goal."""
+    m = prompt.motion
+    poses_raw = video.info.get("poses")
+    if not intent.moves or m.goal_forward_m is None or m.goal_left_m is None or poses_raw is None or len(poses_raw) < 2:
+        return None
+    goal = np.array([m.goal_forward_m, m.goal_left_m], dtype=np.float64)
+    if float(np.linalg.norm(goal)) < 0.5:
+        return None
+    final = _start_frame(np.asarray(poses_raw, dtype=np.float64))[-1, :2]
+    d = goal - final
+    if float(d @ goal) <= 0.0:  # at or past the planned goal
+        return 0.0
+    return max(0.0, float(np.linalg.norm(d)) - float(m.stop_distance_m or 0.0))

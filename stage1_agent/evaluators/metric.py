@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from stage1_agent.evaluators.arrival import judge_arrival
+from stage1_agent.evaluators.arrival import STALL_M, judge_arrival, plan_shortfall
 from stage1_agent.flow import measure_clip
 from stage1_agent.intent import Intent, parse_instruction
 from stage1_agent.kinematics import limits_for
@@ -150,6 +150,15 @@ class MetricEvaluator:
         m.update(arrival.measurements)
         if arrival.note:
             m["arrival"] = arrival.note
+        # A clip that ends short of the landmark AND well short of its own plan did not fail on scale: its
+        # route stalled (blocked on the way), so the miss is named for what went wrong and the fix is the
+        # route, not the distance. It only renames a miss already charged; acceptance is unchanged.
+        shortfall = plan_shortfall(video, prompt, intent)
+        m["plan_shortfall_m"] = None if shortfall is None else round(shortfall, 3)
+        if shortfall is not None and shortfall > STALL_M:
+            missed = [k for k in ("scale_mismatch_short", "target_not_seen") if k in modes]
+            if missed:
+                modes["route_stalled"] = max(modes.pop(k) for k in missed)
 
         # --- physical plausibility -------------------------------------------------------------
         fwd_pairs = active & (exp > 0.003)
@@ -210,7 +219,7 @@ class MetricEvaluator:
 
         pa_modes = {"wrong_turn", "missing_turn", "under_turn", "over_turn", "unwanted_turn", "wrong_direction",
                     "missing_translation", "unwanted_translation", "no_stop", "static_video",
-                    "scale_mismatch_short", "scale_mismatch_long", "target_not_seen"}
+                    "scale_mismatch_short", "scale_mismatch_long", "target_not_seen", "route_stalled"}
         vq_modes = {"temporal_incoherence", "flicker", "jitter", "low_sharpness"}
         for mode, pen in modes.items():
             if mode in pa_modes:

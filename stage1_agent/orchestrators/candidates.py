@@ -21,6 +21,10 @@ def applicable(ref: Refinement, prompt: Prompt, task: Task, intent: Intent) -> b
         )
     if ref.key == "fix_translation":
         return (m.forward, m.lateral) != (float(intent.forward), float(intent.lateral))
+    if ref.key in ("shift_goal_left", "shift_goal_right"):
+        return m.goal_forward_m is not None and m.goal_left_m is not None and bool(m.goal_forward_m or m.goal_left_m)
+    if ref.key in ("longer_path", "shorter_path"):  # a turn in place has no route length to scale
+        return bool(m.goal_forward_m or m.goal_left_m) if m.goal_forward_m is not None else m.distance_m > 0
     if ref.key == "add_stop":
         return intent.stop
     return True

@@ -1,0 +1,123 @@
+"""Judge and refinement behaviour behind the suite's robustness: turn search, turn-in-place reading,
+uncoloured doors, stalled routes and their sideways fix."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from stage1_agent.evaluators.arrival import judge_arrival, plan_shortfall
+from stage1_agent.grounding import ground_plan, instruction_target, resolve_target
+from stage1_agent.intent import parse_instruction
+from stage1_agent.memory import LongTermMemory, MemoryView, ShortTermMemory, load_rules
+from stage1_agent.orchestrators.candidates import allowed
+from stage1_agent.perception import Camera, door_colour_ahead
+from stage1_agent.records import MotionPlan, Prompt, Task, Video
+from stage1_agent.refinements import apply_refinement
+
+CAM = Camera(fovy_deg=75.0, height_m=1.2, pitch_deg=-12.0)
+
+
+def _row_for_range(rng: float) -> int:
+    f = CAM.focal_px(224)
+    return int(round(111.5 + f * math.tan(math.atan2(1.2, rng) - math.radians(12.0))))
+
+
+def _turn_clip(total_deg: float, n: int = 20, blob_at_deg: float | None = None) -> Video:
+    """A turn in place from 0 to total_deg; a red marker at world bearing blob_at_deg is drawn while in view."""
+    yaws = np.linspace(0.0, math.radians(total_deg), n)
+    f = CAM.focal_px(224)
+    frames = []
+    for yaw in yaws:
+        img = np.full((224, 224, 3), 128, np.uint8)
+        if blob_at_deg is not None:
+            rel = blob_at_deg - math.degrees(yaw)
+            if abs(rel) < 30.0:
+                col = int(round(111.5 - f * math.tan(math.radians(rel))))
+                row = _row_for_range(3.0)
+                img[row - 8:row + 1, col - 5:col + 6] = (217, 31, 31)
+        frames.append(img)
+    return Video(np.stack(frames), 8, "sim", info={"poses": [[0.0, 0.0, 1.2, float(y)] for y in yaws]})
+
+
+def test_a_turn_in_place_that_names_a_corridor_does_not_walk() -> None:
+    intent = parse_instruction("Rotate right until you face the end of the corridor.")
+    assert intent.kind == "turning" and not intent.moves
+    assert parse_instruction("Walk down the corridor and turn left.").moves
+    plan = ground_plan(MotionPlan(forward=0.0, turn_deg=-90.0), intent, Task("t", "Rotate right until you face the end of the corridor.", "g1"),
+                       np.full((224, 224, 3), 128, np.uint8))
+    assert (plan.goal_forward_m, plan.goal_left_m) == (0.0, 0.0)
+
+
+def test_turn_target_never_seen_is_charged_and_the_correction_searches_further() -> None:
+    task = Task("t", "Turn left toward the red marker and hold still.", "g1")
+    intent = parse_instruction(task.instruction)
+    short = judge_arrival(task, _turn_clip(90.0), Prompt("x"), intent)
+    assert "target_not_seen" in short.modes
+    assert short.measurements["turn_correction_deg"] > 90.0
+    assert short.measurements["turn_correction_deg"] <= 180.0
+    # Swept (nearly) half a revolution without seeing it: not findable, abstained, not charged.
+    swept = judge_arrival(task, _turn_clip(170.0), Prompt("x"), intent)
+    assert not swept.modes and swept.measurements.get("arrival_abstained")
+    # The refinement applies the measured search angle.
+    prompt = Prompt("x", motion=MotionPlan(forward=0.0, turn_deg=90.0, goal_forward_m=0.0, goal_left_m=0.0))
+    refined = apply_refinement(prompt, "turn_more", intent, short.measurements)
+    assert refined.motion.turn_deg == short.measurements["turn_correction_deg"]
+
+
+def test_turn_ends_facing_a_seen_target_and_ignores_one_on_the_wrong_side() -> None:
+    task = Task("t", "Turn left toward the red marker and hold still.", "g1")
+    intent = parse_instruction(task.instruction)
+    facing = judge_arrival(task, _turn_clip(100.0, blob_at_deg=100.0), Prompt("x"), intent)
+    assert not facing.modes
+    # A red blob only ever seen to the right of the start is not what "turn left toward" means.
+    wrong_side = judge_arrival(task, _turn_clip(-20.0, blob_at_deg=-25.0), Prompt("x"), intent)
+    assert "over_turn" not in wrong_side.modes and "under_turn" not in wrong_side.modes
+
+
+def test_an_uncoloured_door_takes_the_paint_of_the_panel_straight_ahead() -> None:
+    img = np.full((224, 224, 3), 128, np.uint8)
+    row = _row_for_range(5.0)
+    img[row - 50:row + 1, 100:124] = (200, 25, 25)  # a tall red panel, straight ahead
+    img[row - 60:row + 1, 5:15] = (25, 40, 200)  # a blue door far to the side
+    assert door_colour_ahead(img, CAM) == "red"
+    target = resolve_target(instruction_target("Walk straight to the exit door and stop."), img, CAM)
+    assert (target.colour, target.kind) == ("red", "door")
+    intent = parse_instruction("Walk straight to the exit door and stop.")
+    plan = ground_plan(MotionPlan(), intent, Task("t", "Walk straight to the exit door and stop.", "g1"), img)
+    assert plan.grounding_method == "range:door" and abs(plan.goal_forward_m - 5.0) < 0.5
+    assert door_colour_ahead(np.full((224, 224, 3), 128, np.uint8), CAM) is None
+
+
+def _walk(stop_x: float, n: int = 16) -> Video:
+    xs = np.linspace(0.0, stop_x, n)
+    return Video(np.full((n, 224, 224, 3), 128, np.uint8), 8, "sim", info={"poses": [[float(x), 0.0, 1.2, 0.0] for x in xs]})
+
+
+def test_plan_shortfall_measures_the_clip_against_its_own_plan() -> None:
+    intent = parse_instruction("Walk to the red marker.")
+    prompt = Prompt("x", motion=MotionPlan(goal_forward_m=5.0, goal_left_m=0.0))
+    assert abs(plan_shortfall(_walk(2.0), prompt, intent) - 3.0) < 1e-6
+    assert plan_shortfall(_walk(5.2), prompt, intent) == 0.0
+    asked_stop = Prompt("x", motion=MotionPlan(goal_forward_m=5.0, goal_left_m=0.0, stop_distance_m=0.8))
+    assert abs(plan_shortfall(_walk(4.2), asked_stop, intent)) < 1e-6
+    assert plan_shortfall(_walk(2.0), prompt, parse_instruction("Turn left 90 degrees")) is None
+
+
+def test_stalled_route_is_named_and_only_sideways_shifts_address_it() -> None:
+    from stage1_agent.evaluators.metric import MetricEvaluator
+
+    task = Task("t", "Walk to the red marker and stop.", "g1")
+    prompt = Prompt("x", generator="sim", motion=MotionPlan(goal_forward_m=5.0, goal_left_m=0.0))
+    ev = MetricEvaluator().evaluate(task, _walk(2.0), prompt)
+    assert "route_stalled" in ev.critique.failure_modes
+    assert "target_not_seen" not in ev.critique.failure_modes and "scale_mismatch_short" not in ev.critique.failure_modes
+    memory = MemoryView(load_rules(), LongTermMemory(None), ShortTermMemory())
+    keys = [r.key for r in allowed(task, prompt, "PA", memory, parse_instruction(task.instruction)) if "route_stalled" in r.modes]
+    assert keys == ["shift_goal_left", "shift_goal_right"]
+    left = apply_refinement(prompt, "shift_goal_left", parse_instruction(task.instruction))
+    assert left.motion.goal_left_m > 0.0 and abs(math.hypot(left.motion.goal_forward_m, left.motion.goal_left_m) - 5.0) < 0.1
+    # A clip that reached its plan but missed the landmark is a scale problem, not a stall.
+    reached = MetricEvaluator().evaluate(task, _walk(5.0), prompt)
+    assert "route_stalled" not in reached.critique.failure_modes
