@@ -43,6 +43,15 @@ class Target:
     colour: str | None
     kind: str | None
     beyond: bool = False  # the route ends past this obstacle ("... and stop on the other side")
+    face_on: bool = False  # a door panel found straight ahead, on the wall the route runs up to
+
+    @property
+    def standoff_m(self) -> float:
+        """How far short of the sighted floor contact the route stops: a door panel seen face-on is on the
+        wall ahead, so the robot stops a solid face's standoff before it, not in it."""
+        if self.face_on:
+            return STANDOFF_M["shelf"]
+        return STANDOFF_M.get(self.kind or "", 0.3)
 
     @property
     def look(self) -> str | None:
@@ -81,7 +90,7 @@ def resolve_target(target: Target, first_image: np.ndarray | None, camera: Camer
     if target.colour or target.kind != "door" or first_image is None:
         return target
     colour = door_colour_ahead(first_image, camera)
-    return replace(target, colour=colour) if colour else target
+    return replace(target, colour=colour, face_on=True) if colour else target
 
 
 def _offset(range_m: float, bearing_deg: float) -> tuple[float, float]:
@@ -104,7 +113,7 @@ def ground_plan(plan: MotionPlan, intent: Intent, task: Task, image: np.ndarray 
     moves = intent.moves
     if not moves:
         turn = plan.turn_deg
-        method = "turn_instruction"
+        method = f"turn_instruction:{abs(float(turn)):.0f}"  # asked 90 and asked 180 err differently: never pooled
         if seen is not None and intent.turn_sign and np.sign(seen.bearing_deg) == intent.turn_sign and abs(seen.bearing_deg) > 15:
             turn = seen.bearing_deg  # the landmark is already in view: face it
             notes.append(f"{target.label} seen at {seen.bearing_deg:+.0f} deg")
@@ -118,7 +127,7 @@ def ground_plan(plan: MotionPlan, intent: Intent, task: Task, image: np.ndarray 
         how = f"{target.label} seen at {seen.bearing_deg:+.0f} deg, {seen.range_m:.2f} m; goal {BEYOND_M:.1f} m past it"
         method = f"beyond:{target.kind}"
     elif seen is not None and seen.range_m is not None:
-        rng = max(0.8, seen.range_m - STANDOFF_M.get(target.kind or "", 0.3))
+        rng = max(0.8, seen.range_m - target.standoff_m)
         fwd, left = _offset(rng, seen.bearing_deg)
         how = f"{target.label} seen at {seen.bearing_deg:+.0f} deg, floor range {seen.range_m:.2f} m"
         method = f"range:{target.kind or 'landmark'}"

@@ -18,6 +18,7 @@ from stage1_agent.veto import DEFAULT_MARGIN_M, accepts, apply_veto
 
 log = logging.getLogger(__name__)
 FACT_KEYS = ("collided", "reached_goal", "success", "min_clearance")
+DROP_MEMORY = "drop_memory"  # the step back from memory's first attempt to the plain one
 
 
 @dataclass(frozen=True)
@@ -75,9 +76,14 @@ class ImaginationLoop:
         prompt = replace(self.vlm.build_prompt(task, generator, memory), generator=generator)
         estimate = prompt.motion  # the first estimate from I_0, before memory corrects it
         primed: tuple[str, ...] = ()
+        fallback = None  # the first attempt without memory's primed edits, tried when the primed one fails
         if cfg.use_long_term_memory:
+            # A wrong calibration shows up as a measured route-size miss that the judge's correction fixes;
+            # a primed edit that does not fit this task has no such correction, hence the fallback.
             prompt = calibrate_from_memory(prompt, task, long_term, cfg.priming)
+            unprimed = prompt
             prompt, primed = prime_from_memory(prompt, task, long_term, cfg.priming)
+            fallback = unprimed if primed else None
 
         records: list[IterationRecord] = []
         best: tuple[float, int, Prompt, Evaluation] | None = None
@@ -111,6 +117,13 @@ class ImaginationLoop:
             assert base_ev.scores is not None
             bottleneck = base_ev.scores.lowest()
             record.bottleneck = bottleneck
+            if iteration == 1 and fallback is not None and iteration < cfg.k_max:
+                # Memory primed this first attempt with edits from other tasks and it was rejected: they may
+                # not fit this one, so the next attempt goes without them (never more than this one iteration
+                # behind the unprimed loop); the better of the two is refined after.
+                prompt, record.refinement = fallback, DROP_MEMORY
+                record.seconds = time.perf_counter() - start
+                continue
             if iteration < cfg.k_max:
                 step = self.orchestrator.refine(task, base_prompt, bottleneck, base_ev, memory, usable)
                 if step is None:
@@ -142,7 +155,9 @@ class ImaginationLoop:
             accepted_edits=tuple(e for e in final_prompt.edits if not e.startswith(SWITCH_PREFIX)),
             tried_edits=tuple(sorted(memory.short_term.tried() | set(primed))),
             negative=final_prompt.negative,
-            first_modes=tuple(records[0].critique.failure_modes) if records and records[0].scores is not None else (),
+            # Only modes that cost a first attempt are worth pre-empting on later tasks.
+            first_modes=tuple(records[0].critique.failure_modes) if records and records[0].scores is not None
+            and not records[0].accepted else (),
             fix_outcomes=memory.short_term.fix_outcomes(),
             primed_edits=primed,
             first_accepted=bool(records and records[0].accepted),

@@ -29,6 +29,10 @@ class PrimingPolicy:
     min_calibration: int = 3  # accepted tasks of a scope before its distance / turn calibration is applied
     min_calibration_change: float = 0.1  # smaller corrections are within the judge's tolerance: not applied
     max_calibration_spread: float = 0.2  # std of log(accepted / estimated) above this = estimates disagree, not applied
+    # A first estimate that is a guess from the words alone (no sighting in I_0: a nominal range, a corner
+    # guess, an instructed turn whose target is out of view) carries no information of its own, so the
+    # typical accepted value of earlier tasks is the better first guess even when those values spread more.
+    max_guess_spread: float = 0.4
 
 
 def _trusted(wins: int, tries: int, rate: float) -> bool:
@@ -77,6 +81,14 @@ def prime_from_memory(prompt: Prompt, task: Task, memory: LongTermMemory, policy
     return prompt, tuple(applied)
 
 
+GUESS_METHODS = ("nominal", "corner_guess", "turn_instruction")
+
+
+def is_guess(method: str) -> bool:
+    """Whether a grounding method guessed from the words alone (nothing located in I_0)."""
+    return (method or "").split(":")[0] in GUESS_METHODS
+
+
 def calibration_scope(embodiment: str, kind: str, method: str) -> str:
     """Calibrations are kept per embodiment, task kind AND the way the estimate was made: a floor-range
     sighting of a shelf, a nominal guess and a corner guess err in unrelated ways, so they are never pooled."""
@@ -110,6 +122,7 @@ def calibrate_from_memory(prompt: Prompt, task: Task, memory: LongTermMemory, po
 def _scoped(memory: LongTermMemory, embodiment: str, kind: str, method: str, quantity: str,
             policy: PrimingPolicy) -> tuple[float, int]:
     factor, n, spread = memory.calibration_stats(calibration_scope(embodiment, kind, method), quantity)
-    if n >= policy.min_calibration and spread <= policy.max_calibration_spread:
+    limit = policy.max_guess_spread if is_guess(method) else policy.max_calibration_spread
+    if n >= policy.min_calibration and spread <= limit:
         return factor, n
     return 1.0, 0

@@ -116,17 +116,20 @@ STALL_SHIFT_M = 0.6  # sideways step of the goal when the route to it stalled
 
 def _shift_goal(side: float) -> Callable[[Prompt, Intent], Prompt]:
     """Move the planned goal sideways (perpendicular to the way there): a goal the route cannot reach
-    (blocked, or hard against an obstacle) is approached from a freer line."""
+    (blocked, or hard against an obstacle) is approached from a freer line. After a shift to the other
+    side it steps twice as far, so it lands on this side of the original goal, not back on it."""
     def apply(p: Prompt, it: Intent) -> Prompt:
         m = p.motion
+        opposite = "shift_goal_right" if side > 0 else "shift_goal_left"
+        step = STALL_SHIFT_M * (2.0 if opposite in p.edits else 1.0)
         if m.goal_forward_m is None or m.goal_left_m is None:
             return p
         r = float(np.hypot(m.goal_forward_m, m.goal_left_m))
         if r < 1e-6:
             return p
         nx, ny = -m.goal_left_m / r, m.goal_forward_m / r  # unit normal, + = left of the way
-        return replace(p, motion=m.with_(goal_forward_m=round(m.goal_forward_m + side * STALL_SHIFT_M * nx, 3),
-                                         goal_left_m=round(m.goal_left_m + side * STALL_SHIFT_M * ny, 3)))
+        return replace(p, motion=m.with_(goal_forward_m=round(m.goal_forward_m + side * step * nx, 3),
+                                         goal_left_m=round(m.goal_left_m + side * step * ny, 3)))
     return apply
 
 
@@ -196,7 +199,7 @@ CATALOGUE: tuple[Refinement, ...] = (
     Refinement("fix_translation", ("PA",), ("wrong_direction", "missing_translation", "unwanted_translation"), _fix_translation),
     # Route-size edits correct one task's geometry (sized by the judge's measurement); what is systematic
     # about them is learned as a calibration (priming.py), so they are never primed as such.
-    Refinement("turn_more", ("PA",), ("under_turn", "target_not_seen"), _scale_turn(1.3), repeatable=True, primable=False, measured=_measured_turn),
+    Refinement("turn_more", ("PA",), ("under_turn",), _scale_turn(1.3), repeatable=True, primable=False, measured=_measured_turn),
     Refinement("turn_less", ("PA",), ("over_turn",), _scale_turn(0.75), repeatable=True, primable=False, measured=_measured_turn),
     Refinement("add_stop", ("PA",), ("no_stop",), _add_stop),
     Refinement("longer_path", ("PA",), ("scale_mismatch_short", "insufficient_motion", "target_not_seen"), _scale_distance(1.35),
@@ -207,7 +210,9 @@ CATALOGUE: tuple[Refinement, ...] = (
     Refinement("shift_goal_right", ("PA",), ("route_stalled",), _shift_goal(-1.0), primable=False),
     Refinement("emphasise_motion", ("PA", "PP"), ("static_video", "zoom_no_parallax"), _emphasise_motion),
     Refinement("clearance_up", ("PP",), ("collision", "near_collision", "obstacle_fixation"), _clearance_up, repeatable=True),
-    Refinement("stop_earlier", ("PP", "PA"), ("looming_without_stopping", "obstacle_fixation", "overshoot"), _stop_earlier, repeatable=True),
+    # Also for a collision: a route that runs into the wall its goal is set against stops short of it.
+    Refinement("stop_earlier", ("PP", "PA"), ("looming_without_stopping", "obstacle_fixation", "overshoot", "collision"),
+               _stop_earlier, repeatable=True),
     Refinement("slow_down", ("PP", "VQ"), ("kinematic_limit", "motion_blur", "looming_without_stopping"), _slow_down, repeatable=True),
     Refinement("spread_turn", ("PP",), ("kinematic_limit", "yaw_rate_limit"), _spread_turn),
     Refinement("no_lateral", ("PP",), ("nonholonomic_violation",), _no_lateral),

@@ -1,4 +1,4 @@
-"""Judge and refinement behaviour behind the suite's robustness: turn search, turn-in-place reading,
+"""Judge and refinement behaviour behind the suite's robustness: turn verdicts, turn-in-place reading,
 uncoloured doors, stalled routes and their sideways fix."""
 
 from __future__ import annotations
@@ -50,20 +50,11 @@ def test_a_turn_in_place_that_names_a_corridor_does_not_walk() -> None:
     assert (plan.goal_forward_m, plan.goal_left_m) == (0.0, 0.0)
 
 
-def test_turn_target_never_seen_is_charged_and_the_correction_searches_further() -> None:
+def test_turn_target_never_seen_is_abstained_from() -> None:
     task = Task("t", "Turn left toward the red marker and hold still.", "g1")
     intent = parse_instruction(task.instruction)
-    short = judge_arrival(task, _turn_clip(90.0), Prompt("x"), intent)
-    assert "target_not_seen" in short.modes
-    assert short.measurements["turn_correction_deg"] > 90.0
-    assert short.measurements["turn_correction_deg"] <= 180.0
-    # Swept (nearly) half a revolution without seeing it: not findable, abstained, not charged.
-    swept = judge_arrival(task, _turn_clip(170.0), Prompt("x"), intent)
-    assert not swept.modes and swept.measurements.get("arrival_abstained")
-    # The refinement applies the measured search angle.
-    prompt = Prompt("x", motion=MotionPlan(forward=0.0, turn_deg=90.0, goal_forward_m=0.0, goal_left_m=0.0))
-    refined = apply_refinement(prompt, "turn_more", intent, short.measurements)
-    assert refined.motion.turn_deg == short.measurements["turn_correction_deg"]
+    unseen = judge_arrival(task, _turn_clip(90.0), Prompt("x"), intent)
+    assert not unseen.modes and unseen.measurements.get("arrival_abstained")
 
 
 def test_turn_ends_facing_a_seen_target_and_ignores_one_on_the_wrong_side() -> None:
@@ -83,10 +74,12 @@ def test_an_uncoloured_door_takes_the_paint_of_the_panel_straight_ahead() -> Non
     img[row - 60:row + 1, 5:15] = (25, 40, 200)  # a blue door far to the side
     assert door_colour_ahead(img, CAM) == "red"
     target = resolve_target(instruction_target("Walk straight to the exit door and stop."), img, CAM)
-    assert (target.colour, target.kind) == ("red", "door")
+    assert (target.colour, target.kind, target.face_on) == ("red", "door", True)
+    assert not instruction_target("Walk to the blue door.").face_on
     intent = parse_instruction("Walk straight to the exit door and stop.")
     plan = ground_plan(MotionPlan(), intent, Task("t", "Walk straight to the exit door and stop.", "g1"), img)
-    assert plan.grounding_method == "range:door" and abs(plan.goal_forward_m - 5.0) < 0.5
+    # Face-on, on the wall ahead: the route stops a solid face's standoff before it, not in the wall.
+    assert plan.grounding_method == "range:door" and 4.2 < plan.goal_forward_m < 4.8
     assert door_colour_ahead(np.full((224, 224, 3), 128, np.uint8), CAM) is None
 
 
@@ -121,3 +114,12 @@ def test_stalled_route_is_named_and_only_sideways_shifts_address_it() -> None:
     # A clip that reached its plan but missed the landmark is a scale problem, not a stall.
     reached = MetricEvaluator().evaluate(task, _walk(5.0), prompt)
     assert "route_stalled" not in reached.critique.failure_modes
+
+
+def test_a_second_sideways_shift_lands_on_the_other_side_of_the_original_goal() -> None:
+    intent = parse_instruction("Walk around the pallet and stop on the other side.")
+    prompt = Prompt("x", motion=MotionPlan(goal_forward_m=5.0, goal_left_m=0.0))
+    left = apply_refinement(prompt, "shift_goal_left", intent)
+    right = apply_refinement(left, "shift_goal_right", intent)
+    assert left.motion.goal_left_m > 0.3 and right.motion.goal_left_m < -0.3
+    assert right.edits == ("shift_goal_left", "shift_goal_right")

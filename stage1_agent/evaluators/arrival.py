@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from stage1_agent.grounding import BEYOND_M, OBSTACLE_DEPTH_M, STANDOFF_M, instruction_target, resolve_target
+from stage1_agent.grounding import BEYOND_M, OBSTACLE_DEPTH_M, instruction_target, resolve_target
 from stage1_agent.intent import Intent
 from stage1_agent.perception import camera_for, sight, sight_all
 from stage1_agent.records import Prompt, Task, Video
@@ -74,7 +74,7 @@ def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stri
         sign = float(intent.turn_sign or np.sign(poses[last, 3]) or 1.0)
         if intent.turn_sign and not intent.turn_any:
             sightings = [(k, s) for k, s in sightings if _asked_side(poses, k, s, sign)]
-        return _judge_turn(poses, sightings, last, prompt, target.label, sign, cams[last].fovy_deg)
+        return _judge_turn(poses, sightings, last, prompt, target.label)
     return _judge_approach(poses, sightings, last, target)
 
 
@@ -94,7 +94,7 @@ def _judge_approach(poses: np.ndarray, sightings: list, last: int, target) -> Ar
         v.measurements["arrival_abstained"] = True
         return v
     k, s = min(ranged, key=lambda ks: (ks[1].range_m, -ks[0]))  # the closest look is the most accurate
-    rng = s.range_m - STANDOFF_M.get(target.kind or "", 0.3)
+    rng = s.range_m - target.standoff_m
     x, y, _, yaw = poses[k]
     b = yaw + math.radians(s.bearing_deg)
     goal = np.array([x + rng * math.cos(b), y + rng * math.sin(b)])
@@ -172,28 +172,14 @@ def _asked_side(poses: np.ndarray, k: int, s, sign: float) -> bool:
     return desired * sign >= MIN_ASKED_TURN_DEG
 
 
-MAX_TURN_DEG = 180.0  # a turn toward a landmark never needs more than half a revolution
-SEARCH_STEP = 0.6  # of the field of view: how much further a search turn looks when the landmark never showed
-
-
-def _judge_turn(poses: np.ndarray, sightings: list, last: int, prompt: Prompt, label: str, sign: float,
-                fov_deg: float) -> ArrivalVerdict:
+def _judge_turn(poses: np.ndarray, sightings: list, last: int, prompt: Prompt, label: str) -> ArrivalVerdict:
     v = ArrivalVerdict()
     turned = float(np.rad2deg(poses[last, 3]))
     if not sightings:
-        v.measurements.update(turned_deg=round(turned, 1))
-        if abs(turned) + 0.5 * fov_deg < MAX_TURN_DEG:
-            # The clip swept the start view out to `turned` +- half the field of view without the landmark
-            # ever showing: unless it is hidden, it lies further round, so the turn is charged as short and
-            # the correction looks a fraction of a field of view further (bounded by half a revolution).
-            search = float(np.clip(abs(turned) + SEARCH_STEP * fov_deg, 0.0, MAX_TURN_DEG))
-            v.modes["target_not_seen"] = 65.0
-            v.measurements["turn_correction_deg"] = round(sign * search, 1)
-            v.note = f"{label} never in view in a {turned:+.0f} deg turn; turning further to find it"
-            return v
-        # Swept (nearly) all round and still not seen: occluded or not findable; the turn is judged from
-        # the instruction by the flow checks alone.
-        v.measurements["arrival_abstained"] = True
+        # Never in view (occluded, its paint not showing from here, e.g. a rack faced between its uprights):
+        # the turn is judged from the instruction by the flow checks alone; charging a turn error here
+        # only makes the loop keep turning past a target it cannot see.
+        v.measurements.update(turned_deg=round(turned, 1), arrival_abstained=True)
         v.note = f"{label} never in view; facing it is not verifiable, arrival abstained"
         return v
     final = [s for k, s in sightings if k == last]

@@ -1,0 +1,111 @@
+"""Long-term memory lessons: guessed estimates take the typical accepted value, primed edits that do not
+fit a task are dropped after one iteration, and only rejected first attempts count as incidence."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from stage1_agent.loop import DROP_MEMORY, ImaginationLoop, LoopConfig
+from stage1_agent.memory import LongTermMemory, MemoryView, load_rules
+from stage1_agent.orchestrators.rule import RuleOrchestrator
+from stage1_agent.priming import PrimingPolicy, calibrate_from_memory, calibration_scope, is_guess
+from stage1_agent.records import Critique, Evaluation, MotionPlan, Prompt, Scores, Task, Video
+
+
+def test_guessed_turns_take_the_typical_accepted_turn_but_sightings_need_agreement() -> None:
+    assert is_guess("turn_instruction:90") and is_guess("nominal") and not is_guess("range:shelf")
+    memory = LongTermMemory(None)
+    ratios = (1.0, 1.5, 1.3, 1.6, 1.1)
+    for r in ratios:
+        memory.record_calibration(calibration_scope("g1", "turning", "turn_instruction:90"), "turn", r)
+        # Squared for the sighting: log spread ~0.35, too wide for a measured estimate, fine for a guess.
+        memory.record_calibration(calibration_scope("g1", "turning", "turn_seen:marker"), "turn", r * r)
+    task = Task("t", "Turn left toward the red marker and hold still.", "g1", category="turning")
+    guess = Prompt("x", motion=MotionPlan(forward=0.0, turn_deg=90.0, goal_forward_m=0.0, goal_left_m=0.0,
+                                          grounding_method="turn_instruction:90"))
+    out = calibrate_from_memory(guess, task, memory, PrimingPolicy())
+    want = 90.0 * float(np.exp(np.mean(np.log(ratios))))
+    assert abs(out.motion.turn_deg - want) < 0.2
+    seen = Prompt("x", motion=MotionPlan(forward=0.0, turn_deg=40.0, goal_forward_m=0.0, goal_left_m=0.0,
+                                         grounding_method="turn_seen:marker"))
+    assert calibrate_from_memory(seen, task, memory, PrimingPolicy()).motion == seen.motion
+    # Asked 180 is a different guess than asked 90: nothing learned for it yet.
+    half = Prompt("x", motion=MotionPlan(forward=0.0, turn_deg=180.0, goal_forward_m=0.0, goal_left_m=0.0,
+                                         grounding_method="turn_instruction:180"))
+    assert calibrate_from_memory(half, task, memory, PrimingPolicy()).motion == half.motion
+
+
+class _Gen:
+    name = "sim"
+
+    def __init__(self) -> None:
+        self.calls: list[Prompt] = []
+
+    def supports(self, task: Task) -> bool:
+        return True
+
+    def generate(self, task: Task, prompt: Prompt, *, seed: int) -> Video:
+        self.calls.append(prompt)
+        return Video(np.zeros((3, 8, 8, 3), np.uint8), 10, self.name)
+
+
+class _Prompter:
+    name = "fixed"
+
+    def build_prompt(self, task: Task, generator: str, memory: MemoryView) -> Prompt:
+        return Prompt("walk", generator=generator)
+
+
+class _JudgeHatingClearance:
+    """Accepts a clip unless it was made with a widened clearance (which, on this task, blocks the way)."""
+
+    name = "scripted"
+
+    def evaluate(self, task: Task, video: Video, prompt: Prompt) -> Evaluation:
+        if "clearance_up" in prompt.edits:
+            return Evaluation(Scores(40.0, 90.0, 100.0), Critique(["scale_mismatch_short"]))
+        return Evaluation(Scores(100.0, 100.0, 100.0), Critique([]))
+
+
+def _primed_memory() -> LongTermMemory:
+    memory = LongTermMemory(None)
+    common = dict(embodiment="g1", generator="sim", negative="", accepted_edits=(), tried_edits=(), passed=True)
+    memory.record_task(kind="obstacle_avoidance", first_modes=("near_collision",),
+                       fix_outcomes=(("clearance_up", "near_collision", True),), **common)
+    for _ in range(2):
+        memory.record_task(kind="obstacle_avoidance", first_modes=("near_collision",), **common)
+    return memory
+
+
+def test_a_rejected_primed_first_attempt_is_followed_by_the_unprimed_one() -> None:
+    gen = _Gen()
+    memory = _primed_memory()
+    loop = ImaginationLoop({"sim": gen}, _Prompter(), _JudgeHatingClearance(), RuleOrchestrator(), long_term=memory,
+                           rules=load_rules(), config=LoopConfig())
+    task = Task("t", "Walk around the pallet and stop on the other side.", "g1", category="obstacle_avoidance")
+    result = loop.run(task)
+    assert "clearance_up" in gen.calls[0].edits  # memory's lesson was tried first
+    assert result.iterations[0].refinement == DROP_MEMORY
+    assert gen.calls[1].edits == () and result.passed and result.num_iterations == 2
+    # Without memory the same task is the plain first attempt, accepted at once.
+    plain = ImaginationLoop({"sim": _Gen()}, _Prompter(), _JudgeHatingClearance(), RuleOrchestrator(),
+                            rules=load_rules(), config=LoopConfig(use_long_term_memory=False)).run(task)
+    assert plain.passed and plain.num_iterations == 1
+
+
+def test_only_rejected_first_attempts_count_as_incidence() -> None:
+    memory = LongTermMemory(None)
+
+    class _SoftModeJudge:
+        name = "scripted"
+
+        def evaluate(self, task: Task, video: Video, prompt: Prompt) -> Evaluation:
+            return Evaluation(Scores(100.0, 75.0, 100.0), Critique(["near_collision"]))  # soft: still accepted
+
+    loop = ImaginationLoop({"sim": _Gen()}, _Prompter(), _SoftModeJudge(), RuleOrchestrator(), long_term=memory,
+                           rules=load_rules(), config=LoopConfig())
+    task = Task("t", "Walk to the red marker.", "g1", category="straight_line")
+    for _ in range(3):
+        assert loop.run(task).passed
+    counts, n = memory.incidence("g1")
+    assert n == 3 and counts == {}
