@@ -168,6 +168,11 @@ class LongTermMemory:
         v = self.snapshot().get("outcomes", {}).get(scope, {}).get(mode, {}).get(edit, {})
         return int(v.get("wins", 0)), int(v.get("tries", 0))
 
+    def mode_outcome(self, scope: str, mode: str) -> tuple[int, int]:
+        """(times any refinement helped, times any was tried) on clips led by `mode`, in `scope`."""
+        table = self.snapshot().get("outcomes", {}).get(scope, {}).get(mode, {})
+        return sum(int(v.get("wins", 0)) for v in table.values()), sum(int(v.get("tries", 0)) for v in table.values())
+
     def negatives(self, embodiment: str) -> list[str]:
         """Negative-prompt phrases seen in accepted prompts, most used first."""
         table = self.snapshot()["negatives"].get(embodiment, {})

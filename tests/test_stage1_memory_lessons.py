@@ -109,3 +109,25 @@ def test_only_rejected_first_attempts_count_as_incidence() -> None:
         assert loop.run(task).passed
     counts, n = memory.incidence("g1")
     assert n == 3 and counts == {}
+
+
+def test_a_failure_mode_nothing_ever_helped_stops_edits_already_tried_on_it_but_not_new_ones() -> None:
+    from stage1_agent.intent import parse_instruction
+    from stage1_agent.memory import ShortTermMemory
+    from stage1_agent.orchestrators.candidates import HOPELESS_AFTER, futile
+
+    memory = LongTermMemory(None)
+    common = dict(embodiment="g1", kind="path_following", generator="sim", negative="", accepted_edits=(),
+                  tried_edits=(), passed=False)
+    edits = ("reseed", "add_stop", "turn_more")
+    for k in range(HOPELESS_AFTER):
+        memory.record_task(edit_outcomes=(("target_not_seen", edits[k % len(edits)], False),), **common)
+    view = MemoryView(load_rules(), memory, ShortTermMemory())
+    task = Task("t", "Go ahead, turn left, and stop at the red marker.", "g1", category="path_following")
+    intent = parse_instruction(task.instruction)
+    assert futile(view, task, intent, "target_not_seen", "reseed")
+    assert not futile(view, task, intent, "target_not_seen", "longer_path")  # never tried on it: still allowed
+    assert not futile(view, task, intent, "scale_mismatch_short", "reseed")  # another mode: no evidence
+    # One edit that helped once makes the mode fixable: only the per-edit rule applies again.
+    memory.record_task(edit_outcomes=(("target_not_seen", "longer_path", True),), **common)
+    assert not futile(view, task, intent, "target_not_seen", "reseed")

@@ -31,18 +31,25 @@ def applicable(ref: Refinement, prompt: Prompt, task: Task, intent: Intent) -> b
 
 
 FUTILE_AFTER = 3  # tries with no gain, across earlier tasks, after which long-term memory rules an edit out
+HOPELESS_AFTER = 6  # tries of any edit on a failure mode, none helping: the mode is known not to be fixable here
 
 
 def futile(memory: MemoryView, task: Task, intent: Intent, lead_mode: str | None, key: str) -> bool:
     """Long-term memory says this edit never helped a clip led by this failure mode (tried >= FUTILE_AFTER
     times, bottleneck never raised), on this embodiment and task kind, or where the kind has too few
-    tries yet, on this embodiment: not worth an iteration."""
+    tries yet, on this embodiment: not worth an iteration. Also futile: an edit that already failed on
+    this mode while no edit at all ever helped it (>= HOPELESS_AFTER tries), e.g. a target the grounding
+    guessed wrong and never brought into view; an edit never tried on the mode stays allowed."""
     if not lead_mode:
         return False
     for scope in (f"{task.embodiment}/{task.category or intent.kind}", task.embodiment):
         wins, tries = memory.long_term.outcome(scope, lead_mode, key)
         if tries >= FUTILE_AFTER:
             return wins == 0
+        if tries and not wins:
+            mode_wins, mode_tries = memory.long_term.mode_outcome(scope, lead_mode)
+            if mode_tries >= HOPELESS_AFTER and not mode_wins:
+                return True
     return False
 
 
