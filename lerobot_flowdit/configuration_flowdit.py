@@ -56,6 +56,14 @@ class FlowDiTConfig(PreTrainedConfig):
             frame instead of trusting the clock.
         progress_search / progress_prior: how many reference frames ahead the tracker looks, and the
             cosine-similarity penalty per frame of departure from advancing one frame per step.
+        progress_features: what the tracker compares: "vision" (standardised DINOv2 features) or
+            "thumbnail" (patch-normalised grey thumbnails, SeqSLAM-style; needs no trained weights).
+        servo_gain: closed-loop heading correction added to omega (normalised units per image width of
+            horizontal offset between the live view and the reference frame at the tracked progress,
+            teach-and-repeat style); 0 leaves steering to the network alone.
+        live_flow: give the flow encoder a registration pair (live frame, reference frame at the
+            robot's progress), so closed loop sees how far it is off the reference; in open loop the
+            pair is the reference frame with itself.
         use_goal_vision / use_goal_flow / use_obs_vision / use_language: modality switches; a switched
             off modality is zeroed in the condition, so one checkpoint runs the whole ablation table.
         modality_dropout: in training, zero each part of c for this share of samples, so the model learns
@@ -122,6 +130,9 @@ class FlowDiTConfig(PreTrainedConfig):
     track_progress: bool = True
     progress_search: int = 6
     progress_prior: float = 0.02
+    progress_features: str = "vision"
+    live_flow: bool = True
+    servo_gain: float = 0.0
     use_goal_vision: bool = True
     use_goal_flow: bool = True
     use_obs_vision: bool = True
@@ -188,6 +199,10 @@ class FlowDiTConfig(PreTrainedConfig):
         if self.progress_search < 1 or self.progress_prior < 0:
             raise ValueError(f"progress_search={self.progress_search} must be >= 1 and progress_prior="
                              f"{self.progress_prior} >= 0.")
+        if self.servo_gain < 0:
+            raise ValueError(f"servo_gain={self.servo_gain} must be >= 0; 0 disables the heading servo.")
+        if self.progress_features not in ("vision", "thumbnail"):
+            raise ValueError(f"progress_features={self.progress_features!r}: use 'vision' or 'thumbnail'.")
         if not 0.0 <= self.modality_dropout < 1.0:
             raise ValueError(f"modality_dropout={self.modality_dropout} must be in [0, 1); 0 disables it.")
         if not 0.0 <= self.inference_noise_scale <= 1.0:

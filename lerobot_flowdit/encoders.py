@@ -89,11 +89,23 @@ class FrozenEncoders:
         return out.text_embeds.float()
 
 
-def _local_contrast(gray: Tensor, k: int = 5) -> Tensor:
+def local_contrast(gray: Tensor, k: int = 5) -> Tensor:
     """Subtract the local mean and divide by the local std, so matching scores do not depend on lighting."""
     mean = F.avg_pool2d(gray, k, stride=1, padding=k // 2, count_include_pad=False)
     var = F.avg_pool2d((gray - mean) ** 2, k, stride=1, padding=k // 2, count_include_pad=False)
     return (gray - mean) / (var + 1e-3).sqrt()
+
+
+def thumbnail_descriptor(frames: Tensor, size: int = 32) -> Tensor:
+    """(..., 3, H, W) -> (..., size*size) unit-norm, patch-normalised grey thumbnails (SeqSLAM-style).
+
+    A place descriptor for following a route: insensitive to lighting and to small misalignments,
+    and informative without any learned weights, unlike the features of an untrained backbone.
+    """
+    lead = frames.shape[:-3]
+    gray = frames.reshape(-1, *frames.shape[-3:]).float().mean(dim=1, keepdim=True)
+    small = local_contrast(F.interpolate(gray, size=(size, size), mode="area")).flatten(1)
+    return F.normalize(small, dim=-1).reshape(*lead, -1)
 
 
 class CostVolume(nn.Module):
@@ -115,7 +127,7 @@ class CostVolume(nn.Module):
 
     def forward(self, first: Tensor, second: Tensor) -> Tensor:
         """(N, 3, h, w) x 2 -> (N, out_dim)."""
-        a, b = (_local_contrast(x.mean(dim=1, keepdim=True)) for x in (first, second))
+        a, b = (local_contrast(x.mean(dim=1, keepdim=True)) for x in (first, second))
         h, w = a.shape[-2:]
         mx = max(1, round(self.max_shift * w))
         my = max(1, round(self.max_shift * h / 2))
@@ -126,16 +138,23 @@ class CostVolume(nn.Module):
         return F.adaptive_avg_pool2d(torch.cat(scores, dim=1), self.regions).flatten(1)
 
 
+REGISTRATION_DIM = 64
+
+
 class FlowEncoder(nn.Module):
     """Learned ego-motion encoder: a 6-channel CNN on stacked frame pairs, mean-pooled over time.
 
     A pair (I_k, I_k+1) is stacked along channels so that the first convolutions can compare the
     two frames pixel by pixel, which is what optical flow needs and a per-frame encoder cannot do.
     With `cost_volume`, the pair's regional correlation volume (`CostVolume`) goes through a small
-    learned MLP and joins the CNN's features.
+    learned MLP and joins the CNN's features. With `registration`, one more pair, (live frame,
+    reference frame at the robot's progress), has its own projection added to the embedding: how the
+    live view is displaced from where the reference says the robot should be, which is what a
+    closed-loop policy corrects drift with.
     """
 
-    def __init__(self, channels: tuple[int, ...], out_dim: int, cost_volume: bool = True) -> None:
+    def __init__(self, channels: tuple[int, ...], out_dim: int, cost_volume: bool = True,
+                 registration: bool = False) -> None:
         super().__init__()
 
         def conv(c_in: int, c_out: int, k: int, stride: int) -> nn.Sequential:
@@ -155,6 +174,11 @@ class FlowEncoder(nn.Module):
             self.corr = nn.Sequential(nn.Linear(self.cost_volume.out_dim, corr_dim), nn.SiLU())
         self.pair_dim = channels[-1] + corr_dim
         self.head = nn.Sequential(nn.Linear(self.pair_dim, self.pair_dim), nn.SiLU(), nn.Linear(self.pair_dim, out_dim))
+        # A displacement needs few numbers (shift, scale, rotation): a narrow bottleneck keeps the paper's budget.
+        self.registration = (
+            nn.Sequential(nn.Linear(self.pair_dim, REGISTRATION_DIM), nn.SiLU(), nn.Linear(REGISTRATION_DIM, out_dim))
+            if registration else None
+        )
 
     def pair_features(self, first: Tensor, second: Tensor) -> Tensor:
         """(N, 3, h, w) x 2 -> (N, pair_dim) motion features of each pair (before temporal pooling)."""
@@ -163,16 +187,30 @@ class FlowEncoder(nn.Module):
             return feats
         return torch.cat([feats, self.corr(self.cost_volume(first, second))], dim=1)
 
-    def pool(self, pair_feats: Tensor) -> Tensor:
-        """(B, P, pair_dim) -> (B, out_dim): temporal mean pooling then projection."""
-        return self.head(pair_feats.mean(dim=1))
+    def pool(self, pair_feats: Tensor, registration: Tensor | None = None) -> Tensor:
+        """(B, P, pair_dim) -> (B, out_dim): temporal mean pooling then projection.
 
-    def forward(self, frames: Tensor) -> Tensor:
-        """(B, K, 3, h, w) window -> (B, out_dim) from its K-1 consecutive pairs."""
+        `registration` (B, pair_dim) are the (live, reference) pair's features; required exactly when
+        the encoder was built with `registration=True`.
+        """
+        out = self.head(pair_feats.mean(dim=1))
+        if (registration is None) != (self.registration is None):
+            raise ValueError("registration pair features must be given exactly when the encoder has a registration head")
+        return out if registration is None else out + self.registration(registration)
+
+    def forward(self, frames: Tensor, live: Tensor | None = None) -> Tensor:
+        """(B, K, 3, h, w) window [+ (B, 3, h, w) live frame] -> (B, out_dim) from its K-1 consecutive pairs.
+
+        Without a live frame the registration pair is the window's first frame with itself (open loop:
+        the robot is taken to be where the reference is).
+        """
         b, k = frames.shape[:2]
         first = frames[:, :-1].reshape(b * (k - 1), *frames.shape[2:])
         second = frames[:, 1:].reshape(b * (k - 1), *frames.shape[2:])
-        return self.pool(self.pair_features(first, second).view(b, k - 1, -1))
+        registration = None
+        if self.registration is not None:
+            registration = self.pair_features(frames[:, 0] if live is None else live, frames[:, 0])
+        return self.pool(self.pair_features(first, second).view(b, k - 1, -1), registration)
 
 
 class RunningStandardize(nn.Module):

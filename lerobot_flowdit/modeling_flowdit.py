@@ -19,10 +19,11 @@ from lerobot_flowdit import processor_flowdit  # noqa: F401  (registers the step
 from lerobot_flowdit import schema
 from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
 from lerobot_flowdit.dit import ActionDiT
-from lerobot_flowdit.encoders import ConditionNorm, FlowEncoder, FrozenEncoders, prepare_frames
+from lerobot_flowdit.encoders import ConditionNorm, FlowEncoder, FrozenEncoders, prepare_frames, thumbnail_descriptor
 from lerobot_flowdit.feature_cache import FeatureCache, build_cache
 from lerobot_flowdit.model_card import load_eval_report, make_model_card
 from lerobot_flowdit.postprocess import VelocityPostProcess
+from lerobot_flowdit.servo import horizontal_offset, image_band
 
 
 @dataclass
@@ -33,19 +34,52 @@ class ReferenceFeatures:
     pairs: gap -> (B, T, Dp) flow-CNN features of the pair (frame i, frame min(i + gap, length - 1)).
     length: (B,) number of real frames.
     language: (B, Dt) CLIP embedding of the instruction.
+    small: (B, T, 3, f, f) frames at the flow CNN's resolution (for the live registration pair).
+    thumbs: (B, T, Dth) place descriptors for progress tracking (`thumbnail_descriptor`).
+    bands: (B, T, h, w) middle image bands for the heading servo (`servo.image_band`).
     """
 
     vision: Tensor
     pairs: dict[int, Tensor]
     length: Tensor
     language: Tensor
+    small: Tensor
+    thumbs: Tensor
+    bands: Tensor
 
     def rows(self, index: Tensor) -> ReferenceFeatures:
         """The features of the batch rows `index` (repeats allowed)."""
         return ReferenceFeatures(
             vision=self.vision[index], pairs={g: p[index] for g, p in self.pairs.items()},
-            length=self.length[index], language=self.language[index],
+            length=self.length[index], language=self.language[index], small=self.small[index],
+            thumbs=self.thumbs[index], bands=self.bands[index],
         )
+
+
+@dataclass
+class LiveFeatures:
+    """What closed loop needs from the live frame: DINOv2 features, flow-resolution pixels, a place descriptor."""
+
+    vision: Tensor  # (B, Dv)
+    small: Tensor  # (B, 3, f, f)
+    thumbs: Tensor  # (B, Dth)
+    band: Tensor  # (B, h, w)
+
+
+def track_progress(position: Tensor, ref_desc: Tensor, live_desc: Tensor, length: Tensor,
+                   search: int, prior: float) -> Tensor:
+    """Next reference index (B,) the live view matches, searching `search` frames forward from `position`.
+
+    Scores are cosine similarities of the descriptors (ref (B, T, D), live (B, D)) minus `prior` per
+    frame of departure from advancing one frame per step, so that noisy similarities cannot race
+    ahead; the robot may also stand still (offset 0). Never moves backwards and never past `length - 1`.
+    """
+    span = torch.arange(search + 1, device=position.device)
+    cand = torch.minimum(position[:, None] + span[None], (length - 1)[:, None])  # (B, S)
+    rows = torch.arange(cand.shape[0], device=position.device)[:, None]
+    sims = F.cosine_similarity(ref_desc[rows, cand], live_desc[:, None], dim=-1)  # (B, S)
+    sims = sims - prior * (span[None] - 1).abs()
+    return cand[rows[:, 0], sims.argmax(dim=1)]
 
 
 def make_dit(config: FlowDiTConfig, cond_dim: int, action_dim: int = 3) -> ActionDiT:
@@ -63,7 +97,7 @@ class FlowDiTModel(nn.Module):
         super().__init__()
         self.config = config
         self.encoders = FrozenEncoders(config.vision_backbone, config.text_encoder, config.encoder_batch_size)
-        self.flow = FlowEncoder(config.flow_channels, config.flow_dim, config.flow_cost_volume)
+        self.flow = FlowEncoder(config.flow_channels, config.flow_dim, config.flow_cost_volume, config.live_flow)
         self.cond_dim = 2 * self.encoders.vision_dim + config.flow_dim + self.encoders.text_dim
         self.cond_norm = (
             ConditionNorm(self.encoders.vision_dim, config.flow_dim, self.encoders.text_dim)
@@ -132,11 +166,19 @@ class FlowDiTModel(nn.Module):
             )
         return self.encoders.encode_text(batch[OBS_LANGUAGE_TOKENS], batch.get(OBS_LANGUAGE_ATTENTION_MASK))
 
-    def encode_live(self, batch: dict[str, Tensor]) -> Tensor:
+    @staticmethod
+    def live_frame(batch: dict[str, Tensor]) -> Tensor:
+        """(B, 3, S, S) live camera frame of a batch."""
         live = batch[schema.LIVE_IMAGE]
-        if live.ndim == 5:  # (B, K, 3, S, S) from a dataset window: the live frame is the first
-            live = live[:, 0]
-        return self.encoders.encode_images(live)  # (B, Dv)
+        return live[:, 0] if live.ndim == 5 else live  # a dataset window's live frame is its first
+
+    def encode_live(self, batch: dict[str, Tensor]) -> Tensor:
+        return self.encoders.encode_images(self.live_frame(batch))  # (B, Dv)
+
+    def encode_live_features(self, batch: dict[str, Tensor]) -> LiveFeatures:
+        frame = self.live_frame(batch)
+        return LiveFeatures(self.encoders.encode_images(frame), self._flow_frames(frame), thumbnail_descriptor(frame),
+                            image_band(frame))
 
     def condition_from_window(self, batch: dict[str, Tensor]) -> Tensor:
         """Condition from a dataset batch whose reference window is (B, K, 3, S, S)."""
@@ -166,7 +208,8 @@ class FlowDiTModel(nn.Module):
             vision = self.encoders.encode_images(window)  # (B, K, Dv)
             language = self.encode_language(batch)
             obs = self.encode_live(batch) if self.config.closed_loop else vision[:, 0]
-        flow = self.flow(self._flow_frames(window))  # (B, flow_dim)
+        live = self._flow_frames(self.live_frame(batch)) if self.config.closed_loop and self.config.live_flow else None
+        flow = self.flow(self._flow_frames(window), live)  # (B, flow_dim)
         return vision.mean(dim=1), flow, obs, language
 
     def encode_reference(self, video: Tensor, length: Tensor, language: Tensor) -> ReferenceFeatures:
@@ -183,10 +226,16 @@ class FlowDiTModel(nn.Module):
             second = small[torch.arange(b, device=frames.device)[:, None], partner]  # (B, T, 3, f, f)
             feats = self.flow.pair_features(small.flatten(0, 1), second.flatten(0, 1))
             pairs[gap] = feats.view(b, t, -1)
-        return ReferenceFeatures(vision=vision, pairs=pairs, length=length, language=language)
+        return ReferenceFeatures(vision=vision, pairs=pairs, length=length, language=language, small=small,
+                                 thumbs=thumbnail_descriptor(frames), bands=image_band(frames))
 
-    def condition_at(self, ref: ReferenceFeatures, position: Tensor, obs_vision: Tensor | None) -> Tensor:
-        """Condition for the reference window starting at `position` (B,) along the cached video."""
+    def condition_at(self, ref: ReferenceFeatures, position: Tensor, obs_vision: Tensor | None,
+                     live_small: Tensor | None = None) -> Tensor:
+        """Condition for the reference window starting at `position` (B,) along the cached video.
+
+        `obs_vision` / `live_small`: the live frame's DINOv2 features and flow-resolution pixels (closed
+        loop); without them the reference's own frame at `position` stands in (open loop).
+        """
         offsets = torch.tensor(self.config.reference_offsets, device=position.device)
         idx = torch.minimum(position[:, None] + offsets[None], (ref.length - 1)[:, None])  # (B, K)
         rows = torch.arange(idx.shape[0], device=idx.device)[:, None]
@@ -197,7 +246,11 @@ class FlowDiTModel(nn.Module):
             dim=1,
         )  # (B, K-1, Dp)
         obs = vision[:, 0] if obs_vision is None else obs_vision
-        return self.assemble(vision.mean(dim=1), self.flow.pool(pair_feats), obs, ref.language)
+        registration = None
+        if self.flow.registration is not None:
+            here = ref.small[rows[:, 0], idx[:, 0]]
+            registration = self.flow.pair_features(here if live_small is None else live_small, here)
+        return self.assemble(vision.mean(dim=1), self.flow.pool(pair_feats, registration), obs, ref.language)
 
     # ---- diffusion -----------------------------------------------------------------------------
     def compute_loss(self, batch: dict[str, Tensor]) -> Tensor:
@@ -308,6 +361,7 @@ class FlowDiTPolicy(PreTrainedPolicy):
         self._reference: ReferenceFeatures | None = None
         self._step = 0
         self._position: Tensor | None = None
+        self._servo: Tensor | None = None
         self.last_chunk: Tensor | None = None
         self.postprocess.reset()
 
@@ -325,7 +379,7 @@ class FlowDiTPolicy(PreTrainedPolicy):
         self._reference = self.model.encode_reference(video, length, self.model.encode_language(batch))
         return self._reference
 
-    def _position_for(self, ref: ReferenceFeatures, live: Tensor | None) -> Tensor:
+    def _position_for(self, ref: ReferenceFeatures, live: LiveFeatures | None) -> Tensor:
         """Index into the reference where the window starts: the clock, or tracked progress."""
         clock = torch.full_like(ref.length, self._step)
         if live is None or not self.config.track_progress:
@@ -333,26 +387,29 @@ class FlowDiTPolicy(PreTrainedPolicy):
         if self._position is None:  # the first frame of the reference is where the robot starts
             self._position = torch.zeros_like(ref.length)
             return self._position
-        # Search forward (the robot may also stand still) for the reference frame the live view resembles
-        # most, with a prior on advancing one frame per step, so that noisy similarities cannot race ahead.
-        span = torch.arange(self.config.progress_search + 1, device=live.device)
-        cand = torch.minimum(self._position[:, None] + span[None], (ref.length - 1)[:, None])  # (B, S)
-        rows = torch.arange(cand.shape[0], device=live.device)[:, None]
-        ref_feats, live_feats = ref.vision[rows, cand], live[:, None]
-        if self.model.cond_norm is not None:  # compare centred features: the shared component says nothing
-            standardize = self.model.cond_norm.obs_vision
-            ref_feats, live_feats = standardize(ref_feats), standardize(live_feats)
-        sims = F.cosine_similarity(ref_feats, live_feats, dim=-1)  # (B, S)
-        sims = sims - self.config.progress_prior * (span[None] - 1).abs()
-        self._position = cand[rows[:, 0], sims.argmax(dim=1)]
+        if self.config.progress_features == "thumbnail":
+            ref_desc, live_desc = ref.thumbs, live.thumbs
+        else:  # compare centred DINOv2 features: the component all frames share says nothing
+            ref_desc, live_desc = ref.vision, live.vision
+            if self.model.cond_norm is not None:
+                standardize = self.model.cond_norm.obs_vision
+                ref_desc, live_desc = standardize(ref_desc), standardize(live_desc)
+        self._position = track_progress(self._position, ref_desc, live_desc, ref.length,
+                                        self.config.progress_search, self.config.progress_prior)
         return self._position
 
     def _condition(self, batch: dict[str, Tensor]) -> Tensor:
         if schema.REFERENCE_VIDEO not in batch:
             return self.model.condition_from_window(batch)
         ref = self._reference_for(batch)
-        live = self.model.encode_live(batch) if self.config.closed_loop else None
-        return self.model.condition_at(ref, self._position_for(ref, live), live)
+        live = self.model.encode_live_features(batch) if self.config.closed_loop else None
+        position = self._position_for(ref, live)
+        if live is None:
+            return self.model.condition_at(ref, position, None)
+        if self.config.servo_gain > 0:  # steer the live view onto the reference frame at the tracked progress
+            rows = torch.arange(position.shape[0], device=position.device)
+            self._servo = self.config.servo_gain * horizontal_offset(live.band, ref.bands[rows, position])
+        return self.model.condition_at(ref, position, live.vision, live.small)
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
@@ -389,4 +446,8 @@ class FlowDiTPolicy(PreTrainedPolicy):
             self.last_chunk = chunk  # (B, H, A) the latest plan, for visualisation
             self._actions.extend(chunk[:, : self.config.n_action_steps].transpose(0, 1))
         self._step += 1
-        return self.postprocess(self._actions.popleft())
+        action = self._actions.popleft()
+        if self._servo is not None:  # heading correction (closed loop with servo_gain > 0), in normalised omega
+            action = action.clone()
+            action[:, 2] = action[:, 2] + self._servo.to(action.dtype)
+        return self.postprocess(action)

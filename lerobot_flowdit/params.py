@@ -18,7 +18,7 @@ def parameter_table(config: FlowDiTConfig, vision_dim: int = 768, text_dim: int 
 
     Builds the learned modules exactly as FlowDiTModel does, so the counts are those of a real policy.
     """
-    flow = FlowEncoder(config.flow_channels, config.flow_dim, config.flow_cost_volume)
+    flow = FlowEncoder(config.flow_channels, config.flow_dim, config.flow_cost_volume, config.live_flow)
     dit = make_dit(config, cond_dim=2 * vision_dim + config.flow_dim + text_dim)
     norm = _count(ConditionNorm(vision_dim, config.flow_dim, text_dim)) if config.normalize_condition else 0
     table = {

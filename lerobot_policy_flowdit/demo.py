@@ -98,6 +98,8 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
              f"--policy.vision_backbone={vision}", f"--policy.text_encoder={text}",
              f"--policy.model_preset={sizes.model_preset}", f"--policy.flow_image_size={sizes.flow_image_size}",
              "--policy.use_feature_cache=true", "--policy.closed_loop=true", "--policy.device=cpu", "--policy.push_to_hub=false",
+             # random small encoders carry little place information: track progress on thumbnails instead
+             "--policy.progress_features=thumbnail",
              "--wandb.enable=false", f"--steps={sizes.train_steps}", f"--batch_size={sizes.batch_size}",
              f"--save_freq={sizes.train_steps}", "--log_freq=20", "--num_workers=0", f"--output_dir={run_dir}",
              "--policy.optimizer_lr=3e-4"],

@@ -308,3 +308,118 @@ def test_flow_auxiliary_loss_trains_the_flow_head(tiny_backbones):
     loss.backward()
     assert policy.model.flow_head.weight.grad.abs().sum() > 0
     assert FlowDiTPolicy(tiny_config(tiny_backbones, flow_aux_weight=0.0)).model.flow_head is None
+
+
+def test_closed_loop_registration_pair_matches_window_path_and_sees_the_offset(tiny_backbones):
+    """The live registration pair gives the same condition on both paths, and a displaced live view moves it."""
+    from lerobot_flowdit.encoders import prepare_frames
+
+    torch.manual_seed(0)
+    policy = FlowDiTPolicy(tiny_config(tiny_backbones, closed_loop=True)).eval()
+    batch = _env_batch(policy)
+    video = batch[schema.REFERENCE_VIDEO]
+    ref = policy.model.encode_reference(video, batch[schema.REFERENCE_LENGTH], policy.model.encode_language(batch))
+    start = 5
+    idx = [min(start + o, 19) for o in policy.config.reference_offsets]
+    window = prepare_frames(video[:, idx], 224)
+    conds = []
+    for live_step in (start, start + 4):  # on the reference, then displaced along it
+        live = prepare_frames(video[:, live_step], 224)
+        win_batch = {**batch, schema.REFERENCE_IMAGE: window, schema.LIVE_IMAGE: live}
+        expected = policy.model.condition_from_window(win_batch)
+        feats = policy.model.encode_live_features(win_batch)
+        got = policy.model.condition_at(ref, torch.tensor([start]), feats.vision, feats.small)
+        assert torch.allclose(got, expected, atol=1e-5)
+        conds.append(got)
+    flow_lo = policy.model.encoders.vision_dim  # c = [goal vision | flow | obs vision | language]
+    flow_hi = flow_lo + policy.config.flow_dim
+    assert not torch.allclose(conds[0][:, flow_lo:flow_hi], conds[1][:, flow_lo:flow_hi], atol=1e-4)
+    # Open loop stands the reference frame in for the live one: the same as a live view exactly on the reference.
+    open_cond = policy.model.condition_at(ref, torch.tensor([start]), None)
+    assert torch.allclose(open_cond[:, flow_lo:flow_hi], conds[0][:, flow_lo:flow_hi], atol=1e-5)
+
+
+def test_track_progress_follows_a_slower_run_and_never_goes_back():
+    from lerobot_flowdit.encoders import thumbnail_descriptor
+    from lerobot_flowdit.modeling_flowdit import track_progress
+
+    frames = torch.from_numpy(toy_frames(30, shift=6)).permute(0, 3, 1, 2).float() / 255.0
+    ref = thumbnail_descriptor(frames)[None]  # (1, 30, D)
+    truth = [int(0.6 * t) for t in range(40)]  # the robot covers 0.6 reference frames per step
+    pos, got = torch.zeros(1, dtype=torch.long), [0]
+    for t in range(1, 40):
+        pos = track_progress(pos, ref, ref[0, truth[t]][None], torch.tensor([30]), search=6, prior=0.02)
+        got.append(int(pos))
+    assert got == sorted(got)
+    assert max(abs(g - tr) for g, tr in zip(got, truth, strict=True)) <= 1
+    assert got[-1] == truth[-1] <= 29
+    # at the end of the reference it stays there (arrival), whatever the view
+    end = track_progress(torch.tensor([29]), ref, ref[0, 3][None], torch.tensor([30]), search=6, prior=0.02)
+    assert int(end) == 29
+
+
+def test_thumbnail_descriptor_ignores_lighting_but_not_place():
+    from lerobot_flowdit.encoders import thumbnail_descriptor
+
+    frames = torch.from_numpy(toy_frames(12, shift=8)).permute(0, 3, 1, 2).float() / 255.0
+    desc = thumbnail_descriptor(frames)
+    assert desc.shape == (12, 32 * 32)
+    assert torch.allclose(desc.norm(dim=-1), torch.ones(12), atol=1e-5)
+    darker = thumbnail_descriptor(0.5 * frames + 0.1)
+    same = (desc * darker).sum(-1)
+    other = (desc[:-4] * desc[4:]).sum(-1)
+    assert same.min() > 0.98 and other.max() < same.min() - 0.2
+
+
+def test_progress_features_and_thumbnail_tracker_in_the_policy(tiny_backbones):
+    with pytest.raises(ValueError, match="progress_features"):
+        FlowDiTConfig(device="cpu", progress_features="orb")
+    torch.manual_seed(0)
+    policy = FlowDiTPolicy(tiny_config(tiny_backbones, closed_loop=True, progress_features="thumbnail")).eval()
+    batch = _env_batch(policy)
+    video = batch[schema.REFERENCE_VIDEO]
+    from lerobot_flowdit.encoders import prepare_frames
+
+    positions = []
+    for step in (0, 2, 4, 6, 8, 10):
+        live = prepare_frames(video[:, step], 224)
+        policy.select_action({**batch, schema.LIVE_IMAGE: live})
+        positions.append(int(policy._position))
+    assert positions == [0, 2, 4, 6, 8, 10]
+
+
+def test_horizontal_offset_sign_size_and_abstention():
+    from lerobot_flowdit.servo import horizontal_offset, image_band
+
+    frames = torch.from_numpy(toy_frames(3, shift=20)).permute(0, 3, 1, 2).float() / 255.0
+    bands = image_band(frames)
+    # live = frame 1; frame 0's scene sits 20 px further right, frame 2's 20 px further left
+    off = horizontal_offset(bands[1:2].expand(2, -1, -1), bands[[0, 2]])
+    assert off[0] > 0 > off[1]
+    assert torch.allclose(off.abs(), torch.full((2,), 20 / 224), atol=0.01)
+    flat = torch.zeros_like(bands[:1])
+    assert float(horizontal_offset(flat, bands[:1])) == 0.0  # nothing to correlate: no correction
+    noise = image_band(torch.rand(1, 3, 224, 224, generator=torch.Generator().manual_seed(0)))
+    assert float(horizontal_offset(noise, bands[:1])) == 0.0  # views that do not match: no correction
+
+
+def test_servo_adds_the_heading_correction_in_closed_loop(tiny_backbones):
+    from lerobot_flowdit.encoders import prepare_frames
+    from lerobot_flowdit.servo import horizontal_offset, image_band
+
+    with pytest.raises(ValueError, match="servo_gain"):
+        FlowDiTConfig(device="cpu", servo_gain=-1.0)
+    torch.manual_seed(0)
+    plain = FlowDiTPolicy(tiny_config(tiny_backbones, closed_loop=True, ema_alpha=0.0, track_progress=False)).eval()
+    servo = FlowDiTPolicy(tiny_config(tiny_backbones, closed_loop=True, ema_alpha=0.0, track_progress=False,
+                                      servo_gain=2.0)).eval()
+    servo.load_state_dict(plain.state_dict())
+    batch = _env_batch(plain)
+    video = batch[schema.REFERENCE_VIDEO]
+    live = prepare_frames(video[:, 3], 224)  # the robot sees frame 3 while the clock says frame 0
+    noise = torch.randn(1, 8, 3, generator=torch.Generator().manual_seed(0))
+    a = plain.select_action({**batch, schema.LIVE_IMAGE: live}, noise=noise.clone())
+    b = servo.select_action({**batch, schema.LIVE_IMAGE: live}, noise=noise.clone())
+    expected = 2.0 * horizontal_offset(image_band(live), image_band(prepare_frames(video[:, 0], 224)))
+    assert float(expected) != 0.0
+    assert torch.allclose(b[:, :2], a[:, :2]) and torch.allclose(b[:, 2], (a[:, 2] + expected).clamp(-1, 1), atol=1e-5)
