@@ -26,6 +26,9 @@ class PrimingPolicy:
     min_incidence: float = 0.2  # share of earlier first attempts showing a mode before it is pre-empted
     min_tasks: int = 3  # earlier tasks of the scope needed before incidence is trusted
     min_fix_rate: float = 0.5  # wins / tries an edit needs at removing the mode
+    # An edit is applied up-front only on evidence from at least two earlier tasks: one rescue may be
+    # that task's luck, and a primed edit that does not fit costs the next task an iteration.
+    min_wins: int = 2
     min_calibration: int = 3  # accepted tasks of a scope before its distance / turn calibration is applied
     min_calibration_change: float = 0.1  # smaller corrections are within the judge's tolerance: not applied
     max_calibration_spread: float = 0.2  # std of log(accepted / estimated) above this = estimates disagree, not applied
@@ -35,8 +38,8 @@ class PrimingPolicy:
     max_guess_spread: float = 0.4
 
 
-def _trusted(wins: int, tries: int, rate: float) -> bool:
-    return wins >= 1 and wins >= rate * tries
+def _trusted(wins: int, tries: int, rate: float, min_wins: int = 1) -> bool:
+    return wins >= min_wins and wins >= rate * tries
 
 
 def _frequent_modes(memory: LongTermMemory, task: Task, kind: str, policy: PrimingPolicy) -> list[str]:
@@ -52,7 +55,7 @@ def _frequent_modes(memory: LongTermMemory, task: Task, kind: str, policy: Primi
 def _best_fix(memory: LongTermMemory, task: Task, mode: str, prompt: Prompt, intent: Intent, policy: PrimingPolicy) -> str | None:
     for embodiment in (task.embodiment, None):  # own embodiment first, then what worked anywhere
         rows = [(w / max(t, 1), w, k) for k, (w, t) in memory.fixes(embodiment, mode).items()
-                if k in BY_KEY and BY_KEY[k].primable and _trusted(w, t, policy.min_fix_rate)]
+                if k in BY_KEY and BY_KEY[k].primable and _trusted(w, t, policy.min_fix_rate, policy.min_wins)]
         for _, _, key in sorted(rows, key=lambda r: (-r[0], -r[1], r[2])):
             pw, pt = memory.primed_record(task.embodiment, key)
             if pt >= 2 and not _trusted(pw, pt, 0.5):
@@ -68,7 +71,7 @@ def prime_from_memory(prompt: Prompt, task: Task, memory: LongTermMemory, policy
     kind = task.category or intent.kind
     chosen: list[str] = []
     for key, wins, tries in memory.strategies(task.embodiment, kind, prompt.generator):
-        if key in BY_KEY and BY_KEY[key].primable and _trusted(wins, tries, 0.5):
+        if key in BY_KEY and BY_KEY[key].primable and _trusted(wins, tries, 0.5, policy.min_wins):
             chosen.append(key)
     for mode in _frequent_modes(memory, task, kind, policy):
         key = _best_fix(memory, task, mode, prompt, intent, policy)

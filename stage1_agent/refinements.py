@@ -146,7 +146,9 @@ def _clearance_up(p: Prompt, it: Intent) -> Prompt:
 
 
 def _stop_earlier(p: Prompt, it: Intent) -> Prompt:
-    sd = (p.motion.stop_distance_m if p.motion.stop_distance_m is not None else 0.5) + 0.35
+    # From the planner's default (stop at the goal) a first step of 0.35 m: a stop that keeps off the wall
+    # behind the goal without ending short of the landmark; repeatable for more.
+    sd = (p.motion.stop_distance_m if p.motion.stop_distance_m is not None else 0.0) + 0.35
     return replace(p, motion=p.motion.with_(stop_distance_m=round(sd, 3), stop=True),
                    descriptors=_with_descriptor(p, "it stops well before reaching the obstacle ahead"))
 

@@ -115,6 +115,8 @@ def test_long_term_memory_changes_later_first_attempts(tmp_path):
     ltm = LongTermMemory(tmp_path / "ltm.json")
     first = _loop(judge, ltm=ltm).run(_task())
     assert first.num_iterations == 2
+    again = _loop(judge, ltm=LongTermMemory(tmp_path / "ltm.json")).run(replace(_task(), task_id="t0b"))
+    assert again.num_iterations == 2  # one rescue is not yet evidence enough to prime
     reloaded = LongTermMemory(tmp_path / "ltm.json")  # persisted across runs
     second = _loop(judge, ltm=reloaded).run(replace(_task(), task_id="t1"))
     assert "clearance_up" in second.iterations[0].prompt.edits
@@ -197,8 +199,9 @@ def test_failure_mode_memory_primes_later_first_attempts_of_other_kinds(tmp_path
 
     ltm = LongTermMemory(tmp_path / "ltm.json")
     common = dict(embodiment="g1", generator="sim", negative="", accepted_edits=(), tried_edits=())
-    ltm.record_task(kind="path_following", passed=True, first_modes=("near_collision",),
-                    fix_outcomes=(("clearance_up", "near_collision", True), ("reseed", "near_collision", False)), **common)
+    for _ in range(2):  # the fix worked on two earlier tasks: enough evidence to apply it up-front
+        ltm.record_task(kind="path_following", passed=True, first_modes=("near_collision",),
+                        fix_outcomes=(("clearance_up", "near_collision", True), ("reseed", "near_collision", False)), **common)
     for _ in range(2):
         ltm.record_task(kind="obstacle_avoidance", passed=True, first_modes=("near_collision",), **common)
     ltm.flush()

@@ -70,10 +70,10 @@ class _JudgeHatingClearance:
 def _primed_memory() -> LongTermMemory:
     memory = LongTermMemory(None)
     common = dict(embodiment="g1", generator="sim", negative="", accepted_edits=(), tried_edits=(), passed=True)
-    memory.record_task(kind="obstacle_avoidance", first_modes=("near_collision",),
-                       fix_outcomes=(("clearance_up", "near_collision", True),), **common)
     for _ in range(2):
-        memory.record_task(kind="obstacle_avoidance", first_modes=("near_collision",), **common)
+        memory.record_task(kind="obstacle_avoidance", first_modes=("near_collision",),
+                           fix_outcomes=(("clearance_up", "near_collision", True),), **common)
+    memory.record_task(kind="obstacle_avoidance", first_modes=("near_collision",), **common)
     return memory
 
 
@@ -131,3 +131,17 @@ def test_a_failure_mode_nothing_ever_helped_stops_edits_already_tried_on_it_but_
     # One edit that helped once makes the mode fixable: only the per-edit rule applies again.
     memory.record_task(edit_outcomes=(("target_not_seen", "longer_path", True),), **common)
     assert not futile(view, task, intent, "target_not_seen", "reseed")
+
+
+def test_one_rescue_is_not_enough_evidence_to_prime() -> None:
+    from stage1_agent.priming import prime_from_memory
+
+    memory = LongTermMemory(None)
+    common = dict(embodiment="g1", generator="sim", negative="", accepted_edits=(), tried_edits=(), passed=True)
+    memory.record_task(kind="obstacle_avoidance", first_modes=("collision",), fix_outcomes=(("clearance_up", "collision", True),), **common)
+    for _ in range(2):
+        memory.record_task(kind="obstacle_avoidance", first_modes=("collision",), **common)
+    task = Task("t", "Walk around the pallet and stop on the other side.", "g1", category="obstacle_avoidance")
+    assert prime_from_memory(Prompt("walk", generator="sim"), task, memory, PrimingPolicy())[1] == ()
+    memory.record_task(kind="obstacle_avoidance", first_modes=("collision",), fix_outcomes=(("clearance_up", "collision", True),), **common)
+    assert prime_from_memory(Prompt("walk", generator="sim"), task, memory, PrimingPolicy())[1] == ("clearance_up",)

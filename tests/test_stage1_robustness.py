@@ -123,3 +123,12 @@ def test_a_second_sideways_shift_lands_on_the_other_side_of_the_original_goal() 
     right = apply_refinement(left, "shift_goal_right", intent)
     assert left.motion.goal_left_m > 0.3 and right.motion.goal_left_m < -0.3
     assert right.edits == ("shift_goal_left", "shift_goal_right")
+
+
+def test_stop_earlier_first_steps_back_from_the_goal_itself_and_repeats() -> None:
+    intent = parse_instruction("Walk straight to the exit door and stop.")
+    prompt = Prompt("x", motion=MotionPlan(goal_forward_m=5.0, goal_left_m=0.0))
+    once = apply_refinement(prompt, "stop_earlier", intent)
+    twice = apply_refinement(once, "stop_earlier", intent)
+    assert once.motion.stop_distance_m < 0.6 - 0.2  # inside the arrival tolerance: still at the landmark
+    assert twice.motion.stop_distance_m > once.motion.stop_distance_m
