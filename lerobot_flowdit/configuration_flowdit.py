@@ -132,7 +132,7 @@ class FlowDiTConfig(PreTrainedConfig):
     progress_prior: float = 0.02
     progress_features: str = "vision"
     live_flow: bool = True
-    servo_gain: float = 0.0
+    servo_gain: float = 2.0
     use_goal_vision: bool = True
     use_goal_flow: bool = True
     use_obs_vision: bool = True
