@@ -410,7 +410,8 @@ def test_servo_adds_the_heading_correction_in_closed_loop(tiny_backbones):
     with pytest.raises(ValueError, match="servo_gain"):
         FlowDiTConfig(device="cpu", servo_gain=-1.0)
     torch.manual_seed(0)
-    plain = FlowDiTPolicy(tiny_config(tiny_backbones, closed_loop=True, ema_alpha=0.0, track_progress=False)).eval()
+    plain = FlowDiTPolicy(tiny_config(tiny_backbones, closed_loop=True, ema_alpha=0.0, track_progress=False,
+                                      servo_gain=0.0)).eval()
     servo = FlowDiTPolicy(tiny_config(tiny_backbones, closed_loop=True, ema_alpha=0.0, track_progress=False,
                                       servo_gain=2.0)).eval()
     servo.load_state_dict(plain.state_dict())
