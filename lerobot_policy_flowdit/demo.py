@@ -26,7 +26,8 @@ from lerobot_policy_flowdit.subprocs import say as _say
 
 @dataclass(frozen=True)
 class DemoSizes:
-    episodes: int = 40
+    episodes: int = 72
+    perturb_fraction: float = 0.8  # closed loop learns its corrections from the perturbed demonstrations
     train_steps: int = 1500
     batch_size: int = 8
     model_preset: str = "small"
@@ -83,7 +84,8 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
     if not (data / schema.SIDECAR_FILE).exists():
         results["timings_s"]["dataset"] = _run(
             [sys.executable, "-m", "lerobot_flowdit.datasets.build_sim", "--out", str(data), "--recipe", "g1_sim",
-             "--episodes", str(sizes.episodes), "--repo-id", "local/demo_g1_sim"], logs / "build_sim.log")
+             "--episodes", str(sizes.episodes), "--perturb-fraction", str(sizes.perturb_fraction),
+             "--repo-id", "local/demo_g1_sim"], logs / "build_sim.log")
     sidecar = json.loads((data / schema.SIDECAR_FILE).read_text())
     results["dataset"] = {"episodes": sidecar["summary"]["episodes"], "frames": sidecar["summary"]["frames"],
                           "train": len(sidecar["splits"]["train"]), "val": len(sidecar["splits"]["val"])}
