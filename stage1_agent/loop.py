@@ -10,6 +10,7 @@ from dataclasses import dataclass, replace
 from stage1_agent.intent import parse_instruction
 from stage1_agent.memory import LongTermMemory, MemoryView, ShortTermEntry, ShortTermMemory, load_rules
 from stage1_agent.priming import PrimingPolicy, calibrate_from_memory, calibration_scope, prime_from_memory
+from stage1_agent.orchestrators.candidates import remeasured
 from stage1_agent.protocols import Evaluator, Orchestrator, PromptVLM, VideoGenerator
 from stage1_agent.records import Critique, Evaluation, IterationRecord, LoopResult, Prompt, Task
 from stage1_agent.refinements import BY_KEY, SWITCH_PREFIX, apply_refinement
@@ -125,7 +126,14 @@ class ImaginationLoop:
                 record.seconds = time.perf_counter() - start
                 continue
             if iteration < cfg.k_max:
-                step = self.orchestrator.refine(task, base_prompt, bottleneck, base_ev, memory, usable)
+                step = None
+                if best[1] != iteration:
+                    # The latest clip came out worse than the best and is rolled back, but a measurement it
+                    # carries (the landmark seen from its viewpoint) still sizes the next measured edit.
+                    step = remeasured(task, base_prompt, bottleneck, ev, memory, intent,
+                                      [r.prompt.motion for r in records], _lead(base_ev), prompt)
+                if step is None:
+                    step = self.orchestrator.refine(task, base_prompt, bottleneck, base_ev, memory, usable)
                 if step is None:
                     record.seconds = time.perf_counter() - start
                     log.info("%s: no untried refinement left after iteration %d", task.task_id, iteration)
@@ -133,7 +141,7 @@ class ImaginationLoop:
                 prompt, key = step
                 record.refinement = key
                 addressed = tuple(m for m in base_ev.critique.failure_modes if key in BY_KEY and m in BY_KEY[key].modes)
-                lead = base_ev.critique.failure_modes[0] if base_ev.critique.failure_modes else ""
+                lead = _lead(base_ev) or ""
                 memory.short_term.add(ShortTermEntry(iteration, key, bottleneck, float(base_ev.scores.as_dict()[bottleneck]),
                                                      modes=addressed, lead_mode=lead))
             record.seconds = time.perf_counter() - start
@@ -167,6 +175,10 @@ class ImaginationLoop:
             _record_calibration(long_term, task, task.category or intent.kind, estimate, final_prompt.motion)
         long_term.flush()
         return result
+
+
+def _lead(ev: Evaluation) -> str | None:
+    return ev.critique.failure_modes[0] if ev.critique.failure_modes else None
 
 
 def _record_calibration(memory: LongTermMemory, task: Task, kind: str, first, final) -> None:

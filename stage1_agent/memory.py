@@ -100,6 +100,9 @@ def _tally(rows) -> dict[str, Any]:
         cell["wins"] += int(won)
     return table
 
+CALIBRATION_SIGN_EPS = 0.01  # |log(accepted / estimated)| above this counts as a correction in a direction
+
+
 class LongTermMemory:
     """Counts of what worked, across tasks and runs: generator/embodiment pairings, negative-prompt
     templates, and recovery strategies (refinements that led to acceptance) per embodiment/task kind.
@@ -197,12 +200,26 @@ class LongTermMemory:
         spread = float(np.sqrt(max(0.0, float(v["sum_sq"]) / n - mean * mean)))
         return float(np.exp(mean)), n, spread
 
+    def calibration_agreement(self, scope: str, quantity: str) -> float | None:
+        """Share of the scope's samples that needed a correction the way the pooled one goes (a task accepted
+        at its estimate needed none). A mean pulled by one outlier while most tasks needed nothing (or the
+        other way) is not a systematic bias. None when the counts were not kept (older files)."""
+        v = self.snapshot().get("calibration", {}).get(scope, {}).get(quantity, {})
+        n = int(v.get("n", 0))
+        if not n or "n_up" not in v:
+            return None
+        up = float(v.get("sum_log", 0.0)) >= 0
+        return float(v["n_up"] if up else v["n_down"]) / n
+
     # -- writing -------------------------------------------------------------------------------
     def record_calibration(self, scope: str, quantity: str, ratio: float) -> None:
         """Add one accepted/estimated ratio (stored as a log sum + count, so shards merge by addition)."""
         if ratio > 0 and np.isfinite(ratio):
             log_r = float(np.log(ratio))
-            _add_counts(self._delta, {"calibration": {scope: {quantity: {"sum_log": log_r, "sum_sq": log_r * log_r, "n": 1}}}})
+            entry = {"sum_log": log_r, "sum_sq": log_r * log_r, "n": 1,
+                     # which way this task needed its estimate corrected, if at all (for the majority check)
+                     "n_up": int(log_r > CALIBRATION_SIGN_EPS), "n_down": int(log_r < -CALIBRATION_SIGN_EPS)}
+            _add_counts(self._delta, {"calibration": {scope: {quantity: entry}}})
 
     def record_task(
         self,

@@ -36,6 +36,9 @@ class PrimingPolicy:
     # guess, an instructed turn whose target is out of view) carries no information of its own, so the
     # typical accepted value of earlier tasks is the better first guess even when those values spread more.
     max_guess_spread: float = 0.4
+    # Most of the scope's tasks must have needed a correction the same way (not one outlier among estimates
+    # that were right): the mean of few log-ratios is pulled by a single wrong-landmark task.
+    min_calibration_agreement: float = 0.5
 
 
 def _trusted(wins: int, tries: int, rate: float, min_wins: int = 1) -> bool:
@@ -126,6 +129,7 @@ def _scoped(memory: LongTermMemory, embodiment: str, kind: str, method: str, qua
             policy: PrimingPolicy) -> tuple[float, int]:
     factor, n, spread = memory.calibration_stats(calibration_scope(embodiment, kind, method), quantity)
     limit = policy.max_guess_spread if is_guess(method) else policy.max_calibration_spread
-    if n >= policy.min_calibration and spread <= limit:
+    agreement = memory.calibration_agreement(calibration_scope(embodiment, kind, method), quantity)
+    if n >= policy.min_calibration and spread <= limit and (agreement is None or agreement > policy.min_calibration_agreement):
         return factor, n
     return 1.0, 0

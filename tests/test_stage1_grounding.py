@@ -99,6 +99,26 @@ def test_inconsistent_calibration_is_not_applied() -> None:
     assert calibrate_from_memory(prompt, task, memory, PrimingPolicy()).motion == prompt.motion
 
 
+def test_calibration_pulled_by_one_outlier_is_not_applied() -> None:
+    """One task that needed a big correction among tasks accepted at their estimate is no systematic bias:
+    the pooled factor clears the size and spread limits, but most tasks needed nothing, so it is not applied;
+    once most tasks needed the same correction it is."""
+    memory = LongTermMemory(None)
+    scope = calibration_scope("g1", "turning", "turn_instruction:90")
+    for ratio in (0.55, 1.0, 1.0):
+        memory.record_calibration(scope, "turn", ratio)
+    factor, n, spread = memory.calibration_stats(scope, "turn")
+    policy = PrimingPolicy()
+    assert n == 3 and abs(factor - 1.0) > policy.min_calibration_change and spread <= policy.max_guess_spread
+    task = Task("t", "Stay in place and turn right to look at the nearest pallet.", "g1", category="turning")
+    prompt = Prompt("x", motion=MotionPlan(forward=0.0, turn_deg=-90.0, goal_forward_m=0.0, goal_left_m=0.0,
+                                           grounding_method="turn_instruction:90"))
+    assert calibrate_from_memory(prompt, task, memory, policy).motion == prompt.motion
+    for ratio in (0.8, 0.75, 0.8):
+        memory.record_calibration(scope, "turn", ratio)
+    assert calibrate_from_memory(prompt, task, memory, policy).motion.turn_deg > -90.0
+
+
 def test_route_size_edits_are_never_primed() -> None:
     """Task-specific geometric corrections (sized by one clip's measurement) do not carry to other tasks."""
     from stage1_agent.priming import prime_from_memory

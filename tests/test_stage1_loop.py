@@ -307,3 +307,41 @@ def test_memory_stops_spending_iterations_on_refinements_that_never_help():
     no_memory = ImaginationLoop({"scripted": ScriptedGenerator()}, FixedPrompter(), judge, RuleOrchestrator(), long_term=ltm,
                                 rules=load_rules(), config=LoopConfig(use_long_term_memory=False))
     assert no_memory.run(_task()).num_iterations == 5  # the ablation never reads memory
+
+
+class TurnPrompter:
+    name = "turn"
+
+    def build_prompt(self, task: Task, generator: str, memory: MemoryView) -> Prompt:
+        from stage1_agent.records import MotionPlan
+        return Prompt("turn right", generator=generator,
+                      motion=MotionPlan(forward=0.0, turn_deg=-60.0, goal_forward_m=0.0, goal_left_m=0.0))
+
+
+class ViewpointTurnJudge:
+    """A landmark re-located differently from each viewpoint: the clip turned to -80 deg scores below the
+    one turned to -60, yet its measurement (-110) is where the landmark really is."""
+
+    name = "viewpoint"
+    TABLE = {-60.0: (40.0, -80.0), -80.0: (35.0, -110.0)}
+
+    def evaluate(self, task: Task, video: Video, prompt: Prompt) -> Evaluation:
+        turn = prompt.motion.turn_deg
+        if abs(turn + 110.0) < 1.0:
+            return Evaluation(Scores(100.0, 100.0, 100.0), Critique([]))
+        pa, corr = self.TABLE.get(round(turn, 1), (30.0, -60.0))
+        return Evaluation(Scores(pa, 90.0, 90.0), Critique(["under_turn"], "", {"turn_correction_deg": corr}))
+
+
+def test_measured_edit_reapplies_the_latest_clips_measurement_after_a_rollback():
+    loop = ImaginationLoop({"scripted": ScriptedGenerator()}, TurnPrompter(), ViewpointTurnJudge(), RuleOrchestrator(),
+                           rules=load_rules(), config=LoopConfig(k_max=5, use_long_term_memory=False))
+    task = Task("t1", "Stay in place and turn right to look at the nearest pallet.", "g1",
+                image=np.zeros((8, 8, 3), np.uint8), category="turning")
+    result = loop.run(task)
+    turns = [r.prompt.motion.turn_deg for r in result.iterations]
+    # -60 measured -80; -80 scored lower (rolled back) but measured -110: the next edit uses that, from the best
+    # prompt, instead of oscillating back to -80 or -60.
+    assert turns[:2] == [-60.0, -80.0]
+    assert result.passed and turns[2] == -110.0 and result.num_iterations == 3
+    assert result.iterations[2].prompt.edits[0] == "turn_more"  # refined from the best (-60) prompt's edit log

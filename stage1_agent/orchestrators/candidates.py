@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from stage1_agent.intent import Intent
 from stage1_agent.memory import MemoryView
-from stage1_agent.records import Prompt, Task
-from stage1_agent.refinements import CATALOGUE, SWITCH_PREFIX, Refinement
+from stage1_agent.records import Evaluation, Prompt, Task
+from stage1_agent.refinements import BY_KEY, CATALOGUE, SWITCH_PREFIX, Refinement
 
 
 def applicable(ref: Refinement, prompt: Prompt, task: Task, intent: Intent) -> bool:
@@ -76,3 +78,52 @@ def allowed(task: Task, prompt: Prompt, bottleneck: str, memory: MemoryView, int
 def switch_options(prompt: Prompt, memory: MemoryView, generators: tuple[str, ...]) -> list[str]:
     tried = memory.short_term.tried()
     return [SWITCH_PREFIX + g for g in generators if g != prompt.generator and SWITCH_PREFIX + g not in tried]
+
+
+# A latest-clip measurement this close to the target that clip was planned for confirms it (the clip missed
+# for another reason, e.g. its route stopped short), so it is no new evidence: about half the judge's
+# arrival (0.6 m) and facing (14 deg) tolerances.
+REMEASURE_MIN_M = 0.3
+REMEASURE_MIN_DEG = 7.0
+
+
+def _moved(a, b) -> bool:
+    """Whether motion plan `b` asks for a materially different goal / turn than `a`."""
+    if abs((a.turn_deg or 0.0) - (b.turn_deg or 0.0)) > REMEASURE_MIN_DEG:
+        return True
+    if None in (a.goal_forward_m, a.goal_left_m, b.goal_forward_m, b.goal_left_m):
+        return False
+    return float(((a.goal_forward_m - b.goal_forward_m) ** 2 + (a.goal_left_m - b.goal_left_m) ** 2) ** 0.5) > REMEASURE_MIN_M
+
+
+def remeasured(task: Task, base: Prompt, bottleneck: str, latest: Evaluation, memory: MemoryView, intent: Intent,
+               tried: list, lead_mode: str | None = None, latest_prompt: Prompt | None = None) -> tuple[Prompt, str] | None:
+    """A measured edit (route size, turn angle) sized by the LATEST clip's measurement, applied to the best
+    prompt, when the latest clip was itself made by a measured edit and scored below the best.
+
+    Such a clip was rolled back, but its measurement (where the judge re-located the landmark, in the
+    start frame) is new evidence: the landmark seen from a different viewpoint. Throwing it away and
+    re-measuring the best clip only reproduces the rolled-back target, so the loop oscillates. Taken only
+    when it gives a motion not tried yet on this task and materially different from the target the latest
+    clip was planned for (else the measurement only confirms that target), at most 3 times per edit, and
+    never an edit long-term memory knows as futile."""
+    entries = memory.short_term.entries
+    if not entries or latest.scores is None:
+        return None
+    last = BY_KEY.get(entries[-1].refinement)
+    if last is None or last.measured is None:
+        return None
+    modes = set(latest.critique.failure_modes)
+    measurements = latest.critique.measurements or {}
+    for ref in CATALOGUE:
+        if ref.measured is None or bottleneck not in ref.targets or not modes.intersection(ref.modes):
+            continue
+        if sum(e.refinement == ref.key for e in entries) >= 3 or futile(memory, task, intent, lead_mode, ref.key):
+            continue
+        refined = ref.measured(base, measurements)
+        if refined is None or refined.motion in tried:
+            continue
+        if latest_prompt is not None and not _moved(latest_prompt.motion, refined.motion):
+            continue
+        return replace(refined, edits=(*base.edits, ref.key)), ref.key
+    return None
