@@ -72,3 +72,26 @@ def test_resume_after_kill(tmp_path):
     assert ds.num_episodes == 3 and [e["task_id"] for e in side["episodes"]] == [p.task.task_id for p in plans]
     assert sorted({int(x) for x in ds.hf_dataset["episode_index"]}) == [0, 1, 2]
     assert len(ds.hf_dataset) == ds.num_frames == sum(e["length"] for e in side["episodes"])
+
+
+def test_a_part_with_a_short_video_is_encoded_again(tmp_path, monkeypatch):
+    import pytest
+
+    import lerobot_flowdit.datasets.build_sim as build_sim
+
+    real = build_sim._short_videos
+    seen = []
+
+    def flaky(root):
+        seen.append(real(root))  # the real check on the real part: nothing missing
+        return ["episode 0 observation.images.reference"] if len(seen) == 1 else seen[-1]
+
+    monkeypatch.setattr(build_sim, "_short_videos", flaky)
+    out = tmp_path / "ds"
+    assert build(BuildConfig(out=out, episodes=2, part_size=2, workers=0, perturb_fraction=0.0))["episodes"] == 2
+    assert seen == [[], []]  # the first write was rejected and the part written again
+    ds, _ = _load(out)
+    assert ds.num_frames == sum(e["length"] for e in _load(out)[1]["episodes"])
+    monkeypatch.setattr(build_sim, "_short_videos", lambda root: ["episode 1 observation.images.front"])
+    with pytest.raises(RuntimeError, match="vcodec"):
+        build(BuildConfig(out=tmp_path / "ds2", episodes=1, part_size=1, workers=0, perturb_fraction=0.0))

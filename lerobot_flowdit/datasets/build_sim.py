@@ -38,6 +38,9 @@ DONE_MARKER = "done.json"
 BUILD_VERSION = 1
 
 
+ENCODE_ATTEMPTS = 3
+
+
 @dataclass(frozen=True)
 class Recipe:
     embodiment: str
@@ -136,8 +139,8 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides how to stop
 
 
-def _write_part(cfg: BuildConfig, part_root: Path, plans: list[EpisodePlan], robot_type: str,
-                episodes: Iterator[tuple[EpisodePlan, EpisodeData]], bar: tqdm) -> list[dict[str, Any]]:
+def _write_part(cfg: BuildConfig, part_root: Path, items: list[tuple[EpisodePlan, EpisodeData]],
+                robot_type: str) -> list[dict[str, Any]]:
     from lerobot.configs.video import RGBEncoderConfig
     from lerobot.datasets import LeRobotDataset
 
@@ -150,8 +153,7 @@ def _write_part(cfg: BuildConfig, part_root: Path, plans: list[EpisodePlan], rob
     )
     records: list[dict[str, Any]] = []
     try:
-        for _ in plans:
-            plan, data = next(episodes)
+        for plan, data in items:
             for t in range(data.length):
                 ds.add_frame({
                     schema.LIVE_IMAGE: data.live[t],
@@ -167,8 +169,6 @@ def _write_part(cfg: BuildConfig, part_root: Path, plans: list[EpisodePlan], rob
                 "category": plan.task.category, "instruction": plan.task.instruction, "perturbed": data.perturbed,
                 "expert_success": data.success, "length": data.length,
             })
-            bar.update(1)
-            bar.set_postfix(part_frames=sum(r["length"] for r in records))
     finally:
         ds.finalize()  # an unfinalized v3 dataset has unreadable parquet files
     return records
@@ -202,7 +202,21 @@ def build(cfg: BuildConfig) -> dict[str, Any]:
     try:
         for k in todo:
             root = parts / f"part_{k:04d}"
-            records = _write_part(cfg, root, chunks[k], emb, episodes, bar)
+            items = []
+            for _ in chunks[k]:
+                items.append(next(episodes))
+                bar.update(1)
+            for attempt in range(1, ENCODE_ATTEMPTS + 1):
+                records = _write_part(cfg, root, items, emb)
+                short = _short_videos(root)
+                if not short:
+                    break
+                logger.warning("%s: videos with missing frames (%s); encoding the part again (%d/%d)",
+                               root.name, ", ".join(short), attempt, ENCODE_ATTEMPTS)
+                shutil.rmtree(root)
+            else:
+                raise RuntimeError(f"{root}: the video encoder kept losing frames ({', '.join(short)}); "
+                                   "try another --vcodec (e.g. libx264)")
             (root / DONE_MARKER).write_text(json.dumps({"episodes": records}))
     finally:
         bar.close()
@@ -214,6 +228,24 @@ def build(cfg: BuildConfig) -> dict[str, Any]:
     _write_sidecar(out, summary, parts, len(chunks), complete=True)
     shutil.rmtree(parts, ignore_errors=True)
     return summary
+
+
+def _short_videos(root: Path) -> list[str]:
+    """'episode N key' for every episode whose encoded video holds fewer frames than the episode has rows.
+
+    The streaming encoder has been seen to drop the last frame of a file now and then; a dataset with a
+    short video fails much later, inside training, so it is caught here.
+    """
+    from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
+
+    meta = LeRobotDatasetMetadata("local/part", root=root)
+    out = []
+    for ep in meta.episodes:
+        for key in meta.video_keys:
+            frames = round((float(ep[f"videos/{key}/to_timestamp"]) - float(ep[f"videos/{key}/from_timestamp"])) * meta.fps)
+            if frames < int(ep["length"]):
+                out.append(f"episode {ep['episode_index']} {key}")
+    return out
 
 
 def _raise_interrupt(signum: int, frame: Any) -> None:
