@@ -140,7 +140,7 @@ def _ignore_sigint() -> None:
 
 
 def _write_part(cfg: BuildConfig, part_root: Path, items: list[tuple[EpisodePlan, EpisodeData]],
-                robot_type: str) -> list[dict[str, Any]]:
+                robot_type: str, streaming: bool = True) -> list[dict[str, Any]]:
     from lerobot.configs.video import RGBEncoderConfig
     from lerobot.datasets import LeRobotDataset
 
@@ -149,7 +149,7 @@ def _write_part(cfg: BuildConfig, part_root: Path, items: list[tuple[EpisodePlan
         root=part_root, robot_type=robot_type, use_videos=True, video_backend=VIDEO_BACKEND,
         rgb_encoder=RGBEncoderConfig(vcodec=cfg.vcodec),
         # Encode while frames arrive: no temporary PNGs and no encoder process pool per episode.
-        streaming_encoding=True,
+        streaming_encoding=streaming,
     )
     records: list[dict[str, Any]] = []
     try:
@@ -207,7 +207,8 @@ def build(cfg: BuildConfig) -> dict[str, Any]:
                 items.append(next(episodes))
                 bar.update(1)
             for attempt in range(1, ENCODE_ATTEMPTS + 1):
-                records = _write_part(cfg, root, items, emb)
+                # the streaming encoder is fast but can lose a file's last frame; retries encode per episode
+                records = _write_part(cfg, root, items, emb, streaming=attempt == 1)
                 short = _short_videos(root)
                 if not short:
                     break
