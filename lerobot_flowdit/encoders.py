@@ -96,16 +96,19 @@ def local_contrast(gray: Tensor, k: int = 5) -> Tensor:
     return (gray - mean) / (var + 1e-3).sqrt()
 
 
+def grey(frames: Tensor) -> Tensor:
+    """(..., 3, H, W) -> (N, 1, H, W) channel mean, leading dimensions flattened."""
+    return frames.reshape(-1, *frames.shape[-3:]).float().mean(dim=1, keepdim=True)
+
+
 def thumbnail_descriptor(frames: Tensor, size: int = 32) -> Tensor:
     """(..., 3, H, W) -> (..., size*size) unit-norm, patch-normalised grey thumbnails (SeqSLAM-style).
 
     A place descriptor for following a route: insensitive to lighting and to small misalignments,
     and informative without any learned weights, unlike the features of an untrained backbone.
     """
-    lead = frames.shape[:-3]
-    gray = frames.reshape(-1, *frames.shape[-3:]).float().mean(dim=1, keepdim=True)
-    small = local_contrast(F.interpolate(gray, size=(size, size), mode="area")).flatten(1)
-    return F.normalize(small, dim=-1).reshape(*lead, -1)
+    small = local_contrast(F.interpolate(grey(frames), size=(size, size), mode="area")).flatten(1)
+    return F.normalize(small, dim=-1).reshape(*frames.shape[:-3], -1)
 
 
 class CostVolume(nn.Module):
@@ -127,7 +130,7 @@ class CostVolume(nn.Module):
 
     def forward(self, first: Tensor, second: Tensor) -> Tensor:
         """(N, 3, h, w) x 2 -> (N, out_dim)."""
-        a, b = (local_contrast(x.mean(dim=1, keepdim=True)) for x in (first, second))
+        a, b = (local_contrast(grey(x)) for x in (first, second))
         h, w = a.shape[-2:]
         mx = max(1, round(self.max_shift * w))
         my = max(1, round(self.max_shift * h / 2))

@@ -31,7 +31,8 @@ class ReferenceFeatures:
     """Everything FlowDiT needs from one reference video, computed once per episode.
 
     vision: (B, T, Dv) DINOv2 features of every frame.
-    pairs: gap -> (B, T, Dp) flow-CNN features of the pair (frame i, frame min(i + gap, length - 1)).
+    pairs: gap -> (B, T, Dp) flow-CNN features of the pair (frame i, frame min(i + gap, length - 1));
+        gap 0 (with `live_flow`) is open loop's registration pair.
     length: (B,) number of real frames.
     language: (B, Dt) CLIP embedding of the instruction.
     small: (B, T, 3, f, f) frames at the flow CNN's resolution (for the live registration pair).
@@ -120,7 +121,8 @@ class FlowDiTModel(nn.Module):
         self.sample_scheduler.set_timesteps(config.num_inference_steps)
         self.cache: FeatureCache | None = None
         gaps = {b - a for a, b in zip(config.reference_offsets[:-1], config.reference_offsets[1:], strict=True)}
-        self.pair_gaps = sorted(gaps)
+        # gap 0 (each frame with itself) is the registration pair of open loop, computed once per episode
+        self.pair_gaps = sorted(gaps | ({0} if config.live_flow else set()))
 
     def _apply(self, fn, recurse: bool = True):
         super()._apply(fn, recurse)
@@ -248,8 +250,8 @@ class FlowDiTModel(nn.Module):
         obs = vision[:, 0] if obs_vision is None else obs_vision
         registration = None
         if self.flow.registration is not None:
-            here = ref.small[rows[:, 0], idx[:, 0]]
-            registration = self.flow.pair_features(here if live_small is None else live_small, here)
+            registration = (ref.pairs[0][rows[:, 0], idx[:, 0]] if live_small is None
+                            else self.flow.pair_features(live_small, ref.small[rows[:, 0], idx[:, 0]]))
         return self.assemble(vision.mean(dim=1), self.flow.pool(pair_feats, registration), obs, ref.language)
 
     # ---- diffusion -----------------------------------------------------------------------------

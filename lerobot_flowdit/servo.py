@@ -13,7 +13,7 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor
 
-from lerobot_flowdit.encoders import local_contrast
+from lerobot_flowdit.encoders import grey, local_contrast
 
 BAND_WIDTH = 64
 BAND_HEIGHT = 24
@@ -21,12 +21,11 @@ BAND_HEIGHT = 24
 
 def image_band(frames: Tensor) -> Tensor:
     """(..., 3, H, W) -> (..., BAND_HEIGHT, BAND_WIDTH): the image's middle rows, grey, contrast-normalised."""
-    lead = frames.shape[:-3]
-    gray = frames.reshape(-1, *frames.shape[-3:]).float().mean(dim=1, keepdim=True)
+    gray = grey(frames)
     h = gray.shape[-2]
     middle = gray[..., int(0.3 * h) : max(int(0.7 * h), int(0.3 * h) + 1), :]
     small = local_contrast(F.interpolate(middle, size=(BAND_HEIGHT, BAND_WIDTH), mode="area"))
-    return small.reshape(*lead, BAND_HEIGHT, BAND_WIDTH)
+    return small.reshape(*frames.shape[:-3], BAND_HEIGHT, BAND_WIDTH)
 
 
 def horizontal_offset(live: Tensor, ref: Tensor, max_shift: float = 0.25, min_peak: float = 0.5) -> Tensor:
