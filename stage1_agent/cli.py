@@ -132,7 +132,21 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
     cfg = _config(args)
     setup_logging(args.out, "experiment.log")
-    summary = run_experiment(cfg, _suite_tasks(args), args.out, resume=not args.no_resume, progress=not args.quiet)
+    warmup: list[Task] = []
+    if args.warmup_tasks:
+        from stage1_agent.tasks import load_task_file
+
+        warmup += load_task_file(args.warmup_tasks)
+    embodiments = [e.strip() for e in (args.sim_suite or "").split(",") if e.strip()]
+    if args.warmup and embodiments:
+        from stage1_agent.experiment import warmup_tasks
+
+        from lerobot_flowdit.envs.tasks import SUITES
+
+        for emb in embodiments:  # default: as many as the suite has of that embodiment
+            warmup += warmup_tasks([emb], args.warmup if args.warmup > 0 else sum(SUITES[emb].values()))
+    summary = run_experiment(cfg, _suite_tasks(args), args.out, resume=not args.no_resume, progress=not args.quiet,
+                             warmup=warmup)
     print(summary["markdown"])
     return 0
 
@@ -161,6 +175,11 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--no-resume", action="store_true")
         p.add_argument("--quiet", action="store_true")
         _backend_args(p)
+        if name == "experiment":
+            p.add_argument("--warmup", type=int, default=-1, metavar="N",
+                           help="memory condition: first learn on N sim tasks per --sim-suite embodiment from fresh "
+                                "train-range scene seeds, none in any suite (default: the suite's size; 0: none)")
+            p.add_argument("--warmup-tasks", type=Path, help="JSONL/YAML tasks the memory condition learns on first")
         if name == "suite":
             p.add_argument("--shard", help="I/N: run every N-th task starting at I")
             p.add_argument("--no-dataset", action="store_true")

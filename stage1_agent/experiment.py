@@ -2,7 +2,9 @@
 
 Single-shot is iteration 1 of the agentic run without memory: the same deterministic first attempt
 (same prompt, seed and generator), so it is exactly "the best first attempt the system can make".
-The memory condition shares one long-term memory across the suite, in task order (online learning).
+Long-term memory persists across tasks and runs, so the memory condition first learns on warm-up tasks
+that are not in the suite (fresh scene seeds of the train range), then goes on learning online through
+the suite in task order. The cold-start condition runs the suite from an empty memory (online only).
 """
 
 from __future__ import annotations
@@ -130,26 +132,57 @@ def _plot(curves: dict[str, list[float]], rows: dict[str, dict[str, dict[str, fl
     return True
 
 
-def run_experiment(cfg: Stage1Config, tasks: list[Task], out: Path, *, resume: bool = True, progress: bool = True) -> dict[str, Any]:
+WARMUP_START = 5_000  # seed-stream offset of warm-up tasks: clear of the suites and of build_sim's variants
+
+
+def warmup_tasks(embodiments: list[str], count: int) -> list[Task]:
+    """`count` sim tasks per embodiment on fresh train-range scene seeds, none of them in any split's suite."""
+    from lerobot_flowdit.envs.tasks import make_task_variants
+
+    from stage1_agent.tasks import task_from_nav
+
+    return [task_from_nav(t, with_image=False) for emb in embodiments
+            for t in make_task_variants(emb, count, split="train", start=WARMUP_START)]
+
+
+def _memory_run(cfg: Stage1Config, tasks: list[Task], warmup: list[Task], out: Path, resume: bool,
+                progress: bool) -> list[dict[str, Any]]:
+    """Warm-up tasks, then the suite, with one long-term memory file (in `out`); the suite's reports."""
+    mem_cfg = replace(cfg, use_long_term_memory=True, long_term_memory=str(out / "long_term_memory.json"))
+    if warmup:
+        run_suite(mem_cfg, warmup, out / "warmup", resume=resume, progress=progress)
+    return run_suite(mem_cfg, tasks, out, resume=resume, progress=progress).reports
+
+
+def run_experiment(cfg: Stage1Config, tasks: list[Task], out: Path, *, resume: bool = True, progress: bool = True,
+                   warmup: list[Task] | None = None) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
+    warmup = list(warmup or [])
     no_mem = replace(cfg, use_long_term_memory=False)
     agentic = run_suite(no_mem, tasks, out / "agentic", resume=resume, progress=progress).reports
-    mem_cfg = replace(cfg, use_long_term_memory=True, long_term_memory=str(out / "agentic_memory" / "long_term_memory.json"))
-    memory = run_suite(mem_cfg, tasks, out / "agentic_memory", resume=resume, progress=progress).reports
+    memory = _memory_run(cfg, tasks, warmup, out / "agentic_memory", resume, progress)
     single = [_single_shot(r, cfg.tau) for r in agentic]
     rows = {"single-shot": _rows(single), "agentic": _rows(agentic), "agentic + memory": _rows(memory)}
     curves = {"agentic": best_so_far_curve(agentic, cfg.k_max), "agentic + memory": best_so_far_curve(memory, cfg.k_max)}
+    runs = [agentic, memory]
+    if warmup:  # the same memory without the warm-up: what online learning within the suite alone gives
+        cold = _memory_run(cfg, tasks, [], out / "agentic_memory_cold", resume, progress)
+        rows["agentic + memory, cold start"] = _rows(cold)
+        curves["agentic + memory, cold start"] = best_so_far_curve(cold, cfg.k_max)
+        runs.append(cold)
     order = [e for e in ("g1", "drone", "wheeled") if any(t.embodiment == e for t in tasks)] + ["all"]
 
     # Judge vs. simulator ground truth, for every sim-rendered candidate the judge saw.
     iter_pairs = [(_judge_pass(h, cfg.tau), bool(h["facts"]["success"]))
-                  for rs in (agentic, memory) for r in rs for h in r["history"] if "success" in h.get("facts", {})]
+                  for rs in runs for r in rs for h in r["history"] if "success" in h.get("facts", {})]
     collision_pairs = [(_judge_pass(h, cfg.tau), not h["facts"]["collided"])
-                       for rs in (agentic, memory) for r in rs for h in r["history"] if "collided" in h.get("facts", {})]
+                       for rs in runs for r in rs for h in r["history"] if "collided" in h.get("facts", {})]
     video_only = _video_only_verdicts(agentic, tasks, out / "agentic", cfg)
     summary: dict[str, Any] = {
         "rows": rows, "curves": curves,
-        "mean_iterations": {"agentic": rows["agentic"]["all"]["iterations"], "agentic + memory": rows["agentic + memory"]["all"]["iterations"]},
+        "mean_iterations": {name: table["all"]["iterations"] for name, table in rows.items() if name != "single-shot"},
+        "memory_warmup_tasks": len(warmup),
+        "stopped_by_memory": sum(str(r.get("stopped", "")).startswith("memory") for r in memory),
         "judge_vs_sim_success_all_candidates": confusion(iter_pairs),
         "judge_vs_sim_no_collision_all_candidates": confusion(collision_pairs),
         "video_only_judge_vs_sim_success_returned": confusion(video_only),
@@ -157,12 +190,14 @@ def run_experiment(cfg: Stage1Config, tasks: list[Task], out: Path, *, resume: b
     }
     md = ["# Stage I: single-shot vs agentic vs agentic + long-term memory", "",
           f"{len(tasks)} tasks, tau = {cfg.tau:.0f}, K_max = {cfg.k_max}; generators {cfg.generators}, VLM {cfg.vlm}, "
-          f"judge {cfg.evaluator}, orchestrator {cfg.orchestrator}.", "",
+          f"judge {cfg.evaluator}, orchestrator {cfg.orchestrator}. Long-term memory: "
+          + (f"learned on {len(warmup)} warm-up tasks outside the suite, then online through it"
+             if warmup else "from empty, learned online through the suite") + ".", "",
           _fmt_table(rows, order), "",
           "Mean score (best so far) per iteration: " + ", ".join(
               f"{name}: " + " -> ".join(f"{v:.1f}" for v in c) for name, c in curves.items()), "",
-          f"Mean iterations: agentic {summary['mean_iterations']['agentic']:.2f}, "
-          f"agentic + memory {summary['mean_iterations']['agentic + memory']:.2f}.", ""]
+          "Mean iterations: " + ", ".join(f"{name} {v:.2f}" for name, v in summary["mean_iterations"].items())
+          + f"; tasks memory stopped early as a known dead end: {summary['stopped_by_memory']}.", ""]
     for key, title, truth in (("judge_vs_sim_success_all_candidates", "Judge pass vs sim success (every candidate)", "sim success"),
                               ("judge_vs_sim_no_collision_all_candidates", "Judge pass vs sim no-collision (every candidate)", "no collision"),
                               ("video_only_judge_vs_sim_success_returned", "Pixels-only judge pass vs sim success (returned videos)", "sim success")):

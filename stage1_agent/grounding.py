@@ -22,6 +22,7 @@ from stage1_agent.records import MotionPlan, Task
 
 NOMINAL_RANGE_M = 4.0  # goal distance assumed when the landmark cannot be located in I_0
 PATH_GUESS_M = (3.0, 2.5)  # forward, sideways guess for a route whose goal is round a corner
+PATH_GUESS_U_M = (1.5, 4.5)  # ... round two corners the same way (a U: back alongside the way in)
 # Where the robot should stop relative to the landmark's visible floor contact: beyond the near edge
 # of a floor pad (its centre), short of a solid face (shelves, pallets, boxes) by a comfortable standoff.
 # A doorway is an opening: "at the door" is in the doorway, at the floor line of its frame.
@@ -65,23 +66,50 @@ class Target:
         return " ".join(w for w in (self.colour, self.kind) if w)
 
 
+# Landmark nouns an instruction may end at, singular -> kind; kinds outside STANDOFF_M carry no paint or
+# material this module can find (tables, beds, chairs, carts, corridor and aisle ends).
+_NOUNS = {"marker": "marker", "markers": "marker", "door": "door", "doors": "door", "shelf": "shelf",
+          "shelves": "shelf", "pallet": "pallet", "pallets": "pallet", "boxes": "box", "crates": "box",
+          "table": "table", "bed": "bed", "chair": "chair", "cart": "cart", "corridor": "corridor_end",
+          "aisle": "corridor_end", "hallway": "corridor_end", "desk": "table", "sofa": "sofa"}
+
+
 def instruction_target(instruction: str) -> Target:
-    """The last coloured landmark named (instructions end at their goal: "... then stop at the X"); else
-    the last pallet / stack of boxes named, flagged `beyond` when the route ends on its other side."""
+    """The landmark the instruction ends at: the last landmark noun named ("move past the red door ... and
+    head to the nearest table" ends at the table, which no colour identifies), with the paint word just
+    before it; a pallet / stack of boxes is flagged `beyond` when the route ends on its other side."""
     text = instruction.lower()
     words = re.findall(r"[a-z]+", text)
     for i in range(len(words) - 1, -1, -1):
-        if words[i] in PAINT:
-            kind = next((w for w in words[i + 1:i + 4] if w in _KINDS), None)
-            return Target(words[i], kind)
-    for i in range(len(words) - 1, -1, -1):
-        kind = "pallet" if words[i] in ("pallet", "pallets") else "box" if words[i] in ("boxes", "crates") else None
-        if kind:
-            beyond = bool(re.search(r"\b(other side|beyond)\b", text))
-            return Target(None, kind, beyond)
-    if "door" in words or "doors" in words:
-        return Target(None, "door")  # a door named without its colour; `resolve_target` may find it in I_0
-    return Target(None, None)
+        kind = _NOUNS.get(words[i])
+        if kind is None:
+            continue
+        colour = next((w for w in reversed(words[max(0, i - 3):i]) if w in PAINT), None)
+        if colour is not None:
+            return Target(colour, kind if kind in _KINDS else None)
+        if kind in UNPAINTED:
+            return Target(None, kind, bool(re.search(r"\b(other side|beyond)\b", text)))
+        return Target(None, kind)  # a door may still be resolved from I_0 (`resolve_target`); others are not findable
+    colour = next((w for w in reversed(words) if w in PAINT), None)  # "... to the red one": a colour alone
+    return Target(colour, None)
+
+
+def route_side(instruction: str) -> int:
+    """+1 / -1 when every turn a moving route names goes left / right (so its goal lies to that side of the
+    start heading), 0 when it names none or both."""
+    sides = {1 if w == "left" else -1 for w in re.findall(r"\b(?:turn|bank)\w*\s+(left|right)\b", instruction.lower())}
+    return sides.pop() if len(sides) == 1 else 0
+
+
+# A sighting this far (deg) to the other side of the start heading than every instructed turn cannot be the
+# goal of that route: it is another landmark of the same paint (the first of two shelves, one passed on the way).
+WRONG_SIDE_DEG = 3.0
+
+
+def on_route_side(bearing_deg: float, side: int) -> bool:
+    """Whether a landmark at this bearing (deg, + left, from the start heading) can end a route whose turns
+    all go to `side` (0 = no constraint)."""
+    return not side or bearing_deg * side > -WRONG_SIDE_DEG
 
 
 def resolve_target(target: Target, first_image: np.ndarray | None, camera: Camera) -> Target:
@@ -111,6 +139,10 @@ def ground_plan(plan: MotionPlan, intent: Intent, task: Task, image: np.ndarray 
     seen = sight(image, target.look, camera) if (image is not None and target.look) else None
     notes: list[str] = []
     moves = intent.moves
+    side = route_side(task.instruction) if moves else 0
+    if seen is not None and not on_route_side(seen.bearing_deg, side):
+        notes.append(f"{target.label} seen at {seen.bearing_deg:+.0f} deg, against the instructed turns: another one")
+        seen = None
     if not moves:
         turn = plan.turn_deg
         method = f"turn_instruction:{abs(float(turn)):.0f}"  # asked 90 and asked 180 err differently: never pooled
@@ -136,12 +168,14 @@ def ground_plan(plan: MotionPlan, intent: Intent, task: Task, image: np.ndarray 
         how = f"{target.label} seen at {seen.bearing_deg:+.0f} deg, range unknown (nominal)"
         method = f"bearing:{target.kind or 'landmark'}"
     elif intent.turn_sign and (intent.follow_path or intent.forward):
-        fwd, left = PATH_GUESS_M[0], intent.turn_sign * PATH_GUESS_M[1]
-        how = "goal round the corner: nominal forward + turn-side guess"
-        method = "corner_guess"
+        double = side != 0 and len(re.findall(r"\b(?:turn|bank)\w*\s+(?:left|right)\b", task.instruction.lower())) >= 2
+        fwd, sideways = PATH_GUESS_U_M if double else PATH_GUESS_M
+        left = (side or intent.turn_sign) * sideways
+        how = "goal round two corners the same way: U-turn guess" if double else "goal round the corner: nominal forward + turn-side guess"
+        method = "u_turn_guess" if double else "corner_guess"
     else:
         fwd, left = NOMINAL_RANGE_M * (1.0 if intent.forward >= 0 else -1.0), 0.0
         how = "target not located in I_0: nominal range ahead"
         method = "nominal"
     return plan.with_(goal_forward_m=round(fwd, 3), goal_left_m=round(left, 3), distance_m=round(math.hypot(fwd, left), 3),
-                      target=target.label, grounding=how, grounding_method=method)
+                      target=target.label, grounding="; ".join([*notes, how]), grounding_method=method)

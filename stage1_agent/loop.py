@@ -9,7 +9,7 @@ from dataclasses import dataclass, replace
 
 from stage1_agent.intent import parse_instruction
 from stage1_agent.memory import LongTermMemory, MemoryView, ShortTermEntry, ShortTermMemory, load_rules
-from stage1_agent.priming import PrimingPolicy, calibrate_from_memory, calibration_scope, prime_from_memory
+from stage1_agent.priming import PrimingPolicy, calibrate_from_memory, calibration_scope, dead_end, prime_from_memory, state_scopes
 from stage1_agent.orchestrators.candidates import remeasured
 from stage1_agent.protocols import Evaluator, Orchestrator, PromptVLM, VideoGenerator
 from stage1_agent.records import Critique, Evaluation, IterationRecord, LoopResult, Prompt, Task
@@ -90,6 +90,9 @@ class ImaginationLoop:
         best: tuple[float, int, Prompt, Evaluation] | None = None
         best_video = None
         passed = False
+        kind = task.category or intent.kind
+        states: list[str] = []  # the best clip's leading failure mode after each rejected refinement
+        stopped = ""
         for iteration in range(1, cfg.k_max + 1):
             start = time.perf_counter()
             gen = self.generators[prompt.generator]
@@ -125,6 +128,15 @@ class ImaginationLoop:
                 prompt, record.refinement = fallback, DROP_MEMORY
                 record.seconds = time.perf_counter() - start
                 continue
+            if iteration > 1 and records[-2].refinement != DROP_MEMORY and iteration < cfg.k_max:
+                states.append(_lead(base_ev) or "none")
+                why = dead_end(long_term, task.embodiment, kind, estimate.grounding_method, states[-1], cfg.priming) \
+                    if cfg.use_long_term_memory else None
+                if why:
+                    stopped = f"memory: {why}"
+                    record.seconds = time.perf_counter() - start
+                    log.info("%s: stopping after iteration %d (%s)", task.task_id, iteration, stopped)
+                    break
             if iteration < cfg.k_max:
                 step = None
                 if best[1] != iteration:
@@ -136,6 +148,7 @@ class ImaginationLoop:
                     step = self.orchestrator.refine(task, base_prompt, bottleneck, base_ev, memory, usable)
                 if step is None:
                     record.seconds = time.perf_counter() - start
+                    stopped = "no untried refinement left"
                     log.info("%s: no untried refinement left after iteration %d", task.task_id, iteration)
                     break
                 prompt, key = step
@@ -153,11 +166,12 @@ class ImaginationLoop:
             best_scores=None if best is None else best[3].scores,
             best_iteration=None if best is None else best[1],
             iterations=records,
+            stopped=stopped,
         )
         final_prompt = best[2] if best is not None else prompt
         long_term.record_task(
             embodiment=task.embodiment,
-            kind=task.category or intent.kind,
+            kind=kind,
             generator=final_prompt.generator,
             passed=passed,
             accepted_edits=tuple(e for e in final_prompt.edits if not e.startswith(SWITCH_PREFIX)),
@@ -170,9 +184,11 @@ class ImaginationLoop:
             primed_edits=primed,
             first_accepted=bool(records and records[0].accepted),
             edit_outcomes=memory.short_term.edit_outcomes(),
+            states=tuple(states),
+            state_scopes=state_scopes(task.embodiment, kind, estimate.grounding_method),
         )
         if passed:
-            _record_calibration(long_term, task, task.category or intent.kind, estimate, final_prompt.motion)
+            _record_calibration(long_term, task, kind, estimate, final_prompt.motion)
         long_term.flush()
         return result
 

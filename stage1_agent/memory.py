@@ -32,7 +32,7 @@ def load_rules(path: str | Path | None = None) -> str:
 
 def _empty() -> dict[str, Any]:
     return {"version": LTM_VERSION, "pairings": {}, "strategies": {}, "negatives": {}, "fixes": {}, "incidence": {},
-            "primed": {}, "calibration": {}, "outcomes": {}, "tasks": 0}
+            "primed": {}, "calibration": {}, "outcomes": {}, "recovery": {}, "tasks": 0}
 
 
 def _add_counts(into: dict[str, Any], delta: dict[str, Any]) -> None:
@@ -112,7 +112,9 @@ class LongTermMemory:
     failure mode shows up on first attempts (`incidence`, per embodiment and per embodiment/kind), and
     how first attempts that memory primed turned out (`primed`), so a priming that stops paying off
     is dropped again; and for every refinement, whether it raised the bottleneck of a clip led by a
-    given failure mode (`outcomes`, per embodiment/kind), so edits that never help are not tried again.
+    given failure mode (`outcomes`, per embodiment/kind), so edits that never help are not tried again;
+    and which states (the best clip's leading failure mode after a rejected refinement) tasks went
+    through and whether they were accepted in the end (`recovery`), so a known dead end is not pursued.
 
     Everything is a count, and a process only ever adds its own delta on `flush`, after re-reading the
     file under a lock: concurrent suite shards sharing one file lose nothing, and the temp-file +
@@ -176,6 +178,12 @@ class LongTermMemory:
         table = self.snapshot().get("outcomes", {}).get(scope, {}).get(mode, {})
         return sum(int(v.get("wins", 0)) for v in table.values()), sum(int(v.get("tries", 0)) for v in table.values())
 
+    def recovery(self, scope: str, state: str) -> tuple[int, int]:
+        """(tasks accepted in the end, tasks that were ever in `state`) for scope 'emb/kind[/method]': a state
+        is the leading failure mode of the best clip after a refinement was judged and rejected."""
+        v = self.snapshot().get("recovery", {}).get(scope, {}).get(state, {})
+        return int(v.get("rescued", 0)), int(v.get("tasks", 0))
+
     def negatives(self, embodiment: str) -> list[str]:
         """Negative-prompt phrases seen in accepted prompts, most used first."""
         table = self.snapshot()["negatives"].get(embodiment, {})
@@ -236,9 +244,12 @@ class LongTermMemory:
         primed_edits: tuple[str, ...] = (),
         first_accepted: bool = False,
         edit_outcomes: tuple[tuple[str, str, bool], ...] = (),
+        states: tuple[str, ...] = (),
+        state_scopes: tuple[str, ...] = (),
     ) -> None:
         """Record one finished task: the pairing outcome, which edits were tried and which won, the
-        failure modes of its first attempt, (edit, mode, removed?) per refinement, and priming outcome."""
+        failure modes of its first attempt, (edit, mode, removed?) per refinement, priming outcome, and the
+        states it went through after a rejected refinement (under every scope in `state_scopes`)."""
         delta: dict[str, Any] = {"tasks": 1, "pairings": {embodiment: {generator: {"attempts": 1, "passes": int(passed)}}}}
         strat: dict[str, Any] = {}
         for edit in tried_edits:
@@ -259,6 +270,9 @@ class LongTermMemory:
         outcomes = _tally(edit_outcomes)
         if outcomes:
             delta["outcomes"] = {f"{embodiment}/{kind}": outcomes, embodiment: json.loads(json.dumps(outcomes))}
+        if states:
+            cells = {st: {"tasks": 1, "rescued": int(passed)} for st in set(states)}
+            delta["recovery"] = {scope: json.loads(json.dumps(cells)) for scope in state_scopes}
         if primed_edits:
             delta["primed"] = {embodiment: {e: {"tries": 1, "wins": int(first_accepted)} for e in primed_edits}}
         _add_counts(self._delta, delta)

@@ -39,6 +39,12 @@ class PrimingPolicy:
     # Most of the scope's tasks must have needed a correction the same way (not one outlier among estimates
     # that were right): the mean of few log-ratios is pulled by a single wrong-landmark task.
     min_calibration_agreement: float = 0.5
+    # Earlier tasks of the same kind (and grounding method) that reached a state (the best clip's leading
+    # failure mode after a rejected refinement) without one of them being accepted in the end: from this
+    # many on, the state is a known dead end and the loop returns its best clip instead of spending the
+    # rest of K_max. Pooled over grounding methods the evidence must be larger.
+    dead_end_tasks: int = 3
+    dead_end_tasks_pooled: int = 5
 
 
 def _trusted(wins: int, tries: int, rate: float, min_wins: int = 1) -> bool:
@@ -87,7 +93,7 @@ def prime_from_memory(prompt: Prompt, task: Task, memory: LongTermMemory, policy
     return prompt, tuple(applied)
 
 
-GUESS_METHODS = ("nominal", "corner_guess", "turn_instruction")
+GUESS_METHODS = ("nominal", "corner_guess", "u_turn_guess", "turn_instruction")
 
 
 def is_guess(method: str) -> bool:
@@ -133,3 +139,21 @@ def _scoped(memory: LongTermMemory, embodiment: str, kind: str, method: str, qua
     if n >= policy.min_calibration and spread <= limit and (agreement is None or agreement > policy.min_calibration_agreement):
         return factor, n
     return 1.0, 0
+
+
+def state_scopes(embodiment: str, kind: str, method: str) -> tuple[str, ...]:
+    """Where a task's states are counted: per embodiment/kind and grounding method, and per embodiment/kind."""
+    return (f"{embodiment}/{kind}/{method or 'unknown'}", f"{embodiment}/{kind}")
+
+
+def dead_end(memory: LongTermMemory, embodiment: str, kind: str, method: str, state: str, policy: PrimingPolicy) -> str | None:
+    """Why `state` is a known dead end (no earlier task in it was ever accepted), or None. The narrowest
+    scope with enough tasks decides: one rescue there keeps the loop going whatever the pooled count says."""
+    narrow, pooled = state_scopes(embodiment, kind, method)
+    for scope, need in ((narrow, policy.dead_end_tasks), (pooled, policy.dead_end_tasks_pooled)):
+        rescued, tasks = memory.recovery(scope, state)
+        if rescued:
+            return None
+        if tasks >= need:
+            return f"{tasks} earlier {scope} tasks reached '{state}' and none was accepted"
+    return None

@@ -206,6 +206,7 @@ class LoopResult:
     best_scores: Scores | None
     best_iteration: int | None
     iterations: list[IterationRecord]
+    stopped: str = ""  # why the loop ended before K_max without accepting (empty otherwise)
 
     @property
     def num_iterations(self) -> int:

@@ -67,6 +67,7 @@ def write_result(out: Path, task: Task, result: LoopResult, cfg: Stage1Config, s
         "passed": result.passed,
         "iterations": result.num_iterations,
         "best_iteration": result.best_iteration,
+        "stopped": result.stopped,
         "scores": None if result.best_scores is None else result.best_scores.as_dict(),
         "mean": None if result.best_scores is None else round(result.best_scores.mean, 3),
         "generator": None if video is None else video.generator,

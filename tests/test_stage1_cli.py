@@ -76,12 +76,15 @@ def test_suite_shards_resume_dataset_and_merge(tmp_path, photo_tasks):
 @pytest.mark.slow
 def test_experiment_writes_table_and_plot(tmp_path, photo_tasks):
     out = tmp_path / "exp"
-    assert main(["experiment", "--tasks", str(photo_tasks / "tasks.jsonl"), "--out", str(out), "--quiet", "--generator", "egomotion"]) == 0
+    tasks = str(photo_tasks / "tasks.jsonl")
+    assert main(["experiment", "--tasks", tasks, "--warmup-tasks", tasks, "--out", str(out), "--quiet", "--generator", "egomotion"]) == 0
     md = (out / "results.md").read_text()
-    assert "single-shot" in md and "agentic + memory" in md and "| Pass |" in md
+    assert "single-shot" in md and "agentic + memory" in md and "| Pass (judge) |" in md
+    assert "agentic + memory, cold start" in md and "learned on 4 warm-up tasks" in md
     assert (out / "results.png").exists()
     res = json.loads((out / "results.json").read_text())
-    assert len(res["curves"]["agentic"]) == 5
+    assert len(res["curves"]["agentic"]) == 5 and res["memory_warmup_tasks"] == 4
+    assert len(list((out / "agentic_memory" / "warmup" / "tasks").glob("*/report.json"))) == 4
 
 
 @pytest.mark.skipif(not HAS_SIM, reason="lerobot_flowdit.envs.rehearsal not available")

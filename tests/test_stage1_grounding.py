@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from stage1_agent.grounding import NOMINAL_RANGE_M, ground_plan, instruction_target
+from stage1_agent.grounding import NOMINAL_RANGE_M, ground_plan, instruction_target, route_side
 from stage1_agent.intent import parse_instruction
 from stage1_agent.memory import LongTermMemory
 from stage1_agent.perception import Camera, sight
@@ -198,3 +198,27 @@ def test_arrival_judge_checks_stopping_beyond_an_unpainted_obstacle() -> None:
     assert abs(short.measurements["goal_correction"][0] - goal_x) < 0.4  # the fix the loop will apply
     long = judge_arrival(task, _approach_clip(goal_x + 1.5), Prompt("x"), intent)
     assert "scale_mismatch_long" in long.modes
+
+
+def test_route_ends_at_the_last_landmark_named_even_one_no_colour_finds() -> None:
+    t = instruction_target("Move past the red door, turn left and head to the nearest table.")
+    assert (t.colour, t.kind, t.look) == (None, "table", None)
+    t = instruction_target("Move past the first orange shelf, turn left and move to the second orange shelf.")
+    assert (t.colour, t.kind) == ("orange", "shelf")
+    assert (route_side("Walk ahead, turn right and then turn right, and stop at the door."),
+            route_side("Follow the path: turn right and then turn left."),
+            route_side("Walk straight to the red marker.")) == (-1, 0, 0)
+
+
+def test_a_sighting_against_every_instructed_turn_is_another_landmark() -> None:
+    task = Task("t", "Move to the red shelf; you will need to turn left.", "g1")
+    intent = parse_instruction(task.instruction)
+    f = CAM.focal_px(224)
+    row = int(round(111.5 + f * math.tan(math.atan2(1.2, 3.0) - math.radians(12.0))))
+    right = ground_plan(MotionPlan(), intent, task, _image_with_blob(190, row))
+    assert right.grounding_method == "corner_guess" and right.goal_left_m > 0 and "against the instructed turns" in right.grounding
+    left = ground_plan(MotionPlan(), intent, task, _image_with_blob(40, row))
+    assert left.grounding_method == "range:shelf" and left.goal_left_m > 0
+    u_task = Task("u", "Walk ahead, turn right and then turn right, and stop at the orange door.", "g1")
+    u = ground_plan(MotionPlan(), parse_instruction(u_task.instruction), u_task, np.full((224, 224, 3), 128, np.uint8))
+    assert u.grounding_method == "u_turn_guess" and u.goal_left_m < -4.0 and u.goal_forward_m < 2.0

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from stage1_agent.grounding import BEYOND_M, OBSTACLE_DEPTH_M, instruction_target, resolve_target
+from stage1_agent.grounding import BEYOND_M, OBSTACLE_DEPTH_M, instruction_target, on_route_side, resolve_target, route_side
 from stage1_agent.intent import Intent
 from stage1_agent.perception import camera_for, sight, sight_all
 from stage1_agent.records import Prompt, Task, Video
@@ -75,7 +75,18 @@ def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stri
         if intent.turn_sign and not intent.turn_any:
             sightings = [(k, s) for k, s in sightings if _asked_side(poses, k, s, sign)]
         return _judge_turn(poses, sightings, last, prompt, target.label)
+    side = route_side(task.instruction)
+    # The prompter's rule, seen from each frame: a landmark against every instructed turn is not the goal.
+    sightings = [(k, s) for k, s in sightings if on_route_side(_start_bearing(poses, k, s), side)]
     return _judge_approach(poses, sightings, last, target)
+
+
+def _start_bearing(poses: np.ndarray, k: int, s) -> float:
+    """Bearing (deg, + left) of a sighting's floor point from the start pose and heading."""
+    if s.range_m is None:
+        return float(np.rad2deg(poses[k, 3])) + s.bearing_deg
+    x, y = _floor_point(poses[k], s)
+    return float(np.rad2deg(math.atan2(y, x)))
 
 
 def _start_z(poses_raw, task: Task) -> float | None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+from stage1_agent.grounding import route_side
 from stage1_agent.intent import Intent
 from stage1_agent.memory import MemoryView
 from stage1_agent.records import Evaluation, Prompt, Task
@@ -18,7 +19,9 @@ def applicable(ref: Refinement, prompt: Prompt, task: Task, intent: Intent) -> b
     if ref.key in ("turn_more", "turn_less", "spread_turn"):
         return m.turn_deg != 0.0 and not (ref.key == "spread_turn" and m.turn_phase == "throughout")
     if ref.key == "fix_turn_direction":
-        return intent.turn_sign != 0 and (m.turn_deg == 0.0 or (m.turn_deg > 0) != (intent.turn_sign > 0)) or (
+        side = route_side(task.instruction)
+        wrong_side_goal = bool(side and m.goal_left_m and (m.goal_left_m > 0) != (side > 0))
+        return intent.turn_sign != 0 and (m.turn_deg == 0.0 or (m.turn_deg > 0) != (intent.turn_sign > 0) or wrong_side_goal) or (
             intent.turn_sign == 0 and m.turn_deg != 0.0
         )
     if ref.key == "fix_translation":
