@@ -9,7 +9,8 @@ from dataclasses import dataclass, replace
 
 from stage1_agent.intent import parse_instruction
 from stage1_agent.memory import LongTermMemory, MemoryView, ShortTermEntry, ShortTermMemory, load_rules
-from stage1_agent.priming import PrimingPolicy, calibrate_from_memory, calibration_scope, dead_end, prime_from_memory, state_scopes
+from stage1_agent.priming import (PrimingPolicy, calibrate_from_memory, calibration_scope, dead_end, prime_from_memory,
+                                  state_scopes, task_states)
 from stage1_agent.orchestrators.candidates import remeasured
 from stage1_agent.protocols import Evaluator, Orchestrator, PromptVLM, VideoGenerator
 from stage1_agent.records import Critique, Evaluation, IterationRecord, LoopResult, Prompt, Task
@@ -91,7 +92,7 @@ class ImaginationLoop:
         best_video = None
         passed = False
         kind = task.category or intent.kind
-        states: list[str] = []  # the best clip's leading failure mode after each rejected refinement
+        states: list[str] = []  # where the task stood after each rejected refinement (`task_states`)
         stopped = ""
         for iteration in range(1, cfg.k_max + 1):
             start = time.perf_counter()
@@ -129,9 +130,10 @@ class ImaginationLoop:
                 record.seconds = time.perf_counter() - start
                 continue
             if iteration > 1 and records[-2].refinement != DROP_MEMORY and iteration < cfg.k_max:
-                states.append(_lead(base_ev) or "none")
-                why = dead_end(long_term, task.embodiment, kind, estimate.grounding_method, states[-1], cfg.priming) \
-                    if cfg.use_long_term_memory else None
+                now = task_states(iteration, _lead(base_ev))
+                states += now
+                why = next((w for st in now if (w := dead_end(long_term, task.embodiment, kind, estimate.grounding_method,
+                                                               st, cfg.priming))), None) if cfg.use_long_term_memory else None
                 if why:
                     stopped = f"memory: {why}"
                     record.seconds = time.perf_counter() - start

@@ -39,12 +39,12 @@ class PrimingPolicy:
     # Most of the scope's tasks must have needed a correction the same way (not one outlier among estimates
     # that were right): the mean of few log-ratios is pulled by a single wrong-landmark task.
     min_calibration_agreement: float = 0.5
-    # Earlier tasks of the same kind (and grounding method) that reached a state (the best clip's leading
-    # failure mode after a rejected refinement) without one of them being accepted in the end: from this
-    # many on, the state is a known dead end and the loop returns its best clip instead of spending the
-    # rest of K_max. Pooled over grounding methods the evidence must be larger.
-    dead_end_tasks: int = 3
-    dead_end_tasks_pooled: int = 5
+    # A state (how many iterations a task has used unaccepted; the best clip's leading failure mode) from
+    # which fewer than this share of the earlier tasks in it were accepted in the end is a known dead end:
+    # the loop returns its best clip instead of spending the rest of K_max. Evidence needed, per scope
+    # (embodiment/kind/grounding method, embodiment/kind, embodiment), before it is trusted:
+    min_rescue_share: float = 0.1
+    dead_end_tasks: tuple[int, int, int] = (3, 5, 8)
 
 
 def _trusted(wins: int, tries: int, rate: float, min_wins: int = 1) -> bool:
@@ -142,18 +142,27 @@ def _scoped(memory: LongTermMemory, embodiment: str, kind: str, method: str, qua
 
 
 def state_scopes(embodiment: str, kind: str, method: str) -> tuple[str, ...]:
-    """Where a task's states are counted: per embodiment/kind and grounding method, and per embodiment/kind."""
-    return (f"{embodiment}/{kind}/{method or 'unknown'}", f"{embodiment}/{kind}")
+    """Where a task's states are counted, narrowest first: embodiment/kind/grounding method, embodiment/kind,
+    embodiment."""
+    return (f"{embodiment}/{kind}/{method or 'unknown'}", f"{embodiment}/{kind}", embodiment)
+
+
+def task_states(iteration: int, lead_mode: str | None) -> tuple[str, str]:
+    """The states of a task whose best clip is still rejected after `iteration`: how far the loop has got,
+    and the best clip's leading failure mode."""
+    return f"after:{iteration}", f"mode:{lead_mode or 'none'}"
 
 
 def dead_end(memory: LongTermMemory, embodiment: str, kind: str, method: str, state: str, policy: PrimingPolicy) -> str | None:
-    """Why `state` is a known dead end (no earlier task in it was ever accepted), or None. The narrowest
-    scope with enough tasks decides: one rescue there keeps the loop going whatever the pooled count says."""
-    narrow, pooled = state_scopes(embodiment, kind, method)
-    for scope, need in ((narrow, policy.dead_end_tasks), (pooled, policy.dead_end_tasks_pooled)):
+    """Why `state` is a known dead end, or None: among earlier tasks that were in it, fewer than
+    `min_rescue_share` were accepted in the end. The narrowest scope with enough tasks decides; a rescue in a
+    narrower scope that has too few tasks to decide keeps the loop going whatever the broader count says."""
+    for scope, need in zip(state_scopes(embodiment, kind, method), policy.dead_end_tasks, strict=True):
         rescued, tasks = memory.recovery(scope, state)
+        if tasks >= need:
+            if rescued < policy.min_rescue_share * tasks:
+                return f"{rescued} of {tasks} earlier {scope} tasks in state '{state}' were accepted in the end"
+            return None
         if rescued:
             return None
-        if tasks >= need:
-            return f"{tasks} earlier {scope} tasks reached '{state}' and none was accepted"
     return None

@@ -147,10 +147,10 @@ def test_one_rescue_is_not_enough_evidence_to_prime() -> None:
     assert prime_from_memory(Prompt("walk", generator="sim"), task, memory, PrimingPolicy())[1] == ("clearance_up",)
 
 
-def test_a_state_no_earlier_task_recovered_from_ends_the_loop_early_and_one_rescue_reopens_it() -> None:
+def test_a_state_earlier_tasks_were_not_rescued_from_ends_the_loop_early_and_rescues_reopen_it() -> None:
     from stage1_agent.priming import dead_end, state_scopes
 
-    class Stuck:  # every clip is led by the same failure mode and nothing lifts it
+    class Stuck:  # every clip is led by the same failure mode and nothing lifts it far enough
         name = "stuck"
 
         def evaluate(self, task: Task, video: Video, prompt: Prompt) -> Evaluation:
@@ -159,20 +159,28 @@ def test_a_state_no_earlier_task_recovered_from_ends_the_loop_early_and_one_resc
     memory = LongTermMemory(None)
     loop = ImaginationLoop({"sim": _Gen()}, _Prompter(), Stuck(), RuleOrchestrator(), long_term=memory,
                            rules=load_rules(), config=LoopConfig())
-    task = Task("t", "Go ahead, turn left, and stop at the red marker.", "g1", category="path_following")
+    instruction = "Go ahead, turn left, and stop at the red marker."
     policy = PrimingPolicy()
-    results = [loop.run(Task(f"t{i}", task.instruction, "g1", category="path_following")) for i in range(policy.dead_end_tasks + 1)]
+    need = policy.dead_end_tasks[0]
+    results = [loop.run(Task(f"t{i}", instruction, "g1", category="path_following")) for i in range(need + 1)]
     assert all(not r.passed for r in results)
-    assert [r.stopped.startswith("memory") for r in results] == [False] * policy.dead_end_tasks + [True]
+    assert [r.stopped.startswith("memory") for r in results] == [False] * need + [True]
     assert results[-1].num_iterations == 2 < results[0].num_iterations  # stopped after the first rejected refinement
-    scope, pooled = state_scopes("g1", "path_following", "")
-    assert memory.recovery(scope, "wrong_turn") == (0, policy.dead_end_tasks + 1)
-    # One task that was accepted after being in that state makes it recoverable again.
-    memory.record_task(embodiment="g1", kind="path_following", generator="sim", passed=True, accepted_edits=(), tried_edits=(),
-                       negative="", states=("wrong_turn",), state_scopes=(scope, pooled))
-    assert dead_end(memory, "g1", "path_following", "", "wrong_turn", policy) is None
-    assert dead_end(memory, "g1", "path_following", "", "target_not_seen", policy) is None  # no evidence on another state
+    scopes = state_scopes("g1", "path_following", "")
+    assert memory.recovery(scopes[0], "mode:wrong_turn") == (0, need + 1)
+    assert memory.recovery(scopes[0], "after:2") == (0, need + 1)
+    # Tasks accepted in the end after being in those states make them worth pursuing again ...
+    rescued = dict(embodiment="g1", kind="path_following", generator="sim", passed=True, accepted_edits=(), tried_edits=(),
+                   negative="", states=("after:2", "mode:wrong_turn"), state_scopes=scopes)
+    memory.record_task(**rescued)
+    assert dead_end(memory, "g1", "path_following", "", "mode:wrong_turn", policy) is None
+    assert dead_end(memory, "g1", "path_following", "", "after:2", policy) is None
+    # ... unless they are too rare a share of those that were in them.
+    for _ in range(12):
+        memory.record_task(**(rescued | {"passed": False}))
+    assert dead_end(memory, "g1", "path_following", "", "after:2", policy)
+    assert dead_end(memory, "g1", "path_following", "", "mode:target_not_seen", policy) is None  # no evidence
     # Without long-term memory (the ablation) the loop never stops on memory's word.
     plain = ImaginationLoop({"sim": _Gen()}, _Prompter(), Stuck(), RuleOrchestrator(), long_term=memory, rules=load_rules(),
                             config=LoopConfig(use_long_term_memory=False))
-    assert not plain.run(task).stopped.startswith("memory")
+    assert not plain.run(Task("p", instruction, "g1", category="path_following")).stopped.startswith("memory")
