@@ -94,10 +94,15 @@ def instruction_target(instruction: str) -> Target:
     return Target(colour, None)
 
 
+def named_turns(instruction: str) -> list[int]:
+    """The turns an instruction names, in order: +1 left, -1 right."""
+    return [1 if w == "left" else -1 for w in re.findall(r"\b(?:turn|bank)\w*\s+(left|right)\b", instruction.lower())]
+
+
 def route_side(instruction: str) -> int:
     """+1 / -1 when every turn a moving route names goes left / right (so its goal lies to that side of the
     start heading), 0 when it names none or both."""
-    sides = {1 if w == "left" else -1 for w in re.findall(r"\b(?:turn|bank)\w*\s+(left|right)\b", instruction.lower())}
+    sides = set(named_turns(instruction))
     return sides.pop() if len(sides) == 1 else 0
 
 
@@ -168,7 +173,7 @@ def ground_plan(plan: MotionPlan, intent: Intent, task: Task, image: np.ndarray 
         how = f"{target.label} seen at {seen.bearing_deg:+.0f} deg, range unknown (nominal)"
         method = f"bearing:{target.kind or 'landmark'}"
     elif intent.turn_sign and (intent.follow_path or intent.forward):
-        double = side != 0 and len(re.findall(r"\b(?:turn|bank)\w*\s+(?:left|right)\b", task.instruction.lower())) >= 2
+        double = side != 0 and len(named_turns(task.instruction)) >= 2
         fwd, sideways = PATH_GUESS_U_M if double else PATH_GUESS_M
         left = (side or intent.turn_sign) * sideways
         how = "goal round two corners the same way: U-turn guess" if double else "goal round the corner: nominal forward + turn-side guess"
