@@ -143,8 +143,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
         from lerobot_flowdit.envs.tasks import SUITES
 
-        for emb in embodiments:  # default: as many as the suite has of that embodiment
-            warmup += warmup_tasks([emb], args.warmup if args.warmup > 0 else sum(SUITES[emb].values()))
+        for emb in embodiments:  # default: twice as many as the suite has of that embodiment
+            warmup += warmup_tasks([emb], args.warmup if args.warmup > 0 else 2 * sum(SUITES[emb].values()))
     summary = run_experiment(cfg, _suite_tasks(args), args.out, resume=not args.no_resume, progress=not args.quiet,
                              warmup=warmup)
     print(summary["markdown"])
@@ -178,7 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "experiment":
             p.add_argument("--warmup", type=int, default=-1, metavar="N",
                            help="memory condition: first learn on N sim tasks per --sim-suite embodiment from fresh "
-                                "train-range scene seeds, none in any suite (default: the suite's size; 0: none)")
+                                "train-range scene seeds, none in any suite (default: twice the suite's size; 0: none)")
             p.add_argument("--warmup-tasks", type=Path, help="JSONL/YAML tasks the memory condition learns on first")
         if name == "suite":
             p.add_argument("--shard", help="I/N: run every N-th task starting at I")

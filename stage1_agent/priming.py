@@ -40,9 +40,10 @@ class PrimingPolicy:
     # that were right): the mean of few log-ratios is pulled by a single wrong-landmark task.
     min_calibration_agreement: float = 0.5
     # A state (how many iterations a task has used unaccepted; the best clip's leading failure mode) from
-    # which fewer than this share of the earlier tasks in it were accepted in the end is a known dead end:
-    # the loop returns its best clip instead of spending the rest of K_max. Evidence needed, per scope
-    # (embodiment/kind/grounding method, embodiment/kind, embodiment), before it is trusted:
+    # which the chance of acceptance estimated from earlier tasks in it ((rescued + 1) / (tasks + 2)) is
+    # below this is a known dead end: the loop returns its best clip instead of spending the rest of K_max.
+    # So 0 rescues need at least 9 tasks. Tasks a scope (embodiment/kind/grounding method, embodiment/kind,
+    # embodiment) needs before it decides:
     min_rescue_share: float = 0.1
     dead_end_tasks: tuple[int, int, int] = (3, 5, 8)
 
@@ -154,15 +155,15 @@ def task_states(iteration: int, lead_mode: str | None) -> tuple[str, str]:
 
 
 def dead_end(memory: LongTermMemory, embodiment: str, kind: str, method: str, state: str, policy: PrimingPolicy) -> str | None:
-    """Why `state` is a known dead end, or None: among earlier tasks that were in it, fewer than
-    `min_rescue_share` were accepted in the end. The narrowest scope with enough tasks decides; a rescue in a
-    narrower scope that has too few tasks to decide keeps the loop going whatever the broader count says."""
+    """Why `state` is a known dead end, or None: the chance that a task in it is still accepted, estimated
+    from the earlier tasks in it, is below `min_rescue_share`. Scopes are read narrowest first: rescues in a
+    narrow scope keep the loop going whatever a broader count says; a scope without enough tasks to be
+    sure defers to the broader one."""
     for scope, need in zip(state_scopes(embodiment, kind, method), policy.dead_end_tasks, strict=True):
         rescued, tasks = memory.recovery(scope, state)
-        if tasks >= need:
-            if rescued < policy.min_rescue_share * tasks:
-                return f"{rescued} of {tasks} earlier {scope} tasks in state '{state}' were accepted in the end"
-            return None
-        if rescued:
-            return None
+        if rescued and (tasks < need or rescued >= policy.min_rescue_share * tasks):
+            return None  # tasks like this one were rescued from here
+        # Laplace's rule of succession: 0 rescues in n tasks is a chance of 1 / (n + 2), not zero.
+        if tasks >= need and (rescued + 1) / (tasks + 2) < policy.min_rescue_share:
+            return f"{rescued} of {tasks} earlier {scope} tasks in state '{state}' were accepted in the end"
     return None

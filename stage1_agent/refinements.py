@@ -224,6 +224,13 @@ CATALOGUE: tuple[Refinement, ...] = (
     Refinement("reseed", ("VQ", "PA", "PP"), ("artifacts", "temporal_incoherence"), _reseed, repeatable=True, primable=False),
 )
 BY_KEY = {r.key: r for r in CATALOGUE}
+# Mirror-image edits: which side works is this scene's geometry, not a lesson for other tasks, so memory
+# ranks them as one strategy and catalogue order picks the side.
+MIRRORED = {"shift_goal_left": "shift_goal", "shift_goal_right": "shift_goal"}
+
+
+def strategy_group(key: str) -> str:
+    return MIRRORED.get(key, key)
 
 
 def switch_generator(prompt: Prompt, generator: str) -> Prompt:

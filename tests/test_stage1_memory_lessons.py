@@ -161,7 +161,7 @@ def test_a_state_earlier_tasks_were_not_rescued_from_ends_the_loop_early_and_res
                            rules=load_rules(), config=LoopConfig())
     instruction = "Go ahead, turn left, and stop at the red marker."
     policy = PrimingPolicy()
-    need = policy.dead_end_tasks[0]
+    need = 9  # 0 rescues in 9 tasks: an estimated chance of 1 / 11, below 1 in 10
     results = [loop.run(Task(f"t{i}", instruction, "g1", category="path_following")) for i in range(need + 1)]
     assert all(not r.passed for r in results)
     assert [r.stopped.startswith("memory") for r in results] == [False] * need + [True]
@@ -176,7 +176,7 @@ def test_a_state_earlier_tasks_were_not_rescued_from_ends_the_loop_early_and_res
     assert dead_end(memory, "g1", "path_following", "", "mode:wrong_turn", policy) is None
     assert dead_end(memory, "g1", "path_following", "", "after:2", policy) is None
     # ... unless they are too rare a share of those that were in them.
-    for _ in range(12):
+    for _ in range(10):
         memory.record_task(**(rescued | {"passed": False}))
     assert dead_end(memory, "g1", "path_following", "", "after:2", policy)
     assert dead_end(memory, "g1", "path_following", "", "mode:target_not_seen", policy) is None  # no evidence
