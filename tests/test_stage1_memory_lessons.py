@@ -184,3 +184,15 @@ def test_a_state_earlier_tasks_were_not_rescued_from_ends_the_loop_early_and_res
     plain = ImaginationLoop({"sim": _Gen()}, _Prompter(), Stuck(), RuleOrchestrator(), long_term=memory, rules=load_rules(),
                             config=LoopConfig(use_long_term_memory=False))
     assert not plain.run(Task("p", instruction, "g1", category="path_following")).stopped.startswith("memory")
+
+
+def test_experiment_warm_up_tasks_are_in_no_split_of_the_suite() -> None:
+    from lerobot_flowdit.envs.tasks import SPLITS, make_task_suite
+
+    from stage1_agent.experiment import warmup_tasks
+
+    warm = warmup_tasks(["g1"], 20)
+    assert len(warm) == 20 and len({t.task_id for t in warm}) == 20
+    suite = {t.scene_seed for split in SPLITS for t in make_task_suite("g1", split)}
+    assert not suite & {t.sim_task.scene_seed for t in warm}
+    assert {t.category for t in warm} == {t.category for t in make_task_suite("g1", "val")}
