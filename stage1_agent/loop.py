@@ -129,8 +129,9 @@ class ImaginationLoop:
                 prompt, record.refinement = fallback, DROP_MEMORY
                 record.seconds = time.perf_counter() - start
                 continue
-            if iteration > 1 and records[-2].refinement != DROP_MEMORY and iteration < cfg.k_max:
-                now = task_states(iteration, _lead(base_ev))
+            dropped = int(len(records) > 1 and records[0].refinement == DROP_MEMORY)  # not a step of this task's own search
+            if iteration - dropped > 1 and iteration < cfg.k_max:
+                now = task_states(iteration - dropped, _lead(base_ev))
                 states += now
                 why = next((w for st in now if (w := dead_end(long_term, task.embodiment, kind, estimate.grounding_method,
                                                                st, cfg.priming))), None) if cfg.use_long_term_memory else None
@@ -176,8 +177,10 @@ class ImaginationLoop:
             kind=kind,
             generator=final_prompt.generator,
             passed=passed,
-            accepted_edits=tuple(e for e in final_prompt.edits if not e.startswith(SWITCH_PREFIX)),
-            tried_edits=tuple(sorted(memory.short_term.tried() | set(primed))),
+            # Strategies are what this task's own refinements found; primed edits are scored by `primed` only
+            # (crediting them as strategies whenever the task passed anyway would make priming feed itself).
+            accepted_edits=tuple(e for e in _own_edits(final_prompt.edits, primed) if not e.startswith(SWITCH_PREFIX)),
+            tried_edits=tuple(sorted(memory.short_term.tried())),
             negative=final_prompt.negative,
             # Only modes that cost a first attempt are worth pre-empting on later tasks.
             first_modes=tuple(records[0].critique.failure_modes) if records and records[0].scores is not None
@@ -193,6 +196,11 @@ class ImaginationLoop:
             _record_calibration(long_term, task, kind, estimate, final_prompt.motion)
         long_term.flush()
         return result
+
+
+def _own_edits(edits: tuple[str, ...], primed: tuple[str, ...]) -> tuple[str, ...]:
+    """The edits this task's refinements made (a prompt that kept memory's primed edits starts with them)."""
+    return edits[len(primed):] if primed and edits[:len(primed)] == primed else edits
 
 
 def _lead(ev: Evaluation) -> str | None:

@@ -32,7 +32,8 @@ def load_rules(path: str | Path | None = None) -> str:
 
 def _empty() -> dict[str, Any]:
     return {"version": LTM_VERSION, "pairings": {}, "strategies": {}, "negatives": {}, "fixes": {}, "incidence": {},
-            "primed": {}, "calibration": {}, "outcomes": {}, "recovery": {}, "tasks": 0}
+            "primed": {}, "first_attempts": {}, "calibration": {}, "outcomes": {}, "recovery": {},
+            "tasks": 0}
 
 
 def _add_counts(into: dict[str, Any], delta: dict[str, Any]) -> None:
@@ -167,6 +168,11 @@ class LongTermMemory:
         v = self.snapshot()["primed"].get(embodiment, {}).get(edit, {})
         return int(v.get("wins", 0)), int(v.get("tries", 0))
 
+    def first_attempt_record(self, embodiment: str) -> tuple[int, int]:
+        """(accepted, tried) first attempts on this embodiment that memory did not prime."""
+        v = self.snapshot().get("first_attempts", {}).get(embodiment, {})
+        return int(v.get("wins", 0)), int(v.get("tries", 0))
+
     def outcome(self, scope: str, mode: str, edit: str) -> tuple[int, int]:
         """(times it helped, times tried): refinement `edit` applied to a clip whose leading failure mode
         was `mode`, in scope 'emb/kind' or 'emb'; helped = it raised the bottleneck score."""
@@ -275,6 +281,8 @@ class LongTermMemory:
             delta["recovery"] = {scope: json.loads(json.dumps(cells)) for scope in state_scopes}
         if primed_edits:
             delta["primed"] = {embodiment: {e: {"tries": 1, "wins": int(first_accepted)} for e in primed_edits}}
+        else:  # the base rate a priming has to beat
+            delta["first_attempts"] = {embodiment: {"tries": 1, "wins": int(first_accepted)}}
         _add_counts(self._delta, delta)
 
     def flush(self) -> None:

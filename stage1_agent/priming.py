@@ -52,6 +52,17 @@ def _trusted(wins: int, tries: int, rate: float, min_wins: int = 1) -> bool:
     return wins >= min_wins and wins >= rate * tries
 
 
+def _pays_off(memory: LongTermMemory, embodiment: str, key: str) -> bool:
+    """Whether first attempts primed with `key` have been accepted at least as often as half of them, and as
+    often as first attempts memory left alone (the rate a priming has to beat; most of them pass)."""
+    pw, pt = memory.primed_record(embodiment, key)
+    if pt < 2:
+        return True
+    bw, bt = memory.first_attempt_record(embodiment)
+    base = bw / bt if bt >= 5 else 0.5
+    return _trusted(pw, pt, max(0.5, base))
+
+
 def _frequent_modes(memory: LongTermMemory, task: Task, kind: str, policy: PrimingPolicy) -> list[str]:
     """Modes common on first attempts in the narrowest scope with enough evidence, most common first."""
     for scope in (f"{task.embodiment}/{kind}", task.embodiment):
@@ -67,8 +78,7 @@ def _best_fix(memory: LongTermMemory, task: Task, mode: str, prompt: Prompt, int
         rows = [(w / max(t, 1), w, k) for k, (w, t) in memory.fixes(embodiment, mode).items()
                 if k in BY_KEY and BY_KEY[k].primable and _trusted(w, t, policy.min_fix_rate, policy.min_wins)]
         for _, _, key in sorted(rows, key=lambda r: (-r[0], -r[1], r[2])):
-            pw, pt = memory.primed_record(task.embodiment, key)
-            if pt >= 2 and not _trusted(pw, pt, 0.5):
+            if not _pays_off(memory, task.embodiment, key):
                 continue  # primed before and did not pay off
             if applicable(BY_KEY[key], prompt, task, intent):
                 return key
@@ -81,7 +91,8 @@ def prime_from_memory(prompt: Prompt, task: Task, memory: LongTermMemory, policy
     kind = task.category or intent.kind
     chosen: list[str] = []
     for key, wins, tries in memory.strategies(task.embodiment, kind, prompt.generator):
-        if key in BY_KEY and BY_KEY[key].primable and _trusted(wins, tries, 0.5, policy.min_wins):
+        if key in BY_KEY and BY_KEY[key].primable and _trusted(wins, tries, 0.5, policy.min_wins) \
+                and _pays_off(memory, task.embodiment, key):
             chosen.append(key)
     for mode in _frequent_modes(memory, task, kind, policy):
         key = _best_fix(memory, task, mode, prompt, intent, policy)

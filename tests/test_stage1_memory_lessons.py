@@ -196,3 +196,35 @@ def test_experiment_warm_up_tasks_are_in_no_split_of_the_suite() -> None:
     suite = {t.scene_seed for split in SPLITS for t in make_task_suite("g1", split)}
     assert not suite & {t.sim_task.scene_seed for t in warm}
     assert {t.category for t in warm} == {t.category for t in make_task_suite("g1", "val")}
+
+
+def test_a_priming_must_beat_unprimed_first_attempts_and_never_credits_itself_as_a_strategy() -> None:
+    from stage1_agent.priming import prime_from_memory
+
+    task = Task("t", "Walk around the pallet and stop on the other side.", "g1", category="obstacle_avoidance")
+    memory = _primed_memory()
+    _, primed = prime_from_memory(Prompt("walk"), task, memory, PrimingPolicy())
+    assert primed == ("clearance_up",)
+    common = dict(embodiment="g1", kind="obstacle_avoidance", generator="sim", negative="", accepted_edits=(), tried_edits=(),
+                  passed=True)
+    for _ in range(10):  # unprimed first attempts: 10 of 13 accepted (the helper's 3 were not)
+        memory.record_task(first_accepted=True, **common)
+    assert memory.first_attempt_record("g1") == (10, 13)
+    for accepted in (True, True, True, False, False):  # primed ones: 3 of 5, above one half, below 10 / 13
+        memory.record_task(primed_edits=("clearance_up",), first_accepted=accepted, **common)
+    assert prime_from_memory(Prompt("walk"), task, memory, PrimingPolicy())[1] == ()
+    # A primed edit kept by the accepted first attempt is not counted as a recovery strategy of the task.
+    fresh = _primed_memory()
+    loop = ImaginationLoop({"sim": _Gen()}, _Prompter(), _AcceptAll(), RuleOrchestrator(), long_term=fresh,
+                           rules=load_rules(), config=LoopConfig())
+    result = loop.run(task)
+    assert result.passed and result.iterations[0].prompt.edits == ("clearance_up",)
+    assert all(key != "clearance_up" for key, _, _ in fresh.strategies("g1", "obstacle_avoidance", "sim"))
+    assert fresh.primed_record("g1", "clearance_up") == (1, 1)
+
+
+class _AcceptAll:
+    name = "scripted"
+
+    def evaluate(self, task: Task, video: Video, prompt: Prompt) -> Evaluation:
+        return Evaluation(Scores(100.0, 100.0, 100.0), Critique([]))

@@ -8,7 +8,7 @@ from stage1_agent.grounding import route_side
 from stage1_agent.intent import Intent
 from stage1_agent.memory import MemoryView
 from stage1_agent.records import Evaluation, Prompt, Task
-from stage1_agent.refinements import BY_KEY, CATALOGUE, SWITCH_PREFIX, Refinement
+from stage1_agent.refinements import BY_KEY, CATALOGUE, SWITCH_PREFIX, Refinement, strategy_group
 
 
 def applicable(ref: Refinement, prompt: Prompt, task: Task, intent: Intent) -> bool:
@@ -48,7 +48,9 @@ def futile(memory: MemoryView, task: Task, intent: Intent, lead_mode: str | None
     if not lead_mode:
         return False
     for scope in (f"{task.embodiment}/{task.category or intent.kind}", task.embodiment):
-        wins, tries = memory.long_term.outcome(scope, lead_mode, key)
+        # Mirror-image edits pool their record: which side helped was that scene's geometry.
+        pair = [k for k in BY_KEY if strategy_group(k) == strategy_group(key)] or [key]
+        wins, tries = (sum(v) for v in zip(*(memory.long_term.outcome(scope, lead_mode, k) for k in pair), strict=True))
         if tries >= FUTILE_AFTER:
             return wins == 0
         if tries and not wins:
