@@ -114,7 +114,8 @@ class LongTermMemory:
     how first attempts that memory primed turned out (`primed`), so a priming that stops paying off
     is dropped again; and for every refinement, whether it raised the bottleneck of a clip led by a
     given failure mode (`outcomes`, per embodiment/kind), so edits that never help are not tried again;
-    and which states (the best clip's leading failure mode after a rejected refinement) tasks went
+    first attempts memory left alone (`first_attempts`), the rate a priming has to beat; and which states
+    (iterations used, the best clip's leading failure mode, after a rejected refinement) tasks went
     through and whether they were accepted in the end (`recovery`), so a known dead end is not pursued.
 
     Everything is a count, and a process only ever adds its own delta on `flush`, after re-reading the
@@ -185,8 +186,8 @@ class LongTermMemory:
         return sum(int(v.get("wins", 0)) for v in table.values()), sum(int(v.get("tries", 0)) for v in table.values())
 
     def recovery(self, scope: str, state: str) -> tuple[int, int]:
-        """(tasks accepted in the end, tasks that were ever in `state`) for scope 'emb/kind[/method]': a state
-        is the leading failure mode of the best clip after a refinement was judged and rejected."""
+        """(tasks accepted in the end, tasks that were ever in `state`) for scope 'emb[/kind[/method]]'; states
+        (`priming.task_states`) are where a task stood after a rejected refinement."""
         v = self.snapshot().get("recovery", {}).get(scope, {}).get(state, {})
         return int(v.get("rescued", 0)), int(v.get("tasks", 0))
 

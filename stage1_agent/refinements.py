@@ -233,6 +233,11 @@ def strategy_group(key: str) -> str:
     return MIRRORED.get(key, key)
 
 
+def same_strategy(key: str) -> tuple[str, ...]:
+    """`key` and its mirror image, if it has one."""
+    return tuple(k for k in MIRRORED if MIRRORED[k] == MIRRORED.get(key)) or (key,)
+
+
 def switch_generator(prompt: Prompt, generator: str) -> Prompt:
     return replace(prompt, generator=generator, edits=(*prompt.edits, SWITCH_PREFIX + generator))
 

@@ -17,6 +17,12 @@ from stage1_agent.refinements import apply_refinement
 CAM = Camera(fovy_deg=75.0, height_m=1.2, pitch_deg=-12.0)
 
 
+def _row_for_range(rng: float) -> int:
+    """The image row (224 px) where a floor point `rng` m ahead appears."""
+    f = CAM.focal_px(224)
+    return int(round(111.5 + f * math.tan(math.atan2(1.2, rng) - math.radians(12.0))))
+
+
 def _image_with_blob(col: int, bottom: int, colour=(217, 31, 31)) -> np.ndarray:
     img = np.full((224, 224, 3), 128, np.uint8)
     img[bottom - 8:bottom + 1, col - 5:col + 6] = colour
@@ -24,9 +30,8 @@ def _image_with_blob(col: int, bottom: int, colour=(217, 31, 31)) -> np.ndarray:
 
 
 def test_sight_bearing_and_flat_ground_range() -> None:
-    f = CAM.focal_px(224)
     want = 3.0  # m: the row where a floor point 3 m ahead appears
-    row = int(round(111.5 + f * math.tan(math.atan2(1.2, want) - math.radians(12.0))))
+    row = _row_for_range(want)
     s = sight(_image_with_blob(40, row), "red", CAM)
     assert s is not None and s.bearing_deg > 20.0  # blob left of centre -> positive bearing
     assert abs(s.range_m * math.cos(math.radians(s.bearing_deg)) - want) < 0.25
@@ -43,8 +48,7 @@ def test_instruction_target_is_the_last_coloured_landmark() -> None:
 def test_ground_plan_uses_the_sighting_or_says_it_guessed() -> None:
     task = Task("t", "Walk straight to the red marker and stop.", "g1")
     intent = parse_instruction(task.instruction)
-    f = CAM.focal_px(224)
-    row = int(round(111.5 + f * math.tan(math.atan2(1.2, 3.0) - math.radians(12.0))))
+    row = _row_for_range(3.0)
     plan = ground_plan(MotionPlan(), intent, task, _image_with_blob(112, row))
     assert plan.target == "red marker" and 3.0 < plan.goal_forward_m < 3.8 and abs(plan.goal_left_m) < 0.3
     blind = ground_plan(MotionPlan(), intent, task, np.full((224, 224, 3), 128, np.uint8))
@@ -134,11 +138,6 @@ def test_route_size_edits_are_never_primed() -> None:
     assert "shorter_path" not in keys and primed.motion.goal_forward_m == 4.0
 
 
-def _row_for_range(rng: float) -> int:
-    f = CAM.focal_px(224)
-    return int(round(111.5 + f * math.tan(math.atan2(1.2, rng) - math.radians(12.0))))
-
-
 def test_lighting_robust_colour_match_finds_a_shadowed_orange_as_orange() -> None:
     """Orange paint in shadow with grey ambient light (desaturated, dark) is still orange, never yellow
     or red; lit cardboard brown (same hue family, duller) is not orange."""
@@ -213,8 +212,7 @@ def test_route_ends_at_the_last_landmark_named_even_one_no_colour_finds() -> Non
 def test_a_sighting_against_every_instructed_turn_is_another_landmark() -> None:
     task = Task("t", "Move to the red shelf; you will need to turn left.", "g1")
     intent = parse_instruction(task.instruction)
-    f = CAM.focal_px(224)
-    row = int(round(111.5 + f * math.tan(math.atan2(1.2, 3.0) - math.radians(12.0))))
+    row = _row_for_range(3.0)
     right = ground_plan(MotionPlan(), intent, task, _image_with_blob(190, row))
     assert right.grounding_method == "corner_guess" and right.goal_left_m > 0 and "against the instructed turns" in right.grounding
     left = ground_plan(MotionPlan(), intent, task, _image_with_blob(40, row))

@@ -8,7 +8,7 @@ from stage1_agent.grounding import route_side
 from stage1_agent.intent import Intent
 from stage1_agent.memory import MemoryView
 from stage1_agent.records import Evaluation, Prompt, Task
-from stage1_agent.refinements import BY_KEY, CATALOGUE, SWITCH_PREFIX, Refinement, strategy_group
+from stage1_agent.refinements import BY_KEY, CATALOGUE, SWITCH_PREFIX, Refinement, same_strategy
 
 
 def applicable(ref: Refinement, prompt: Prompt, task: Task, intent: Intent) -> bool:
@@ -47,9 +47,8 @@ def futile(memory: MemoryView, task: Task, intent: Intent, lead_mode: str | None
     guessed wrong and never brought into view; an edit never tried on the mode stays allowed."""
     if not lead_mode:
         return False
+    pair = same_strategy(key)  # mirror-image edits pool their record: which side helped was that scene's geometry
     for scope in (f"{task.embodiment}/{task.category or intent.kind}", task.embodiment):
-        # Mirror-image edits pool their record: which side helped was that scene's geometry.
-        pair = [k for k in BY_KEY if strategy_group(k) == strategy_group(key)] or [key]
         wins, tries = (sum(v) for v in zip(*(memory.long_term.outcome(scope, lead_mode, k) for k in pair), strict=True))
         if tries >= FUTILE_AFTER:
             return wins == 0
