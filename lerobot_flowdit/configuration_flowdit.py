@@ -71,6 +71,10 @@ class FlowDiTConfig(PreTrainedConfig):
         cache_reference_features: encode a fixed reference video once per episode, not once per step.
         use_feature_cache: in training, read the frozen encoders' features of every frame and task from
             a cache beside the dataset (built on first use) instead of running the encoders.
+        use_frame_cache: in training, also read the flow CNN's pixels (reference window and live frame at
+            `flow_image_size`, uint8, memory-mapped) from a cache beside the dataset (built on first use);
+            with both caches the dataset no longer loads observation windows, so a step decodes no
+            window of video (needs `use_feature_cache`).
         inference_dtype: "float32"; "bfloat16" (autocast); "int8" (dynamically quantized DiT linears, CPU).
         ema_alpha / yaw_scale / action_limit: post-processing of executed commands (EMA smoothing
             weight on the previous command, omega gain, clamp in normalised units).
@@ -97,6 +101,7 @@ class FlowDiTConfig(PreTrainedConfig):
     flow_image_size: int = 112
     encoder_batch_size: int = 32
     use_feature_cache: bool = False
+    use_frame_cache: bool = False
 
     # Learned parts.
     model_preset: str = "paper"
@@ -224,6 +229,11 @@ class FlowDiTConfig(PreTrainedConfig):
             raise ValueError(
                 f"inference_dtype={self.inference_dtype!r}: use 'float32', 'bfloat16' or 'int8' (CPU only)."
             )
+        if self.use_frame_cache and not self.use_feature_cache:
+            raise ValueError(
+                "use_frame_cache=True needs use_feature_cache=True: the frozen encoders' features of the window "
+                "come from the feature cache once the dataset no longer loads windows of frames."
+            )
         if self.flow_image_size > self.image_size:
             raise ValueError(
                 f"flow_image_size={self.flow_image_size} exceeds image_size={self.image_size}; lower it."
@@ -261,8 +271,9 @@ class FlowDiTConfig(PreTrainedConfig):
             raise ValueError(f"FlowDiT predicts {schema.ACTION!r}; it is missing from the output features.")
 
     @property
-    def observation_delta_indices(self) -> list[int]:
-        return list(self.reference_offsets)
+    def observation_delta_indices(self) -> list[int] | None:
+        # With both training caches the window is looked up by frame index, not loaded by the dataset.
+        return None if self.use_frame_cache else list(self.reference_offsets)
 
     @property
     def action_delta_indices(self) -> list[int]:

@@ -19,6 +19,7 @@ import json
 import logging
 import os
 import shutil
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -76,6 +77,33 @@ class CacheKey:
         return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:20]
 
 
+def episode_window(episode_from: Tensor, episode_to: Tensor, index: Tensor, episode: Tensor,
+                   offsets: tuple[int, ...]) -> Tensor:
+    """Global frame indices (B, K) of `index + offsets`, clamped to each frame's episode like LeRobot's padding."""
+    lo = episode_from[episode][:, None]
+    hi = episode_to[episode][:, None] - 1
+    idx = index[:, None] + torch.tensor(offsets, device=index.device)[None]
+    return torch.maximum(torch.minimum(idx, hi), lo)
+
+
+def write_entry(final: Path, write: Callable[[Path], dict]) -> None:
+    """Build a cache entry with `write(tmp) -> manifest` in a temporary folder, then rename it into place.
+
+    The manifest (marked complete) is written last, and the folder only becomes `final` once whole, so
+    an interrupted build leaves nothing that `load_*` would trust; the temporary folder is removed.
+    """
+    tmp = final.with_name(f"{final.name}.tmp-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    try:
+        manifest = write(tmp)
+        (tmp / "manifest.json").write_text(json.dumps({**manifest, "complete": True}, indent=2))
+        shutil.rmtree(final, ignore_errors=True)
+        os.replace(tmp, final)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 @dataclass
 class FeatureCache:
     """Per-frame features of each camera (N, Dv), per-task text features (n_tasks, Dt), episode bounds."""
@@ -87,10 +115,7 @@ class FeatureCache:
 
     def window(self, index: Tensor, episode: Tensor, offsets: tuple[int, ...]) -> Tensor:
         """Global frame indices (B, K) of the window, clamped to the episode like LeRobot's padding."""
-        lo = self.episode_from[episode][:, None]
-        hi = self.episode_to[episode][:, None] - 1
-        idx = index[:, None] + torch.tensor(offsets, device=index.device)[None]
-        return torch.maximum(torch.minimum(idx, hi), lo)
+        return episode_window(self.episode_from, self.episode_to, index, episode, offsets)
 
     def to(self, device: torch.device | str) -> FeatureCache:
         return FeatureCache({k: v.to(device) for k, v in self.frames.items()}, self.tasks.to(device),
@@ -155,16 +180,12 @@ def build_cache(
     tensors["episode_from"] = torch.tensor(list(episodes["dataset_from_index"]), dtype=torch.long)
     tensors["episode_to"] = torch.tensor(list(episodes["dataset_to_index"]), dtype=torch.long)
 
-    final = cache_path(root, key)
-    tmp = final.with_name(f"{final.name}.tmp-{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    save_file(tensors, tmp / "features.safetensors")
-    manifest = {"key": asdict(key), "cameras": cameras, "frames": dataset.meta.total_frames, "complete": True}
-    (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2))
-    shutil.rmtree(final, ignore_errors=True)
-    os.replace(tmp, final)
-    log.info("feature cache written to %s", final)
+    def write(tmp: Path) -> dict:
+        save_file(tensors, tmp / "features.safetensors")
+        return {"key": asdict(key), "cameras": cameras, "frames": dataset.meta.total_frames}
+
+    write_entry(cache_path(root, key), write)
+    log.info("feature cache written to %s", cache_path(root, key))
     return load_cache(root, key)
 
 

@@ -21,6 +21,7 @@ from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
 from lerobot_flowdit.dit import ActionDiT
 from lerobot_flowdit.encoders import ConditionNorm, FlowEncoder, FrozenEncoders, prepare_frames, thumbnail_descriptor
 from lerobot_flowdit.feature_cache import FeatureCache, build_cache
+from lerobot_flowdit.frame_cache import FrameCache, build_frame_cache
 from lerobot_flowdit.model_card import load_eval_report, make_model_card
 from lerobot_flowdit.postprocess import VelocityPostProcess
 from lerobot_flowdit.servo import horizontal_offset, image_band
@@ -120,6 +121,7 @@ class FlowDiTModel(nn.Module):
         self.sample_scheduler = DDIMScheduler(**scheduler_kwargs)
         self.sample_scheduler.set_timesteps(config.num_inference_steps)
         self.cache: FeatureCache | None = None
+        self.frames: FrameCache | None = None
         gaps = {b - a for a, b in zip(config.reference_offsets[:-1], config.reference_offsets[1:], strict=True)}
         # gap 0 (each frame with itself) is the registration pair of open loop, computed once per episode
         self.pair_gaps = sorted(gaps | ({0} if config.live_flow else set()))
@@ -190,8 +192,34 @@ class FlowDiTModel(nn.Module):
         """The four parts of c (goal vision, goal flow, observation vision, language) for a dataset batch.
 
         With a feature cache, the frozen features come from it (looked up by the batch's frame and task
-        indices) and only the learned flow CNN sees pixels.
+        indices) and only the learned flow CNN sees pixels; with a frame cache too, those pixels come
+        from it and the batch carries no window at all.
         """
+        cfg = self.config
+        if self.cache is not None and "index" in batch:
+            device = batch["index"].device
+            if self.cache.tasks.device != device:
+                self.cache = self.cache.to(device)
+            idx = self.cache.window(batch["index"].long(), batch["episode_index"].long(),
+                                    cfg.reference_offsets)  # (B, K) global frame indices
+            vision = self.cache.frames[schema.REFERENCE_IMAGE][idx]  # (B, K, Dv)
+            language = self.cache.tasks[batch["task_index"].long()]
+            obs = self.cache.frames[schema.LIVE_IMAGE][idx[:, 0]] if cfg.closed_loop else vision[:, 0]
+            if self.frames is not None:
+                small = self.frames.read(schema.REFERENCE_IMAGE, idx)  # (B, K, 3, f, f)
+                live = self.frames.read(schema.LIVE_IMAGE, idx[:, 0]) if cfg.closed_loop and cfg.live_flow else None
+                return vision.mean(dim=1), self.flow(small, live), obs, language
+            window = self._window(batch)
+        else:
+            window = self._window(batch)
+            vision = self.encoders.encode_images(window)  # (B, K, Dv)
+            language = self.encode_language(batch)
+            obs = self.encode_live(batch) if cfg.closed_loop else vision[:, 0]
+        live = self._flow_frames(self.live_frame(batch)) if cfg.closed_loop and cfg.live_flow else None
+        flow = self.flow(self._flow_frames(window), live)  # (B, flow_dim)
+        return vision.mean(dim=1), flow, obs, language
+
+    def _window(self, batch: dict[str, Tensor]) -> Tensor:
         window = batch[schema.REFERENCE_IMAGE]
         if window.ndim != 5 or window.shape[1] != len(self.config.reference_offsets):
             raise ValueError(
@@ -199,20 +227,7 @@ class FlowDiTModel(nn.Module):
                 f"(one frame per reference offset), got {tuple(window.shape)}; load the dataset with the "
                 "policy's delta timestamps (lerobot-train does)."
             )
-        if self.cache is not None and "index" in batch:
-            if self.cache.tasks.device != window.device:
-                self.cache = self.cache.to(window.device)
-            idx = self.cache.window(batch["index"].long(), batch["episode_index"].long(), self.config.reference_offsets)
-            vision = self.cache.frames[schema.REFERENCE_IMAGE][idx]  # (B, K, Dv)
-            language = self.cache.tasks[batch["task_index"].long()]
-            obs = self.cache.frames[schema.LIVE_IMAGE][idx[:, 0]] if self.config.closed_loop else vision[:, 0]
-        else:
-            vision = self.encoders.encode_images(window)  # (B, K, Dv)
-            language = self.encode_language(batch)
-            obs = self.encode_live(batch) if self.config.closed_loop else vision[:, 0]
-        live = self._flow_frames(self.live_frame(batch)) if self.config.closed_loop and self.config.live_flow else None
-        flow = self.flow(self._flow_frames(window), live)  # (B, flow_dim)
-        return vision.mean(dim=1), flow, obs, language
+        return window
 
     def encode_reference(self, video: Tensor, length: Tensor, language: Tensor) -> ReferenceFeatures:
         """(B, T, ...) whole reference video -> per-frame and per-pair features (once per episode)."""
@@ -341,6 +356,9 @@ class FlowDiTPolicy(PreTrainedPolicy):
                 dataset_meta.root, dataset_meta.repo_id, config.vision_backbone, config.text_encoder,
                 config.image_size, config.encoder_batch_size, config.tokenizer_max_length,
             )
+        if config.use_frame_cache and dataset_meta is not None:
+            self.model.frames = build_frame_cache(dataset_meta.root, dataset_meta.repo_id, config.flow_image_size,
+                                                  config.image_size)
         self.postprocess = VelocityPostProcess(config.ema_alpha, config.yaw_scale, config.action_limit)
         self.reset()
 
