@@ -51,3 +51,17 @@ def test_landmarks_named(kind):
     kinds = {lm.kind for lm in scene.landmarks}
     assert {"door", "marker", "corridor_end"} <= kinds
     assert ("shelf" in kinds) if kind == WAREHOUSE else ("chair" in kinds or "bed" in kinds)
+
+
+@pytest.mark.parametrize("kind", SCENE_KINDS)
+def test_walls_and_floors_are_textured(kind):
+    """Facing a wall, the image keeps local detail for optical flow: plaster on the wall, grain on the floor."""
+    scene = generate_scene(kind, 4)
+    xmin, xmax, ymin, ymax = scene.bounds
+    start = (xmin + 0.5, ymin + 0.6, 1.2, -np.pi / 2)  # a corner, looking at the south wall from 0.6 m
+    sim = NavSim(scene, get_embodiment("g1"), start)
+    grey = sim.render().astype(float).mean(axis=2)
+    sim.close()
+    for band in (grey[20:90], grey[170:220]):  # wall, floor
+        blocks = band[: band.shape[0] // 8 * 8, :224].reshape(-1, 8, 28, 8).std(axis=(1, 3))
+        assert np.median(blocks) > 1.0, np.median(blocks)  # a flat colour gives 0

@@ -35,7 +35,7 @@ logger = logging.getLogger(__name__)
 
 VIDEO_BACKEND = "pyav"  # explicit: torchcodec needs FFmpeg shared libraries that may be missing here
 DONE_MARKER = "done.json"
-BUILD_VERSION = 1
+BUILD_VERSION = 2  # 2: textured surfaces and an absolute near plane (the rendered world changed)
 
 
 ENCODE_ATTEMPTS = 3
@@ -51,6 +51,9 @@ class Recipe:
 
 RECIPES: dict[str, Recipe] = {
     "g1_sim": Recipe("g1", 162, 41),  # the paper's G1 sim split: 203 episodes, 41 for validation
+    # Stage II at scale: 1000 training scenes (each task variant its own seed), mostly perturbed so closed
+    # loop sees corrections, and the whole 50-task val suite.
+    "g1_sim_large": Recipe("g1", 1000, 50, perturb_fraction=0.8),
     "wheeled_sim": Recipe("wheeled", 48, 12),
     "drone_sim": Recipe("drone", 52, 13),
 }
@@ -225,7 +228,11 @@ def build(cfg: BuildConfig) -> dict[str, Any]:
         signal.signal(signal.SIGTERM, previous)
     build_s = time.time() - sim_frames_t0
     summary = _merge(cfg, out, parts, len(chunks), digest)
-    summary.update({"elapsed_s": round(time.time() - t_start, 1), "this_run_build_s": round(build_s, 1)})
+    built = sum(len(chunks[k]) for k in todo)
+    frames = sum(r["length"] for k in todo for r in json.loads((parts / f"part_{k:04d}" / DONE_MARKER).read_text())["episodes"])
+    summary.update({"elapsed_s": round(time.time() - t_start, 1), "this_run_build_s": round(build_s, 1),
+                    "this_run_episodes": built, "this_run_frames_per_s": round(frames / max(build_s, 1e-9), 1),
+                    "workers": cfg.workers})
     _write_sidecar(out, summary, parts, len(chunks), complete=True)
     shutil.rmtree(parts, ignore_errors=True)
     return summary

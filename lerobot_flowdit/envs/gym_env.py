@@ -149,6 +149,8 @@ class ActionNavEnv(gym.Env):
             commands=np.array(self._commands), ref_poses=expert.poses, ref_commands=expert.commands,
             ref_length=path_length(expert.poses), goal_radius=self.nav_task.goal.radius, emb=self.embodiment,
         )
+        goal = self.nav_task.goal.position
+        m["goal_distance_m"] = float(np.hypot(*(self._monitor.poses[-1][:2] - np.asarray(goal))))  # for diagnosis
         if self.metrics_dir:
             record = {"task_id": self.nav_task.task_id, "suite": self.suite, "category": self.nav_task.category,
                       "embodiment": self.embodiment.name, "split": self.nav_task.split, **m}

@@ -12,29 +12,35 @@ import math
 
 from lerobot_flowdit.envs.embodiments import Embodiment
 from lerobot_flowdit.envs.scenes import WALL_HEIGHT, Box, SceneSpec
+from lerobot_flowdit.envs.textures import texture_assets
 
 TIMESTEP = 0.01  # s; 10 physics steps per 10 Hz control step
 CAMERA_NAME = "fpv"
 ROBOT_GEOM = "robot_collision"
 GROUP_VISIBLE, GROUP_ROBOT, GROUP_PROXY = 0, 2, 3
+# MuJoCo's clipping planes are relative to the model's extent (~30 m for a room), which put the near plane
+# 0.6 m in front of the camera: a wall closer than that was clipped away and the view went black. A fixed
+# extent makes them absolute: 4 cm (inside any robot's radius) and 60 m.
+EXTENT_M, NEAR_M, FAR_M = 10.0, 0.04, 60.0
 LATERAL_GRIP_TAU = 0.02  # s, how stiffly wheels / the drone's attitude loop hold the commanded sideways speed
 
 _ASSETS = """
   <asset>
-    <texture name="tex_concrete" type="2d" builtin="flat" rgb1=".56 .56 .54" rgb2=".5 .5 .48" mark="random" random="0.03" markrgb=".42 .42 .4" width="256" height="256"/>
+    <texture name="tex_concrete" type="2d" file="concrete.png"/>
     <texture name="tex_tile" type="2d" builtin="checker" rgb1=".9 .9 .87" rgb2=".8 .83 .83" mark="edge" markrgb=".62 .64 .64" width="256" height="256"/>
-    <texture name="tex_wall_w" type="2d" builtin="flat" rgb1=".78 .78 .76" rgb2=".7 .7 .7" mark="random" random="0.01" markrgb=".6 .6 .6" width="128" height="128"/>
-    <texture name="tex_wall_h" type="2d" builtin="gradient" rgb1=".86 .9 .84" rgb2=".74 .82 .76" width="128" height="128"/>
+    <texture name="tex_plaster" type="2d" file="plaster.png"/>
+    <texture name="tex_ceiling" type="2d" file="ceiling.png"/>
     <texture name="tex_wood" type="2d" builtin="checker" rgb1=".6 .45 .28" rgb2=".54 .4 .25" width="64" height="64"/>
     <texture name="tex_cardboard" type="2d" builtin="flat" rgb1=".66 .5 .32" rgb2=".6 .45 .3" mark="random" random="0.05" markrgb=".5 .38 .24" width="64" height="64"/>
-    <material name="floor_concrete" texture="tex_concrete" texrepeat="6 6" texuniform="true" reflectance="0.05"/>
+    <material name="floor_concrete" texture="tex_concrete" texrepeat="0.6 0.6" texuniform="true" rgba=".68 .68 .66 1" reflectance="0.05"/>
     <material name="floor_tile" texture="tex_tile" texrepeat="2 2" texuniform="true" reflectance="0.1"/>
-    <material name="wall_warehouse" texture="tex_wall_w" texrepeat="2 2" texuniform="true"/>
-    <material name="wall_hospital" texture="tex_wall_h" texrepeat="1 1" texuniform="false"/>
+    <material name="wall_warehouse" texture="tex_plaster" texrepeat="0.5 0.5" texuniform="true" rgba=".92 .92 .9 1"/>
+    <material name="wall_hospital" texture="tex_plaster" texrepeat="0.5 0.5" texuniform="true" rgba=".92 .98 .9 1"/>
+    <material name="rack_panel" texture="tex_plaster" texrepeat="0.7 0.7" texuniform="true" rgba=".42 .43 .48 1"/>
     <material name="wood" texture="tex_wood" texrepeat="4 4" texuniform="true"/>
     <material name="cardboard" texture="tex_cardboard" texrepeat="2 2" texuniform="true"/>
     <material name="metal" rgba=".82 .84 .88 1" specular="0.6" shininess="0.6"/>
-    <material name="ceiling" rgba=".93 .93 .93 1"/>
+    <material name="ceiling" texture="tex_ceiling" texrepeat="0.4 0.4" texuniform="true" rgba=".96 .96 .96 1"/>
     <material name="proxy" rgba="0 0 0 0"/>
   </asset>
 """
@@ -44,12 +50,34 @@ def _f(*values: float) -> str:
     return " ".join(f"{v:.4f}" for v in values)
 
 
+# MuJoCo maps a 2d texture onto a box by projecting it along the box's z axis, which smears it into
+# streaks on vertical faces; walls therefore show their texture on one plane per face, laid 1 mm in front.
+# material -> colour of the box under its face planes (seen only on its thin edges)
+_TEXTURED_WALLS = {"wall_warehouse": ".8 .8 .78 1", "wall_hospital": ".8 .85 .78 1", "rack_panel": ".35 .36 .4 1"}
+# outward normal -> (in-plane x axis, index of the box half size along it)
+_FACES = {(1, 0, 0): ((0, 1, 0), 1), (-1, 0, 0): ((0, -1, 0), 1), (0, 1, 0): ((-1, 0, 0), 0), (0, -1, 0): ((1, 0, 0), 0)}
+
+
+def _wall_faces(b: Box) -> str:
+    lines = []
+    for normal, (x_axis, k) in _FACES.items():
+        pos = [c + n * (h + 0.001) for c, n, h in zip(b.center, normal, b.half, strict=True)]
+        lines.append(f'    <geom type="plane" pos="{_f(*pos)}" size="{_f(b.half[k], b.half[2], 1.0)}" '
+                     f'xyaxes="{_f(*x_axis, 0, 0, 1)}" material="{b.material}" contype="0" conaffinity="0" '
+                     f'group="{GROUP_VISIBLE}"/>')
+    return "\n".join(lines)
+
+
 def _box_xml(b: Box) -> str:
     if b.material == "proxy":
         return (f'    <geom name="{b.name}" type="box" pos="{_f(*b.center)}" size="{_f(*b.half)}" '
                 f'group="{GROUP_PROXY}" material="proxy" contype="1" conaffinity="1"/>')
-    mat = f'material="{b.material}"' if b.material else f'rgba="{_f(*b.rgba)}"'
     col = 'contype="1" conaffinity="1"' if b.solid else 'contype="0" conaffinity="0"'
+    if b.material in _TEXTURED_WALLS:
+        box = (f'    <geom name="{b.name}" type="box" pos="{_f(*b.center)}" size="{_f(*b.half)}" '
+               f'rgba="{_TEXTURED_WALLS[b.material]}" {col} group="{GROUP_VISIBLE}"/>')
+        return box + "\n" + _wall_faces(b)
+    mat = f'material="{b.material}"' if b.material else f'rgba="{_f(*b.rgba)}"'
     return f'    <geom name="{b.name}" type="box" pos="{_f(*b.center)}" size="{_f(*b.half)}" {mat} {col} group="{GROUP_VISIBLE}"/>'
 
 
@@ -130,6 +158,13 @@ def _robot_xml(emb: Embodiment) -> tuple[str, str]:
     return body, actuators
 
 
+def scene_model(scene: SceneSpec, emb: Embodiment):
+    """The compiled `mujoco.MjModel` of a scene with a robot (the MJCF plus its texture assets)."""
+    import mujoco
+
+    return mujoco.MjModel.from_xml_string(scene_mjcf(scene, emb), texture_assets())
+
+
 def scene_mjcf(scene: SceneSpec, emb: Embodiment) -> str:
     """Whole MJCF document: room, lights and the robot (placed at its start pose by the simulator)."""
     xmin, xmax, ymin, ymax = scene.bounds
@@ -148,8 +183,9 @@ def scene_mjcf(scene: SceneSpec, emb: Embodiment) -> str:
     <quality shadowsize="0" offsamples="0"/>
     <headlight ambient=".32 .32 .32" diffuse=".35 .35 .35" specular="0 0 0"/>
     <global offwidth="224" offheight="224"/>
-    <map znear="0.02" zfar="60"/>
+    <map znear="{NEAR_M / EXTENT_M:.4f}" zfar="{FAR_M / EXTENT_M:.1f}"/>
   </visual>
+  <statistic extent="{EXTENT_M}"/>
 {_ASSETS}
   <worldbody>
     <geom name="floor" type="plane" pos="{_f(cx, cy, 0)}" size="{_f(hx, hy, 0.1)}" material="{scene.floor_material}" contype="1" conaffinity="1" group="{GROUP_VISIBLE}"/>

@@ -295,7 +295,8 @@ def _rack(name: str, xc: float, yc: float, hx: float, hy: float, height: float, 
             shade = float(rng.uniform(0.75, 1.0))
             parts.append(Box(f"{name}_b{j}{k}", "box", (float(bx), yc, z + 0.03 + s), (s, min(s, hy - 0.05), s),
                              (0.62 * shade, 0.45 * shade, 0.28 * shade, 1), solid=False))
-    parts.append(Box(f"{name}_back", "shelf", (xc, yc, height / 2), (hx, 0.02, height / 2), (0.35, 0.36, 0.4, 1), solid=False))
+    parts.append(Box(f"{name}_back", "shelf", (xc, yc, height / 2), (hx, 0.02, height / 2), (0.35, 0.36, 0.4, 1),
+                     material="rack_panel", solid=False))
     return parts
 
 

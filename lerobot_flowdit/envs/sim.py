@@ -17,7 +17,9 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from lerobot_flowdit.envs.embodiments import Embodiment  # noqa: E402
-from lerobot_flowdit.envs.mjcf import CAMERA_NAME, GROUP_PROXY, GROUP_ROBOT, ROBOT_GEOM, TIMESTEP, camera_xyaxes, scene_mjcf  # noqa: E402
+from lerobot_flowdit.envs.mjcf import (  # noqa: E402
+    CAMERA_NAME, GROUP_PROXY, GROUP_ROBOT, ROBOT_GEOM, TIMESTEP, camera_xyaxes, scene_model,
+)
 from lerobot_flowdit.envs.scenes import SceneSpec  # noqa: E402
 from lerobot_flowdit.schema import FPS, IMAGE_SIZE  # noqa: E402
 
@@ -42,7 +44,7 @@ class NavSim:
         self.embodiment = embodiment
         self.start_pose = tuple(float(v) for v in start_pose)
         self.image_size = image_size
-        self.model = mujoco.MjModel.from_xml_string(scene_mjcf(scene, embodiment))
+        self.model = scene_model(scene, embodiment)
         self.data = mujoco.MjData(self.model)
         self._is_drone = embodiment.vy_mode == "climb"
         jnt = {n: self.model.joint(n).qposadr[0] for n in ("root_x", "root_y", "root_yaw")}
