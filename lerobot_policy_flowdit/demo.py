@@ -26,9 +26,9 @@ from lerobot_policy_flowdit.subprocs import say as _say
 
 @dataclass(frozen=True)
 class DemoSizes:
-    episodes: int = 72
+    episodes: int = 124  # recipe g1_sim_large's split: 118 training scenes, 6 held out
     perturb_fraction: float = 0.8  # closed loop learns its corrections from the perturbed demonstrations
-    train_steps: int = 1500
+    train_steps: int = 2500
     batch_size: int = 8
     model_preset: str = "small"
     flow_image_size: int = 64
@@ -83,7 +83,7 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
     _say(f"[2/6] expert dataset: {sizes.episodes} G1 episodes -> {data}")
     if not (data / schema.SIDECAR_FILE).exists():
         results["timings_s"]["dataset"] = _run(
-            [sys.executable, "-m", "lerobot_flowdit.datasets.build_sim", "--out", str(data), "--recipe", "g1_sim",
+            [sys.executable, "-m", "lerobot_flowdit.datasets.build_sim", "--out", str(data), "--recipe", "g1_sim_large",
              "--episodes", str(sizes.episodes), "--perturb-fraction", str(sizes.perturb_fraction),
              "--repo-id", "local/demo_g1_sim"], logs / "build_sim.log")
     sidecar = json.loads((data / schema.SIDECAR_FILE).read_text())
@@ -99,7 +99,9 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
              f"--dataset.root={data}", f"--dataset.episodes={json.dumps(sidecar['splits']['train'])}",
              f"--policy.vision_backbone={vision}", f"--policy.text_encoder={text}",
              f"--policy.model_preset={sizes.model_preset}", f"--policy.flow_image_size={sizes.flow_image_size}",
-             "--policy.use_feature_cache=true", "--policy.closed_loop=true", "--policy.device=cpu", "--policy.push_to_hub=false",
+             # both training caches and bf16 autocast: a step reads no video window (docs/flowdit.md)
+             "--policy.use_feature_cache=true", "--policy.use_frame_cache=true", "--policy.use_amp=true",
+             "--policy.closed_loop=true", "--policy.device=cpu", "--policy.push_to_hub=false",
              # random small encoders carry little place information: track progress on thumbnails instead
              "--policy.progress_features=thumbnail",
              "--wandb.enable=false", f"--steps={sizes.train_steps}", f"--batch_size={sizes.batch_size}",
@@ -123,7 +125,7 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
         if not (eval_dir / "actionnav_metrics.json").exists():
             results["timings_s"][f"eval_{mode}"] = _run(
                 [_bin("lerobot-eval"), f"--policy.path={ckpt}", f"--policy.closed_loop={str(closed).lower()}",
-                 "--policy.device=cpu", "--env.type=actionnav", "--env.embodiment=g1", "--env.split=val",
+                 "--policy.device=cpu", "--policy.use_amp=false", "--env.type=actionnav", "--env.embodiment=g1", "--env.split=val",
                  f"--env.task_ids={json.dumps(list(range(sizes.eval_tasks)))}", f"--env.metrics_dir={eval_dir}",
                  f"--env.reference_dataset={goal_videos}",
                  "--eval.n_episodes=1", "--eval.batch_size=1", f"--output_dir={eval_dir}"],

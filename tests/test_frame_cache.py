@@ -100,3 +100,25 @@ def test_key_and_interrupted_build(dataset_copy, tmp_path, monkeypatch):
 def test_frame_cache_needs_the_feature_cache(tiny_backbones):
     with pytest.raises(ValueError, match="use_feature_cache"):
         tiny_config(tiny_backbones, use_frame_cache=True)
+
+
+def test_bf16_autocast_loss_matches_fp32(dataset_copy, tiny_backbones):
+    """`--policy.use_amp=true` trains under autocast: the loss on the same batch and noise stays close."""
+    repo_id, root = dataset_copy
+    meta = LeRobotDataset(repo_id, root=root).meta
+    cfg = tiny_config(tiny_backbones, use_feature_cache=True, use_frame_cache=True, closed_loop=True)
+    dataset = LeRobotDataset(repo_id, root=root, delta_timestamps=resolve_delta_timestamps(cfg, meta))
+    policy = FlowDiTPolicy(cfg, dataset_meta=meta).train()
+    with torch.no_grad():  # leave the zero init so every layer contributes
+        for p in policy.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    batch = _batch(dataset, cfg, meta, [3, 9, 22, 41])
+    losses = []
+    for amp in (False, True):
+        torch.manual_seed(0)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):
+            loss, _ = policy.forward(batch)
+        loss.backward()
+        losses.append(loss.item())
+    assert all(np.isfinite(losses))
+    assert abs(losses[1] - losses[0]) < 0.03 * losses[0], losses

@@ -1,0 +1,232 @@
+"""FlowDiT's learning curve: SR / DA / ATE against training samples, per task category, from lerobot-eval.
+
+    python benchmarks/learning_curve.py --dataset data/g1_sim --out outputs/curve \
+        --budgets 12000,48000,144000,480000 [--dataset data/g1_sim_1000 ...] [--baselines diffusion,multi_task_dit]
+
+For every dataset and budget (in samples: steps x batch size) one FlowDiT run is trained with
+lerobot-train, with its own full learning-rate schedule, so each point is what a user gets from training
+for that many samples. Each checkpoint is evaluated with lerobot-eval on all G1 val and test tasks (expert
+rehearsals as references), open and closed loop, in fp32. LeRobot's `diffusion` and `multi_task_dit`
+are trained on the same data for the largest budget's samples and evaluated the same way.
+
+Everything is resumable: a finished checkpoint or evaluation is never redone, an interrupted training
+run resumes from its last saved step (`--save-every`, LeRobot's `--resume=true`), and `curve.json` /
+`curve.png` / `curve.md` are rewritten after every evaluation; a later invocation with other datasets or
+budgets adds its points to the same study. Run it in the background with an explicit thread count:
+
+    OMP_NUM_THREADS=2 nohup python benchmarks/learning_curve.py ... > curve.log 2>&1 &
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import shutil
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere
+
+from lerobot_policy_flowdit.report import EvalRun, evaluate, train_baseline
+from lerobot_policy_flowdit.subprocs import entry_point, run_logged, say
+
+SPLITS = ("val", "test")
+MODES = ("open", "closed")
+ALL_TASKS = 16  # tasks per category to evaluate: more than any G1 category has, i.e. all of them
+
+
+@dataclass(frozen=True)
+class Study:
+    out: Path
+    batch_size: int
+    save_every: int
+    train_args: tuple[str, ...]
+    device: str
+    parallel: int = 2
+
+
+def _train_args(dataset: Path, vision: str, text: str) -> list[str]:
+    sidecar = json.loads((dataset / "meta" / "action_agent.json").read_text())
+    return [f"--dataset.repo_id=local/{dataset.name}", f"--dataset.root={dataset}",
+            f"--dataset.episodes={json.dumps(sidecar['splits']['train'])}",
+            f"--policy.vision_backbone={vision}", f"--policy.text_encoder={text}"]
+
+
+def train_to(study: Study, run: Path, steps: int, base_args: list[str], log: Path) -> Path:
+    """The final checkpoint of a FlowDiT run of `steps` in `run`: trained, or resumed after an interruption."""
+    ckpt = run / "checkpoints" / f"{steps:06d}" / "pretrained_model"
+    if (ckpt / "model.safetensors").exists():
+        return ckpt
+    last = run / "checkpoints" / "last" / "pretrained_model"
+    if (last / "train_config.json").exists():
+        cmd = [entry_point("lerobot-train"), f"--config_path={last / 'train_config.json'}", "--resume=true"]
+    else:
+        if run.exists():  # a run that died before its first checkpoint: start it again
+            shutil.rmtree(run)
+        cmd = [entry_point("lerobot-train"), "--policy.type=flowdit", *base_args, *study.train_args,
+               f"--steps={steps}", f"--save_freq={min(study.save_every, steps)}", "--log_freq=100",
+               f"--batch_size={study.batch_size}", f"--output_dir={run}", "--policy.push_to_hub=false",
+               "--wandb.enable=false", f"--policy.device={study.device}"]
+    say(f"lerobot-train {run.parent.name} / {run.name}: {steps} steps")
+    run_logged(cmd, log)
+    for path in (run / "checkpoints").glob("[0-9]*"):  # crash-recovery checkpoints are no longer needed
+        if path.name != f"{steps:06d}":
+            shutil.rmtree(path)
+    return ckpt
+
+
+def eval_checkpoint(study: Study, name: str, policy: Path, closed_options: tuple[str, ...]) -> dict[str, Any]:
+    """{split/mode: {suite: summary}} for every split and execution mode of one checkpoint.
+
+    Runs `study.parallel` lerobot-eval processes at a time, each with an equal share of the threads
+    (an episode is mostly single-threaded stepping, so this is faster than one process with all of them).
+    """
+    runs = {f"{split}/{mode}": EvalRun(f"{name}_{split}_{mode}", policy, split=split, policy_args={
+        "use_amp": False, **({"closed_loop": mode == "closed"} if mode in MODES else {})})
+        for split in SPLITS for mode in closed_options}
+    threads = str(max(1, (os.cpu_count() or 1) // study.parallel))
+    with _thread_limit(threads), ThreadPoolExecutor(study.parallel) as pool:
+        list(pool.map(lambda run: evaluate(run, study.out, ALL_TASKS, None, study.device), runs.values()))
+    return {key: json.loads((study.out / "evals" / run.name / "actionnav_metrics.json").read_text())["per_suite"]
+            for key, run in runs.items()}
+
+
+@contextlib.contextmanager
+def _thread_limit(threads: str):
+    """OMP/MKL thread counts for the child processes started inside (restored afterwards)."""
+    keys = ("OMP_NUM_THREADS", "MKL_NUM_THREADS")
+    saved = {k: os.environ.get(k) for k in keys}
+    os.environ.update({k: threads for k in keys})
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _table(results: dict[str, Any]) -> str:
+    lines = ["| dataset | policy | samples | split | mode | SR (%) | DA (%) | ATE (m) | collisions (%) | per category SR (%) |",
+             "|---|---|---:|---|---|---:|---:|---:|---:|---|"]
+    for point in results["points"]:
+        for key, suites in point["eval"].items():
+            split, mode = key.split("/")
+            total = suites["g1/all"]
+            cats = ", ".join(f"{k.split('/')[1]} {v['SR']:.0f}" for k, v in suites.items() if not k.endswith("/all"))
+            lines.append(f"| {point['dataset']} | {point['policy']} | {point['samples']} | {split} | {mode} | "
+                         f"{total['SR']:.1f} | {total['DA']:.1f} | {total['ATE_m']:.3f} | "
+                         f"{total['collision_rate']:.0f} | {cats} |")
+    return "\n".join(lines)
+
+
+def plot_curve(results: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    metrics = (("SR", "SR (%)"), ("DA", "DA (%)"), ("ATE_m", "ATE (m)"))
+    fig, axes = plt.subplots(len(SPLITS), len(metrics), figsize=(13, 7), squeeze=False)
+    flowdit = [p for p in results["points"] if p["policy"] == "flowdit"]
+    styles = {"open": "--", "closed": "-"}
+    for r, split in enumerate(SPLITS):
+        for c, (metric, label) in enumerate(metrics):
+            ax = axes[r][c]
+            for dataset in sorted({p["dataset"] for p in flowdit}):
+                pts = sorted((p for p in flowdit if p["dataset"] == dataset), key=lambda p: p["samples"])
+                for mode in MODES:
+                    rows = [(p["samples"], p["eval"][f"{split}/{mode}"]) for p in pts if f"{split}/{mode}" in p["eval"]]
+                    if not rows:
+                        continue
+                    xs = [x for x, _ in rows]
+                    ax.plot(xs, [s["g1/all"][metric] for _, s in rows], styles[mode], marker="o", lw=2,
+                            label=f"{dataset} {mode} (all)")
+                    if metric == "SR" and mode == "closed":
+                        for suite in [k for k in rows[-1][1] if not k.endswith("/all")]:
+                            ax.plot(xs, [s[suite][metric] for _, s in rows], ":", marker=".", lw=1, alpha=0.8,
+                                    label=f"{dataset} closed {suite.split('/')[1]}")
+            for p in results["points"]:
+                if p["policy"] != "flowdit" and f"{split}/policy" in p["eval"]:
+                    ax.scatter([p["samples"]], [p["eval"][f"{split}/policy"]["g1/all"][metric]], marker="x", s=60,
+                               label=f"{p['policy']} ({p['dataset']})")
+            ax.set_xscale("log")
+            ax.set_xlabel("training samples")
+            ax.set_title(f"G1 {split}: {label}")
+            if metric != "ATE_m":
+                ax.set_ylim(0, 100)
+    axes[0][0].legend(fontsize=6, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _load(out: Path) -> dict[str, Any]:
+    """The study so far: later invocations (other datasets, more budgets) add to it."""
+    path = out / "curve.json"
+    return json.loads(path.read_text()) if path.exists() else {"points": []}
+
+
+def _add(results: dict[str, Any], point: dict[str, Any]) -> None:
+    key = (point["dataset"], point["policy"], point["samples"])
+    results["points"] = [p for p in results["points"] if (p["dataset"], p["policy"], p["samples"]) != key] + [point]
+    results["points"].sort(key=lambda p: (p["dataset"], p["policy"], p["samples"]))
+
+
+def _save(study: Study, results: dict[str, Any]) -> None:
+    (study.out / "curve.json").write_text(json.dumps(results, indent=2))
+    (study.out / "curve.md").write_text(_table(results) + "\n")
+    plot_curve(results, study.out / "curve.png")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--dataset", type=Path, action="append", required=True, help="a G1 sim dataset (repeatable)")
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--budgets", default="12000,48000,144000,480000", help="training samples, ascending")
+    ap.add_argument("--batch-size", type=int, default=8)
+    ap.add_argument("--save-every", type=int, default=2000, help="steps between crash-recovery checkpoints")
+    ap.add_argument("--baselines", default="diffusion,multi_task_dit", help="comma list; '' to skip")
+    ap.add_argument("--backbones", type=Path, default=None,
+                    help="folder with dinov2-tiny/ and clip-text-tiny/ (default: the demo's tiny random encoders under --out)")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--parallel-evals", type=int, default=2, help="lerobot-eval processes at a time")
+    ap.add_argument("train_args", nargs="*", help="extra lerobot-train flags after --, e.g. -- --policy.model_preset=small")
+    a = ap.parse_args(argv)
+    from lerobot_flowdit.tiny_backbones import save_tiny_backbones
+
+    out = a.out.resolve()
+    study = Study(out, a.batch_size, a.save_every, tuple(a.train_args), a.device, max(1, a.parallel_evals))
+    vision, text = save_tiny_backbones(a.backbones or out / "backbones")
+    budgets = sorted(int(b) for b in a.budgets.split(",") if b)
+    results = _load(out)
+    results.update({"batch_size": a.batch_size, "train_args": list(a.train_args), "references": "expert rehearsals",
+                    "eval_precision": "fp32"})
+    for dataset in (d.resolve() for d in a.dataset):
+        base = _train_args(dataset, str(vision), str(text))
+        last = None
+        for samples in budgets:
+            steps = max(1, samples // a.batch_size)
+            run = out / "runs" / dataset.name / f"{steps * a.batch_size}"
+            last = train_to(study, run, steps, base, out / "logs" / f"train_{dataset.name}_{steps}.log")
+            _add(results, {"dataset": dataset.name, "policy": "flowdit", "samples": steps * a.batch_size,
+                           "checkpoint": str(last), "eval": eval_checkpoint(study, f"{dataset.name}_{steps}", last, MODES)})
+            _save(study, results)
+        for kind in (k for k in a.baselines.split(",") if k) if last is not None else ():
+            ckpt = train_baseline(kind, last, out / dataset.name, a.device)
+            _add(results, {"dataset": dataset.name, "policy": kind, "samples": budgets[-1], "checkpoint": str(ckpt),
+                           "eval": eval_checkpoint(study, f"{dataset.name}_{kind}", ckpt, ("policy",))})
+            _save(study, results)
+    print(_table(results))
+    print(f"\n{out / 'curve.json'}, {out / 'curve.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
