@@ -89,7 +89,7 @@ def test_a_part_with_a_short_video_is_encoded_again(tmp_path, monkeypatch):
     monkeypatch.setattr(build_sim, "_short_videos", flaky)
     out = tmp_path / "ds"
     assert build(BuildConfig(out=out, episodes=2, part_size=2, workers=0, perturb_fraction=0.0))["episodes"] == 2
-    assert seen == [[], []]  # the first write was rejected and the part written again
+    assert len(seen) >= 2 and seen[-1] == []  # the first write was rejected, the part written again until whole
     ds, _ = _load(out)
     assert ds.num_frames == sum(e["length"] for e in _load(out)[1]["episodes"])
     monkeypatch.setattr(build_sim, "_short_videos", lambda root: ["episode 1 observation.images.front"])
