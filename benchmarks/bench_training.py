@@ -11,8 +11,9 @@ closed loop. Rows, cumulative:
   encoders every step      the window decoded from video, frozen encoders run on it
   feature cache            frozen features read from `feature_cache/` (the window is still decoded)
   + frame cache            the flow CNN's pixels read from `frame_cache/`: no window is decoded
-  + bf16 autocast          forward and backward under CPU/GPU autocast (`--policy.use_amp=true`)
-  + N DataLoader workers   loading overlapped with compute
+  + bf16 autocast          forward and backward under CPU/GPU autocast (`--policy.use_amp=true`); on a
+                           CPU without AMX / AVX-512 BF16 this is emulated and slower than fp32
+  + N DataLoader workers   loading overlapped with compute (in bf16 only where the CPU has it)
 
 Each row is LeRobot's real data path: LeRobotDataset with the policy's delta timestamps, a DataLoader,
 the uint8 -> float step lerobot-train applies, FlowDiT's preprocessor, forward, backward and an AdamW
@@ -24,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import platform
 import sys
 import tempfile
 import time
@@ -41,6 +41,7 @@ from lerobot.utils.feature_utils import dataset_to_policy_features
 from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
 from lerobot_flowdit.feature_cache import build_cache
 from lerobot_flowdit.frame_cache import build_frame_cache
+from lerobot_flowdit.hardware import cpu_name, native_bf16
 from lerobot_flowdit.modeling_flowdit import FlowDiTPolicy
 from lerobot_flowdit.processor_flowdit import make_flowdit_pre_post_processors
 
@@ -152,9 +153,10 @@ def main() -> None:
     parser.add_argument("--text-encoder", default=None)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    bf16 = native_bf16("cpu")  # the worker rows build on bf16 only where the CPU has bf16 instructions
     rows = [Row("encoders every step"), Row("feature cache", feature_cache=True),
             Row("+ frame cache", True, True), Row("+ bf16 autocast", True, True, True)]
-    rows += [Row(f"+ {n} DataLoader worker{'s' * (n > 1)}", True, True, True, n)
+    rows += [Row(f"+ frame cache{' + bf16' * bf16} + {n} DataLoader worker{'s' * (n > 1)}", True, True, bf16, n)
              for n in (int(w) for w in args.workers.split(",") if w.strip()) if n > 0]
 
     results: dict[str, list[tuple[str, float]]] = {}
@@ -183,8 +185,8 @@ def main() -> None:
                 losses[name] = loss_match(cfg, repo_id, root, args.loss_steps, args.batch_size)
         frames = LeRobotDataset(repo_id, root=root).meta.total_frames
 
-    print(f"machine: {platform.processor() or platform.machine()}, {torch.get_num_threads()} threads, torch "
-          f"{torch.__version__}; batch {args.batch_size}, {args.steps} timed steps per row, closed loop, "
+    print(f"machine: {cpu_name()} ({'with' if bf16 else 'without'} bf16 instructions), "
+          f"{torch.get_num_threads()} threads, torch {torch.__version__}; batch {args.batch_size}, {args.steps} timed steps per row, closed loop, "
           f"dataset of {frames} frames\n")
     names = list(results)
     print("| training | " + " | ".join(f"{n} samples/s | {n} speed-up" for n in names) + " |")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import logging
 from collections import deque
 from dataclasses import dataclass
 
@@ -22,9 +23,12 @@ from lerobot_flowdit.dit import ActionDiT
 from lerobot_flowdit.encoders import ConditionNorm, FlowEncoder, FrozenEncoders, prepare_frames, thumbnail_descriptor
 from lerobot_flowdit.feature_cache import FeatureCache, build_cache
 from lerobot_flowdit.frame_cache import FrameCache, build_frame_cache
+from lerobot_flowdit.hardware import native_bf16
 from lerobot_flowdit.model_card import load_eval_report, make_model_card
 from lerobot_flowdit.postprocess import VelocityPostProcess
 from lerobot_flowdit.servo import horizontal_offset, image_band
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass
@@ -359,6 +363,9 @@ class FlowDiTPolicy(PreTrainedPolicy):
         if config.use_frame_cache and dataset_meta is not None:
             self.model.frames = build_frame_cache(dataset_meta.root, dataset_meta.repo_id, config.flow_image_size,
                                                   config.image_size)
+        if config.use_amp and (config.device or "cpu").startswith("cpu") and not native_bf16("cpu"):
+            logger.warning("use_amp=true on a CPU without bf16 instructions (AMX / AVX-512 BF16): autocast is "
+                           "emulated there and much slower than fp32; pass --policy.use_amp=false")
         self.postprocess = VelocityPostProcess(config.ema_alpha, config.yaw_scale, config.action_limit)
         self.reset()
 

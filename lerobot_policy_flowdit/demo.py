@@ -68,6 +68,7 @@ def imagine_eval_tasks(out: Path, per_category: int) -> dict:
 def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
     from lerobot_flowdit import schema
     from lerobot_flowdit.envs.report import format_table, write_report
+    from lerobot_flowdit.hardware import native_bf16
     from lerobot_flowdit.tiny_backbones import save_tiny_backbones
 
     sizes = QUICK if quick else DemoSizes()
@@ -99,8 +100,10 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
              f"--dataset.root={data}", f"--dataset.episodes={json.dumps(sidecar['splits']['train'])}",
              f"--policy.vision_backbone={vision}", f"--policy.text_encoder={text}",
              f"--policy.model_preset={sizes.model_preset}", f"--policy.flow_image_size={sizes.flow_image_size}",
-             # both training caches and bf16 autocast: a step reads no video window (docs/flowdit.md)
-             "--policy.use_feature_cache=true", "--policy.use_frame_cache=true", "--policy.use_amp=true",
+             # both training caches: a step reads no video window; bf16 autocast where the CPU has bf16
+             # instructions (elsewhere it is emulated and slower than fp32; docs/flowdit.md)
+             "--policy.use_feature_cache=true", "--policy.use_frame_cache=true",
+             f"--policy.use_amp={str(native_bf16('cpu')).lower()}",
              "--policy.closed_loop=true", "--policy.device=cpu", "--policy.push_to_hub=false",
              # random small encoders carry little place information: track progress on thumbnails instead
              "--policy.progress_features=thumbnail",

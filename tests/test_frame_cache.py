@@ -122,3 +122,14 @@ def test_bf16_autocast_loss_matches_fp32(dataset_copy, tiny_backbones):
         losses.append(loss.item())
     assert all(np.isfinite(losses))
     assert abs(losses[1] - losses[0]) < 0.03 * losses[0], losses
+
+
+def test_bf16_is_native_only_with_bf16_instructions(monkeypatch):
+    """The demo turns bf16 autocast on only where the CPU has AMX or AVX-512 BF16; elsewhere it is emulated."""
+    from lerobot_flowdit import hardware
+
+    for flags, native in ((frozenset({"avx2", "fma"}), False), (frozenset({"avx512f", "amx_bf16"}), True),
+                          (frozenset({"avx512_bf16"}), True), (frozenset(), False)):
+        monkeypatch.setattr(hardware, "cpu_flags", lambda flags=flags: flags)
+        assert hardware.native_bf16("cpu") is native, flags
+    assert hardware.native_bf16("meta") is False
