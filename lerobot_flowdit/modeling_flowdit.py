@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import logging
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -394,7 +395,11 @@ class FlowDiTPolicy(PreTrainedPolicy):
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
         loss = self.model.compute_loss(batch)
-        return loss, {"loss": loss.item()}
+        value = loss.item()
+        if not math.isfinite(value):  # stop before the optimiser spreads it and a checkpoint saves it
+            raise FloatingPointError(f"non-finite training loss ({value}) on a batch with {_batch_origin(batch)}; "
+                                     "check those rows of the dataset (actions, frames) and its feature cache")
+        return loss, {"loss": value}
 
     def _reference_for(self, batch: dict[str, Tensor]) -> ReferenceFeatures:
         if self._reference is not None and self.config.cache_reference_features:
@@ -478,3 +483,10 @@ class FlowDiTPolicy(PreTrainedPolicy):
             action = action.clone()
             action[:, 2] = action[:, 2] + self._servo.to(action.dtype)
         return self.postprocess(action)
+
+
+def _batch_origin(batch: dict[str, Tensor]) -> str:
+    """'episodes [..], frames [..]' of a training batch, for error messages."""
+    parts = [f"{key.removesuffix('_index')}s {batch[key].flatten().tolist()}" for key in ("episode_index", "frame_index")
+             if isinstance(batch.get(key), Tensor)]
+    return ", ".join(parts) or "no episode or frame index"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,6 +22,8 @@ from lerobot.utils.constants import OBS_IMAGES
 
 from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
 from lerobot_flowdit.encoders import prepare_frames
+
+logger = logging.getLogger(__name__)
 
 
 @ProcessorStepRegistry.register(name="flowdit_backbone_images")
@@ -53,13 +56,20 @@ class BackboneImageProcessorStep(ObservationProcessorStep):
 @ProcessorStepRegistry.register(name="flowdit_velocity_limit")
 @dataclass
 class VelocityLimitProcessorStep(PolicyActionProcessorStep):
-    """Last line of defence before the robot: finite commands inside the embodiment's bounds."""
+    """Last line of defence before the robot: finite commands inside the embodiment's bounds.
+
+    It runs after unnormalisation, in the robot's units, so a command with any non-finite value becomes
+    a stop (all zeros) there, with a warning.
+    """
 
     low: float = -1.0
     high: float = 1.0
 
     def action(self, action: PolicyAction) -> PolicyAction:
-        return torch.nan_to_num(action, nan=0.0, posinf=0.0, neginf=0.0).clamp(self.low, self.high)
+        bad = ~torch.isfinite(action).all(dim=-1, keepdim=True)
+        if bool(bad.any()):
+            logger.warning("%d non-finite velocity command(s): the robot is told to stop", int(bad.sum()))
+        return action.masked_fill(bad, 0.0).clamp(self.low, self.high)
 
     def get_config(self) -> dict[str, Any]:
         return {"low": self.low, "high": self.high}

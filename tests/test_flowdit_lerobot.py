@@ -108,8 +108,23 @@ def test_postprocessor_never_emits_unsafe_velocities(tiny_backbones):
     cfg = tiny_config(tiny_backbones)
     stats = {schema.ACTION: {"min": torch.tensor([-3.0, -3.0, -3.0]), "max": torch.tensor([3.0, 3.0, 3.0])}}
     _, post = make_flowdit_pre_post_processors(cfg, dataset_stats=stats)
-    out = post(torch.tensor([[float("nan"), 5.0, -float("inf")]]))
-    assert torch.equal(out, torch.tensor([[0.0, 1.0, 0.0]]))
+    out = post(torch.tensor([[0.5, 5.0, -0.5], [float("nan"), 0.1, 0.1]]))
+    assert torch.equal(out, torch.tensor([[1.0, 1.0, -1.0], [0.0, 0.0, 0.0]]))
+
+
+def test_a_non_finite_command_stops_the_robot_in_physical_units(tiny_backbones, caplog):
+    """With an asymmetric action range 0 normalised is forward motion, so a NaN must become 0 m/s, not 0 normalised."""
+    from lerobot_flowdit.postprocess import VelocityPostProcess
+
+    cfg = tiny_config(tiny_backbones)
+    stats = {schema.ACTION: {"min": torch.tensor([0.0, -0.2, -1.0]), "max": torch.tensor([0.8, 0.2, 1.0])}}
+    _, post = make_flowdit_pre_post_processors(cfg, dataset_stats=stats)
+    smooth = VelocityPostProcess(ema_alpha=0.3, yaw_scale=1.0, limit=1.0)
+    assert torch.allclose(post(smooth(torch.zeros(1, 3))), torch.tensor([[0.4, 0.0, 0.0]]))  # "0" walks
+    with caplog.at_level("WARNING"):
+        out = post(smooth(torch.tensor([[0.0, float("nan"), 0.0], [0.0, 0.0, float("inf")]])))
+    assert torch.equal(out, torch.zeros(2, 3))
+    assert "non-finite" in caplog.text
 
 
 def test_accelerate_launch_two_cpu_processes(toy_dataset, tiny_backbones, tmp_path):

@@ -117,6 +117,17 @@ def test_padded_steps_do_not_count(policy):
     assert torch.allclose(a, b)
 
 
+def test_a_non_finite_loss_stops_training_naming_the_rows(policy):
+    """A NaN action must not train (and then be saved as a checkpoint): forward raises, naming the batch's rows."""
+    import pytest
+
+    batch = window_batch(batch_size=2)
+    batch[schema.ACTION][1, 3, 0] = float("nan")
+    batch["episode_index"], batch["frame_index"] = torch.tensor([4, 7]), torch.tensor([12, 30])
+    with pytest.raises(FloatingPointError, match=r"episodes \[4, 7\], frames \[12, 30\]"):
+        policy.forward(batch)
+
+
 def test_each_modality_switch_changes_the_condition(tiny_backbones):
     batch = window_batch()
     torch.manual_seed(0)
@@ -207,10 +218,11 @@ def test_post_processing_bounds_and_smooths(policy):
     from lerobot_flowdit.postprocess import VelocityPostProcess
 
     post = VelocityPostProcess(ema_alpha=0.5, yaw_scale=2.0, limit=1.0)
-    first = post(torch.tensor([[0.2, float("nan"), 0.3]]))
-    assert torch.allclose(first, torch.tensor([[0.2, 0.0, 0.6]]))
-    second = post(torch.tensor([[1.0, 0.0, 5.0]]))
-    assert torch.allclose(second, torch.tensor([[0.6, 0.0, 1.0]]))
+    first = post(torch.tensor([[0.2, 0.1, 0.3]]))
+    assert torch.allclose(first, torch.tensor([[0.2, 0.1, 0.6]]))
+    assert torch.isnan(post(torch.tensor([[0.2, float("nan"), 0.3]]))).all()  # the whole row: stop, later
+    second = post(torch.tensor([[1.0, 0.0, 5.0]]))  # smoothed against the last good command
+    assert torch.allclose(second, torch.tensor([[0.6, 0.05, 1.0]]))
     post.reset()
     assert torch.allclose(post(torch.tensor([[1.0, 0.0, 0.0]])), torch.tensor([[1.0, 0.0, 0.0]]))
 
