@@ -150,6 +150,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--allow-unvalidated", action="store_true", help="use Stage I's best video even if it failed")
     _backend_args(parser)
     args = parser.parse_args(argv)
+    if args.instruction is not None and not args.instruction.strip():
+        parser.error("--instruction is empty or only whitespace: give the task in words")
     if not args.task and not (args.instruction and args.image and args.embodiment):
         parser.error("give --task TASK_ID, or --instruction, --image and --embodiment")
     if args.closed_loop and not args.task:

@@ -65,6 +65,8 @@ def cmd_imagine(args: argparse.Namespace) -> int:
     from stage1_agent.tasks import _read_image, sim_task_by_id
 
     cfg = _config(args)
+    if args.instruction is not None and not args.instruction.strip():
+        raise SystemExit("--instruction is empty or only whitespace: give the task in words")
     if args.task:
         task = sim_task_by_id(args.task)
         if args.instruction:

@@ -42,6 +42,14 @@ def test_imagine_on_a_photo_writes_video_and_report(tmp_path, photo_tasks):
     assert report["iterations"] == len(report["history"]) <= 5
 
 
+@pytest.mark.parametrize("text", ["", "   ", "\t\n"])
+def test_a_blank_instruction_is_refused_before_imagining(tmp_path, photo_tasks, text):
+    with pytest.raises(SystemExit, match="empty or only whitespace"):
+        main(["imagine", "--instruction", text, "--image", str(photo_tasks / "straight.png"), "--embodiment", "g1",
+              "--out", str(tmp_path / "blank")])
+    assert not (tmp_path / "blank").exists()
+
+
 def test_suite_shards_resume_dataset_and_merge(tmp_path, photo_tasks):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot_flowdit import schema
