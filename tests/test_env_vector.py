@@ -82,3 +82,29 @@ def test_expert_replay_sr_and_random_sr_full_suites(emb):
     cfg = ActionNavEnvConfig(embodiment=emb, split="val", episode_length=200)
     assert evaluate(cfg, "expert")["per_suite"][f"{emb}/all"]["SR"] >= 98.0
     assert evaluate(cfg, "random")["per_suite"][f"{emb}/all"]["SR"] <= 10.0
+
+
+def test_one_record_per_episode_and_a_rerun_replaces_it(tmp_path, monkeypatch):
+    """Stepping a finished env again writes nothing more; the report keeps each task's latest run only."""
+    import lerobot_flowdit.envs.gym_env as gym_env
+    from lerobot_flowdit.envs.tasks import make_task_suite
+
+    task = make_task_suite("wheeled", "val")[0]
+    env = gym_env.ActionNavEnv(task, suite="wheeled/all", episode_length=3, image_size=32, metrics_dir=str(tmp_path))
+    try:
+        for run_id in ("20260101T000000-1", "20260101T000500-2"):
+            monkeypatch.setattr(gym_env, "RUN_ID", run_id)
+            env.reset(seed=0)
+            done = False
+            while not done:
+                _, _, terminated, truncated, _ = env.step(np.zeros(3))
+                done = terminated or truncated
+            for _ in range(2):  # a vector env keeps stepping the envs that are done
+                env.step(np.zeros(3))
+    finally:
+        env.close()
+    lines = (tmp_path / gym_env.METRICS_FILE).read_text().splitlines()
+    assert [json.loads(line)["run_id"] for line in lines] == ["20260101T000000-1", "20260101T000500-2"]
+    records = load_records(tmp_path)
+    assert [r["run_id"] for r in records] == ["20260101T000500-2"]
+    assert write_report(tmp_path)["n_records"] == 1

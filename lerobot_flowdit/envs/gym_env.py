@@ -8,6 +8,8 @@ and must not inherit an OpenGL context.
 from __future__ import annotations
 
 import json
+import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +32,9 @@ from lerobot_flowdit.schema import (
 )
 
 METRICS_FILE = "actionnav_episodes.jsonl"
+# Every record names the run (process) that wrote it: the report counts a task's episodes from its latest
+# run only, so evaluating into the same folder again replaces results instead of adding to them.
+RUN_ID = f"{time.strftime('%Y%m%dT%H%M%S')}-{os.getpid()}"
 
 
 class ActionNavEnv(gym.Env):
@@ -71,6 +76,7 @@ class ActionNavEnv(gym.Env):
         self._reference: tuple[np.ndarray, int] | None = None
         self._monitor = EpisodeMonitor(task.goal)
         self._commands: list[np.ndarray] = []
+        self._metrics: dict[str, float] | None = None  # the finished episode's, written once
         self._frame: np.ndarray | None = None
         self._steps = 0
 
@@ -122,7 +128,7 @@ class ActionNavEnv(gym.Env):
         assert self._sim is not None
         self._sim.reset()
         self._monitor.start(self._sim.pose)
-        self._commands, self._steps = [], 0
+        self._commands, self._steps, self._metrics = [], 0, None
         return self._observation(), {"is_success": False, "task_id": self.nav_task.task_id}
 
     def step(self, action: np.ndarray):
@@ -137,8 +143,10 @@ class ActionNavEnv(gym.Env):
         terminated = success or (self.terminate_on_collision and self._monitor.collided)
         truncated = not terminated and self._steps >= self._max_episode_steps
         info: dict[str, Any] = {"is_success": success, "collided": self._monitor.collided}
-        if terminated or truncated:
-            info.update(self._finish(success))
+        if terminated or truncated:  # once per episode, however often a finished env is stepped again
+            if self._metrics is None:
+                self._metrics = self._finish(success)
+            info.update(self._metrics)
         return self._observation(), float(success), terminated, truncated, info
 
     def _finish(self, success: bool) -> dict[str, float]:
@@ -152,7 +160,7 @@ class ActionNavEnv(gym.Env):
         goal = self.nav_task.goal.position
         m["goal_distance_m"] = float(np.hypot(*(self._monitor.poses[-1][:2] - np.asarray(goal))))  # for diagnosis
         if self.metrics_dir:
-            record = {"task_id": self.nav_task.task_id, "suite": self.suite, "category": self.nav_task.category,
+            record = {"run_id": RUN_ID, "task_id": self.nav_task.task_id, "suite": self.suite, "category": self.nav_task.category,
                       "embodiment": self.embodiment.name, "split": self.nav_task.split, **m}
             path = Path(self.metrics_dir)
             path.mkdir(parents=True, exist_ok=True)

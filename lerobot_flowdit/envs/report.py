@@ -21,11 +21,18 @@ REPORT_FILE = "actionnav_metrics.json"
 
 
 def load_records(eval_dir: str | Path) -> list[dict[str, Any]]:
-    """Every episode record under `eval_dir` (recursively), in file order."""
+    """The episode records under `eval_dir` (recursively), in file order: for each task, its latest run's.
+
+    A rerun into the same folder appends a new run's records; the earlier runs of those tasks are dropped.
+    """
     records: list[dict[str, Any]] = []
     for path in sorted(Path(eval_dir).rglob(METRICS_FILE)):
         records += [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-    return records
+    latest: dict[tuple[str, str], str] = {}
+    for r in records:
+        key = (r.get("suite", ""), r.get("task_id", ""))
+        latest[key] = max(latest.get(key, ""), r.get("run_id", ""))
+    return [r for r in records if r.get("run_id", "") == latest[(r.get("suite", ""), r.get("task_id", ""))]]
 
 
 def write_report(eval_dir: str | Path, records: list[dict[str, Any]] | None = None) -> dict[str, Any]:
