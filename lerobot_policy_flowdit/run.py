@@ -39,8 +39,9 @@ def imagine(args: argparse.Namespace, out: Path) -> tuple[Any, dict[str, Any], n
     memory = Path(cfg.long_term_memory) if cfg.long_term_memory else out / "long_term_memory.json"
     loop = build_loop(cfg, LongTermMemory(memory if cfg.use_long_term_memory else None))
     start = time.perf_counter()
-    result = loop.run(task)
+    result = loop.run(task, flush=False)
     report = write_result(out / "stage1", task, result, cfg, time.perf_counter() - start)
+    loop.flush()
     if result.best_video is None:
         raise SystemExit(f"Stage I produced no video for {task.task_id}; see {out / 'stage1'}")
     if not result.passed and not args.allow_unvalidated:

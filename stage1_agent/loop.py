@@ -68,7 +68,9 @@ class ImaginationLoop:
             ev = self.evaluator.evaluate(task, video, prompt)
         return ev
 
-    def run(self, task: Task) -> LoopResult:
+    def run(self, task: Task, *, flush: bool = True) -> LoopResult:
+        """Imagine `task`; with `flush=False` the caller writes the result first and then calls `flush()`,
+        so that a memory file that cannot be written never costs a finished task."""
         cfg = self.config
         long_term = self.long_term if cfg.use_long_term_memory else LongTermMemory(None)
         memory = MemoryView(rules=self.rules, long_term=long_term, short_term=ShortTermMemory())
@@ -194,8 +196,14 @@ class ImaginationLoop:
         )
         if passed:
             _record_calibration(long_term, task, kind, estimate, final_prompt.motion)
-        long_term.flush()
+        if flush:
+            long_term.flush()
         return result
+
+    def flush(self) -> None:
+        """Write what the tasks run so far taught the long-term memory into its file."""
+        if self.config.use_long_term_memory:
+            self.long_term.flush()
 
 
 def _own_edits(edits: tuple[str, ...], primed: tuple[str, ...]) -> tuple[str, ...]:

@@ -88,8 +88,9 @@ def run_task(loop: ImaginationLoop, task: Task, out: Path, cfg: Stage1Config, *,
     if resume and is_done(out, task):
         return json.loads((task_dir(out, task) / REPORT).read_text())
     start = time.perf_counter()
-    result = loop.run(task)
+    result = loop.run(task, flush=False)
     report = write_result(out, task, result, cfg, time.perf_counter() - start)
+    loop.flush()  # after the result: a memory file that cannot be written loses no finished task
     log.info("%s: %s after %d iteration(s), scores %s", task.task_id, "PASS" if result.passed else "FAIL",
              result.num_iterations, report["scores"])
     return report

@@ -123,3 +123,19 @@ def test_sim_refinements_change_the_rehearsal():
     b = gen.generate(task, Prompt("", motion=MotionPlan(clearance_m=0.6, speed_scale=0.6)), seed=0)
     assert len(b.frames) > len(a.frames)  # slower
     assert b.info["min_clearance"] >= a.info["min_clearance"] - 1e-6
+
+
+def test_a_memory_file_that_cannot_be_written_loses_no_finished_task(tmp_path, photo_tasks, monkeypatch):
+    """The task's result is written before the long-term memory is flushed."""
+    from stage1_agent.memory import LongTermMemory
+
+    def broken(self):
+        raise ValueError(f"long-term memory {self.path} has an unknown format")
+
+    monkeypatch.setattr(LongTermMemory, "flush", broken)
+    out = tmp_path / "flush"
+    with pytest.raises(ValueError, match="unknown format"):
+        main(["imagine", "--instruction", "Walk forward three meters and stop", "--image", str(photo_tasks / "straight.png"),
+              "--embodiment", "g1", "--out", str(out), "--generator", "egomotion"])
+    report = json.loads((out / "tasks" / "straight" / "report.json").read_text())
+    assert report["iterations"] >= 1
