@@ -74,6 +74,23 @@ def load(out: Path):
     return LeRobotDataset("local/recon", root=out, video_backend="pyav")
 
 
+def test_frames_follow_one_dtype_range_and_layout_rule() -> None:
+    """Float frames in [0, 1] are scaled (not cast to black), grey is repeated, the rest is refused by name."""
+    from lerobot_flowdit.datasets.convert_common import SourceError, as_rgb_uint8, square_frame
+
+    rgb = np.random.default_rng(0).integers(0, 256, (6, 8, 3), dtype=np.uint8)
+    np.testing.assert_array_equal(as_rgb_uint8(rgb.astype(np.float32) / 255.0), rgb)
+    np.testing.assert_array_equal(as_rgb_uint8(rgb.astype(np.float64)), rgb)
+    grey = as_rgb_uint8(rgb[..., 0])
+    assert grey.shape == (6, 8, 3) and (grey == rgb[..., :1]).all()
+    assert as_rgb_uint8(np.dstack([rgb, rgb[..., :1]])).shape == (6, 8, 3)  # alpha dropped
+    assert square_frame(rgb.astype(np.float32) / 255.0, 4, "crop").mean() > 20  # not black
+    for bad, message in ((rgb.transpose(2, 0, 1), "channel-first"), (rgb.astype(np.uint16), "dtype uint16"),
+                         (np.full((6, 8, 3), np.nan, np.float32), "NaN"), (rgb * 2.0, "expected \\[0, 1\\]")):
+        with pytest.raises(SourceError, match=message):
+            as_rgb_uint8(bad)
+
+
 def test_resampling_counts_and_hold() -> None:
     t = np.arange(10) / 5.0  # 5 Hz, 1.8 s
     assert len(output_times(0.0, t[-1], 10)) == 19  # 5 Hz -> 10 Hz doubles the samples (minus one)
@@ -164,6 +181,17 @@ def test_resume_after_exception_between_save_and_ledger(recon_src: Path, tmp_pat
     ledger = json.loads((tmp_path / "out.convert" / "ledger.json").read_text())
     assert list(ledger["committed"]["sources"]) == ["a_gap.h5"] and ledger["committed"]["total_episodes"] == 2
     _check_resumed(recon_src, out)
+
+
+def test_a_resume_with_other_settings_is_refused_naming_them(recon_src: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    with pytest.raises(KeyboardInterrupt):
+        _crashing_run(str(recon_src), str(out), hard=False, after=1)
+    for flag, value, name in (("--source-rate", "4", "settings.source_rate"), ("--resize", "letterbox", "settings.resize"),
+                              ("--instruction", "Go to the tree", "settings.instruction")):
+        with pytest.raises(ValueError, match=rf"{name}: .* -> .*pick a new --out"):
+            convert_recon.main(["--src", str(recon_src), "--out", str(out), "--source-rate", "5", flag, value])
+    _check_resumed(recon_src, out)  # the first run's settings still resume
 
 
 @pytest.mark.slow

@@ -173,14 +173,40 @@ def segments(n: int, starts: np.ndarray, drop: np.ndarray | None = None) -> list
 # Frames
 
 
+def as_rgb_uint8(frame: np.ndarray, what: str = "frame") -> np.ndarray:
+    """One source frame -> (H, W, 3) uint8, by one rule for every converter.
+
+    uint8 is taken as it is; floats in [0, 1] are scaled by 255 and floats in [0, 255] rounded (anything
+    else, or a non-finite value, is refused); grey (H, W) or (H, W, 1) frames are repeated to RGB and an
+    alpha channel is dropped. Channel-first frames and other integer types are refused, naming the fix.
+    """
+    a = np.asarray(frame)
+    if a.ndim == 3 and a.shape[0] in (1, 3, 4) and a.shape[-1] not in (1, 3, 4):
+        raise SourceError(f"{what} is channel-first {a.shape}; store frames as (H, W, 3)")
+    if a.ndim == 2:
+        a = a[..., None]
+    if a.ndim != 3 or a.shape[2] not in (1, 3, 4):
+        raise SourceError(f"expected an RGB frame (H, W, 3) (or grey / RGBA), {what} has shape {a.shape}")
+    a = np.repeat(a, 3, axis=2) if a.shape[2] == 1 else a[..., :3]
+    if a.dtype == np.uint8:
+        return np.ascontiguousarray(a)
+    if not np.issubdtype(a.dtype, np.floating):
+        raise SourceError(f"{what} has dtype {a.dtype}; give uint8 (0..255) or float (0..1) frames")
+    if not np.isfinite(a).all():
+        raise SourceError(f"{what} holds NaN or infinite pixel values")
+    lo, hi = float(a.min()), float(a.max())
+    if lo < 0.0 or hi > 255.0:
+        raise SourceError(f"{what} has float pixels in [{lo:.3g}, {hi:.3g}]; expected [0, 1] or [0, 255]")
+    return np.rint(a * 255.0 if hi <= 1.0 else a).astype(np.uint8)
+
+
 def square_frame(rgb: np.ndarray, size: int, mode: ResizeMode) -> np.ndarray:
     """Resize an RGB frame to (size, size, 3).
 
     "crop" (default) keeps the centre square: no black bars for the policy to latch onto, at the cost
     of the image sides. "letterbox" keeps the whole field of view and pads with black.
     """
-    if rgb.ndim != 3 or rgb.shape[2] != 3:
-        raise SourceError(f"expected an RGB frame (H, W, 3), got shape {rgb.shape}")
+    rgb = as_rgb_uint8(rgb)
     h, w = rgb.shape[:2]
     if mode == "crop":
         side = min(h, w)

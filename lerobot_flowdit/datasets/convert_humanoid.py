@@ -356,8 +356,10 @@ def main(argv: list[str] | None = None) -> int:
         converter=f"humanoid-{args.layout}", repo_id=args.repo_id, fps=args.fps, robot_type=args.embodiment,
         embodiment=args.embodiment, limits=limits, vcodec=args.vcodec, split=args.split,
         checkpoint_every=args.checkpoint_every,
-        extra={"resize": args.resize, "layout": args.layout, "frames": "nearest source frame",
-               "velocities": "zero-order hold", "pose": "linear"},
+        extra={"resize": args.resize, "layout": args.layout, "source_rate": args.source_rate,
+               "instruction": args.instruction, "min_frames": args.min_frames, "max_gap_factor": args.max_gap_factor,
+               "keys": [args.camera_key, args.position_key, args.yaw_key, args.quat_key],
+               "frames": "nearest source frame", "velocities": "zero-order hold", "pose": "linear"},
     )
     with ResumableDatasetWriter(Path(args.out), options) as writer:
         for b in broken:

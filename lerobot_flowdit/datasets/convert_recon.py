@@ -73,8 +73,8 @@ def _frame_loader(images: h5py.Dataset):
             item = images[i]
         except (OSError, RuntimeError, ValueError) as e:
             raise SourceError(f"cannot read {IMAGES}[{i}] ({type(e).__name__}: {e})") from e
-        if images.ndim == 4:
-            return np.asarray(item, dtype=np.uint8)
+        if images.ndim == 4:  # raw pixels: dtype and range are checked where the frame is squared
+            return np.asarray(item)
         return decode_image_bytes(np.asarray(item, dtype=np.uint8), f"{IMAGES}[{i}]")
 
     return load
@@ -201,6 +201,8 @@ def main(argv: list[str] | None = None) -> int:
         converter="recon", repo_id=args.repo_id, fps=args.fps, robot_type="jackal", embodiment="jackal",
         limits=limits, vcodec=args.vcodec, split=args.split, checkpoint_every=args.checkpoint_every,
         extra={"resize": args.resize, "source_rate": args.source_rate, "instruction": args.instruction,
+               "min_frames": args.min_frames, "max_gap_factor": args.max_gap_factor,
+               "max_jump_speed": args.max_jump_speed,
                "frames": "nearest source frame", "commands": "zero-order hold", "pose": "linear"},
     )
     with ResumableDatasetWriter(out, options) as writer:

@@ -82,14 +82,25 @@ class ConversionOptions:
     extra: dict[str, Any] = field(default_factory=dict)  # converter settings recorded in the side-car
 
     def identity(self) -> dict[str, Any]:
-        return {
+        """Every setting that shapes the episodes, as JSON types (it is compared with the ledger's copy)."""
+        ident = {
             "converter": self.converter,
             "repo_id": self.repo_id,
             "fps": self.fps,
             "robot_type": self.robot_type,
+            "embodiment": self.embodiment,
             "image_size": self.image_size,
+            "vcodec": self.vcodec,
+            "split": self.split,
             "limits": self.limits.to_json(),
+            **{f"settings.{k}": v for k, v in self.extra.items()},
         }
+        return json.loads(json.dumps(ident, default=str))
+
+
+def changed_settings(before: dict[str, Any], now: dict[str, Any]) -> list[str]:
+    """'name: before -> now' for every setting that differs between two identities."""
+    return [f"{k}: {before.get(k)!r} -> {now.get(k)!r}" for k in sorted(set(before) | set(now)) if before.get(k) != now.get(k)]
 
 
 @dataclass
@@ -152,9 +163,10 @@ class ResumableDatasetWriter:
                     "refusing to write into a dataset this converter did not create (pick a new --out)"
                 )
         elif ledger.get("identity") != self.options.identity():
+            changed = changed_settings(ledger.get("identity") or {}, self.options.identity())
             raise ValueError(
-                f"{self.out} was started with different settings {ledger.get('identity')}; "
-                f"rerun with the same options or pick a new --out (now: {self.options.identity()})"
+                f"{self.out} was started with other settings ({'; '.join(changed)}); resuming would mix "
+                "episodes made two ways: rerun with the first run's options or pick a new --out"
             )
         self._committed = None if ledger is None else ledger.get("committed")
         if self._committed is None or self._committed["total_episodes"] == 0:
