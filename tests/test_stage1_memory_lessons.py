@@ -228,3 +228,18 @@ class _AcceptAll:
 
     def evaluate(self, task: Task, video: Video, prompt: Prompt) -> Evaluation:
         return Evaluation(Scores(100.0, 100.0, 100.0), Critique([]))
+
+
+def test_memory_and_report_files_get_the_normal_permissions(tmp_path) -> None:
+    """Atomic JSON writes give what open() would (0644 under umask 022), not the temp file's 0600."""
+    import os
+
+    from stage1_agent.memory import atomic_write_json
+
+    old = os.umask(0o022)
+    try:
+        atomic_write_json(tmp_path / "m.json", {"a": 1})
+    finally:
+        os.umask(old)
+    assert (tmp_path / "m.json").stat().st_mode & 0o777 == 0o644
+    assert [p.name for p in tmp_path.iterdir()] == ["m.json"]
