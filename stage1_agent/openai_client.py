@@ -11,6 +11,7 @@ import json
 import logging
 import os
 import urllib.error
+import urllib.parse
 import urllib.request
 from dataclasses import dataclass, field
 from typing import Any
@@ -24,12 +25,34 @@ class ModelReplyError(RuntimeError):
     """A model's reply stayed unusable after the bounded retries."""
 
 
+_SECRET_QUERY_KEYS = ("key", "token", "secret", "password", "signature", "sig")
+
+
+def redact_url(url: str) -> str:
+    """`url` with any user:password and any key / token query value replaced by '***', for messages."""
+    try:
+        parts = urllib.parse.urlsplit(url)
+    except ValueError:
+        return "<unparsable URL>"
+    netloc = parts.netloc
+    if "@" in netloc:
+        netloc = "***@" + netloc.rsplit("@", 1)[1]
+    query = urllib.parse.urlencode(
+        [(k, "***" if any(s in k.lower() for s in _SECRET_QUERY_KEYS) else v)
+         for k, v in urllib.parse.parse_qsl(parts.query, keep_blank_values=True)], safe="*")
+    return urllib.parse.urlunsplit((parts.scheme, netloc, parts.path, query, parts.fragment))
+
+
 @dataclass(frozen=True)
 class OpenAIEndpoint:
-    base_url: str
+    base_url: str = field(repr=False)  # may carry credentials: messages show `shown_url`
     model: str
     api_key: str = field(default="", repr=False)
     timeout_s: float = 120.0
+
+    @property
+    def shown_url(self) -> str:
+        return redact_url(self.base_url)
 
     @classmethod
     def from_env(cls, prefix: str = "ACTION_AGENT_OPENAI", model: str | None = None, timeout_s: float = 120.0) -> OpenAIEndpoint:
@@ -69,9 +92,9 @@ def chat(endpoint: OpenAIEndpoint, messages: list[dict[str, Any]], *, temperatur
         with urllib.request.urlopen(req, timeout=endpoint.timeout_s) as resp:
             data = json.loads(resp.read().decode("utf-8"))
     except urllib.error.HTTPError as err:
-        raise ModelReplyError(f"{endpoint.base_url} answered HTTP {err.code} for model {endpoint.model}") from None
+        raise ModelReplyError(f"{endpoint.shown_url} answered HTTP {err.code} for model {endpoint.model}") from None
     except (urllib.error.URLError, TimeoutError, json.JSONDecodeError) as err:
-        raise ModelReplyError(f"{endpoint.base_url} unreachable or bad JSON: {type(err).__name__}") from None
+        raise ModelReplyError(f"{endpoint.shown_url} unreachable or bad JSON: {type(err).__name__}") from None
     try:
         return str(data["choices"][0]["message"]["content"] or "")
     except (KeyError, IndexError, TypeError):

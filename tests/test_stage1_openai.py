@@ -98,6 +98,18 @@ def test_prompter_fails_clearly_after_bounded_retries_without_leaking_key(server
     assert len(server.requests) == 2
 
 
+def test_credentials_in_the_base_url_never_reach_a_message() -> None:
+    from stage1_agent.openai_client import OpenAIEndpoint, chat, redact_url
+
+    assert redact_url(f"https://user:{SECRET}@llm.example.com:8443/v1?api-key={SECRET}&x=1") == \
+        "https://***@llm.example.com:8443/v1?api-key=***&x=1"
+    endpoint = OpenAIEndpoint(f"http://bob:{SECRET}@127.0.0.1:9/v1", "m", timeout_s=2)  # port 9: refused
+    with pytest.raises(ModelReplyError) as err:
+        chat(endpoint, [{"role": "user", "content": "hi"}])
+    assert SECRET not in str(err.value) and "***@127.0.0.1:9" in str(err.value)
+    assert SECRET not in repr(endpoint)
+
+
 def test_evaluator_reads_think_answer_and_marks_garbage_missing(server):
     server.replies = [
         "<think>the camera turns left smoothly</think><answer>{\"PA\": 91, \"PP\": 84, \"VQ\": 77, "
