@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import re
 import time
 from pathlib import Path
 from typing import Any
@@ -50,6 +51,29 @@ def imagine(args: argparse.Namespace, out: Path) -> tuple[Any, dict[str, Any], n
             f"{report['scores']}); rerun with other backends or pass --allow-unvalidated to use the best one."
         )
     return task, report, result.best_video.frames, result.best_video.fps
+
+
+def policy_problem(path: str) -> str | None:
+    """Why `path` cannot be the FlowDiT checkpoint `run` needs (checked before Stage I spends minutes), or None."""
+    folder = Path(path)
+    if not folder.exists():
+        if re.fullmatch(r"[\w.-]+/[\w.-]+", path):  # a Hub id: from_pretrained fetches it
+            return None
+        return f"--policy {path}: no such folder (give a pretrained_model folder or a Hub id like you/flowdit-g1)"
+    config = folder / "config.json"
+    if not config.is_file():
+        return (f"--policy {path} holds no config.json: give the pretrained_model folder "
+                "(e.g. outputs/train/checkpoints/last/pretrained_model)")
+    try:
+        kind = json.loads(config.read_text()).get("type")
+    except (json.JSONDecodeError, UnicodeDecodeError, AttributeError):
+        return f"--policy {path}: config.json is not a policy configuration"
+    if kind != "flowdit":
+        return f"--policy {path} is a {kind!r} policy; action-agent run executes FlowDiT checkpoints"
+    missing = [n for n in ("policy_preprocessor.json", "policy_postprocessor.json") if not (folder / n).is_file()]
+    if missing:
+        return f"--policy {path} lacks {', '.join(missing)}: save it with lerobot-train, which writes its processors"
+    return None
 
 
 def load_policy(path: str, closed_loop: bool):
@@ -159,10 +183,13 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--closed-loop needs a live camera: use it with --task (a sim task)")
     from stage1_agent.video_io import resample
 
+    problem = policy_problem(args.policy)
+    if problem:
+        parser.error(problem)
+    policy, pre, post = load_policy(args.policy, args.closed_loop)  # before Stage I spends minutes imagining
     args.out.mkdir(parents=True, exist_ok=True)
     task, report, frames, fps = imagine(args, args.out)
     reference = resample(frames, fps, schema.FPS) if fps != schema.FPS else frames  # one frame per control step
-    policy, pre, post = load_policy(args.policy, args.closed_loop)
     start = time.perf_counter()
     with torch.no_grad():
         normalised = policy.open_loop_commands(pre(reference_observation(reference, task.instruction)))[0]

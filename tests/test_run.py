@@ -36,6 +36,24 @@ def test_run_on_a_photo_writes_commands_and_report(checkpoint, tmp_path):
     assert (out / "stage1").is_dir() and "scores" in summary["stage1"]
 
 
+def test_run_checks_the_policy_before_imagining(checkpoint, tmp_path, capsys):
+    import shutil
+
+    other = tmp_path / "diffusion"
+    shutil.copytree(checkpoint, other)
+    config = json.loads((other / "config.json").read_text())
+    (other / "config.json").write_text(json.dumps({**config, "type": "diffusion"}))
+    bare = tmp_path / "bare"
+    shutil.copytree(checkpoint, bare)
+    (bare / "policy_postprocessor.json").unlink()
+    for policy, message in ((tmp_path / "nowhere", "no such folder"), (tmp_path, "no config.json"),
+                            (other, "'diffusion' policy"), (bare, "lacks policy_postprocessor.json")):
+        with pytest.raises(SystemExit) as err:
+            main(["run", "--task", "g1_val_straight_line_000", "--policy", str(policy), "--out", str(tmp_path / "o")])
+        assert err.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()  # nothing imagined
+
+
 def test_run_on_a_sim_task_executes_and_records(checkpoint, tmp_path):
     from rerun.experimental import RrdReader
 
