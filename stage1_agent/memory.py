@@ -47,6 +47,44 @@ def _add_counts(into: dict[str, Any], delta: dict[str, Any]) -> None:
             into[key] = value
 
 
+SIGNED_LEAVES = ("sum_log",)  # calibration's log-ratio sums; every other number is a count or a sum of counts
+
+
+def _schema_problem(data: dict[str, Any]) -> str | None:
+    """What is wrong with a memory file's sections and numbers (None when nothing is)."""
+    sections = _empty()
+    for key, value in data.items():
+        if key == "version":
+            continue
+        if key not in sections:
+            return f"unknown section {key!r}"
+        if key == "tasks":
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                return f"'tasks' must be a non-negative integer, not {value!r}"
+        elif not isinstance(value, dict):
+            return f"section {key!r} must be an object, not {type(value).__name__}"
+        else:
+            problem = _leaf_problem(value, key)
+            if problem:
+                return problem
+    return None
+
+
+def _leaf_problem(node: dict[str, Any], where: str) -> str | None:
+    for key, value in node.items():
+        at = f"{where}.{key}"
+        if isinstance(value, dict):
+            problem = _leaf_problem(value, at)
+            if problem:
+                return problem
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            if not np.isfinite(value):
+                return f"{at} is {value}"
+            if value < 0 and key not in SIGNED_LEAVES:
+                return f"{at} is a negative count ({value})"
+    return None
+
+
 def _read_json(path: Path) -> dict[str, Any]:
     if not path.exists():
         return _empty()
@@ -56,6 +94,9 @@ def _read_json(path: Path) -> dict[str, Any]:
         raise ValueError(f"long-term memory {path} is not valid JSON: {err}") from err
     if not isinstance(data, dict) or data.get("version") not in READABLE_VERSIONS:
         raise ValueError(f"long-term memory {path} has an unknown format")
+    problem = _schema_problem(data)
+    if problem:
+        raise ValueError(f"long-term memory {path}: {problem}; fix or move the file away (a new one starts empty)")
     base = _empty()
     _add_counts(base, {k: v for k, v in data.items() if k != "version"})
     base["version"] = LTM_VERSION

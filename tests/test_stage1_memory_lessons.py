@@ -243,3 +243,23 @@ def test_memory_and_report_files_get_the_normal_permissions(tmp_path) -> None:
         os.umask(old)
     assert (tmp_path / "m.json").stat().st_mode & 0o777 == 0o644
     assert [p.name for p in tmp_path.iterdir()] == ["m.json"]
+
+
+def test_a_memory_file_with_a_bad_schema_is_refused_naming_the_entry(tmp_path) -> None:
+    import json
+
+    import pytest
+
+    path = tmp_path / "ltm.json"
+    good = {"version": 2, "tasks": 3, "pairings": {"g1": {"sim": {"attempts": 3, "passes": 2}}},
+            "calibration": {"g1/straight": {"distance": {"sum_log": -0.4, "sum_sq": 0.2, "n": 2}}}}
+    path.write_text(json.dumps(good))
+    assert LongTermMemory(path).snapshot()["tasks"] == 3  # a signed log sum is fine
+    for bad, message in (({"pairings": {"g1": {"sim": {"attempts": -1}}}}, "pairings.g1.sim.attempts is a negative count"),
+                         ({"tasks": "3"}, "'tasks' must be a non-negative integer"),
+                         ({"strategies": []}, "section 'strategies' must be an object"),
+                         ({"lessons": {}}, "unknown section 'lessons'"),
+                         ({"fixes": {"g1": {"m": {"e": float("nan")}}}}, "fixes.g1.m.e is nan")):
+        path.write_text(json.dumps({**good, **bad}))
+        with pytest.raises(ValueError, match=message):
+            LongTermMemory(path)
