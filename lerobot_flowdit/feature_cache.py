@@ -135,13 +135,35 @@ def load_cache(root: Path, key: CacheKey) -> FeatureCache | None:
         return None
     if manifest.get("key") != asdict(key) or not manifest.get("complete"):
         return None
-    tensors = load_file(entry / "features.safetensors")
-    return FeatureCache(
-        frames={cam: tensors[cam] for cam in manifest["cameras"]},
-        tasks=tensors["tasks"],
-        episode_from=tensors["episode_from"],
-        episode_to=tensors["episode_to"],
-    )
+    try:
+        tensors = load_file(entry / "features.safetensors")
+        cache = FeatureCache(
+            frames={cam: tensors[cam] for cam in manifest["cameras"]},
+            tasks=tensors["tasks"],
+            episode_from=tensors["episode_from"],
+            episode_to=tensors["episode_to"],
+        )
+    except Exception as err:  # noqa: BLE001  (safetensors raises its own error types for damaged files)
+        log.warning("feature cache %s is unreadable (%s: %s): building it again", entry, type(err).__name__, err)
+        return None
+    problem = non_finite_rows(cache)
+    if problem:
+        log.warning("feature cache %s holds non-finite values (%s): building it again", entry, problem)
+        return None
+    return cache
+
+
+def non_finite_rows(cache: FeatureCache) -> str | None:
+    """'camera: episode E frame F, ...' for the first cached rows with NaN/inf features, or None."""
+    for cam, feats in {**cache.frames, "task text": cache.tasks}.items():
+        bad = (~torch.isfinite(feats).all(dim=-1)).nonzero().flatten()[:5].tolist()
+        if bad and cam == "task text":
+            return f"task text: tasks {bad}"
+        if bad:
+            episode = [int(torch.searchsorted(cache.episode_to, torch.tensor(i), right=True)) for i in bad]
+            return f"{cam}: " + ", ".join(f"episode {e} frame {i - int(cache.episode_from[e])}"
+                                          for e, i in zip(episode, bad, strict=True))
+    return None
 
 
 def build_cache(
@@ -184,9 +206,19 @@ def build_cache(
         save_file(tensors, tmp / "features.safetensors")
         return {"key": asdict(key), "cameras": cameras, "frames": dataset.meta.total_frames}
 
+    built = FeatureCache({cam: t for cam, t in tensors.items() if cam in cameras}, tensors["tasks"],
+                         tensors["episode_from"], tensors["episode_to"])
+    problem = non_finite_rows(built)
+    if problem:  # the encoders gave NaN/inf: the frames themselves are at fault, caching them would train on it
+        raise ValueError(f"the frozen encoders give non-finite features for {root} ({problem}); "
+                         "check those frames of the dataset")
     write_entry(cache_path(root, key), write)
     log.info("feature cache written to %s", cache_path(root, key))
-    return load_cache(root, key)
+    cache = load_cache(root, key)
+    if cache is None:
+        raise OSError(f"the feature cache just written to {cache_path(root, key)} cannot be read back; "
+                      "check the disk, delete that folder and run again")
+    return cache
 
 
 def main(argv: list[str] | None = None) -> int:

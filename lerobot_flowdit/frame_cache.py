@@ -105,8 +105,14 @@ def load_frame_cache(root: Path, key: FrameCacheKey) -> FrameCache | None:
         return None
     if manifest.get("key") != asdict(key) or not manifest.get("complete"):
         return None
-    frames = {cam: np.load(entry / f"{cam}.npy", mmap_mode="r") for cam in manifest["cameras"]}
-    bounds = np.load(entry / "episodes.npy")
+    try:
+        frames = {cam: np.load(entry / f"{cam}.npy", mmap_mode="r") for cam in manifest["cameras"]}
+        bounds = np.load(entry / "episodes.npy")
+        if any(f.shape[0] != int(bounds[-1, 1]) for f in frames.values()):
+            raise ValueError(f"frame counts {[f.shape[0] for f in frames.values()]} != {int(bounds[-1, 1])}")
+    except (OSError, ValueError, IndexError) as err:
+        log.warning("frame cache %s is unreadable (%s): building it again", entry, err)
+        return None
     return FrameCache(frames, torch.from_numpy(bounds[:, 0].copy()), torch.from_numpy(bounds[:, 1].copy()))
 
 

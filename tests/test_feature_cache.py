@@ -70,3 +70,39 @@ def test_interrupted_build_is_never_trusted(dataset_copy, tiny_backbones, monkey
     cache = fc.build_cache(root, repo_id, vision, text)
     assert cache.frames["observation.images.reference"].shape[0] == 48
     assert fc.load_cache(root, key) is not None
+
+
+def test_a_damaged_or_non_finite_cache_is_rebuilt(dataset_copy, tiny_backbones, caplog):
+    """A truncated features file or NaN rows are never trained on: the entry is built again, with a warning."""
+    from safetensors.torch import load_file, save_file
+
+    repo_id, root = dataset_copy
+    vision, text = (str(p) for p in tiny_backbones)
+    key = fc.CacheKey.for_dataset(root, vision, text, 224)
+    clean = fc.build_cache(root, repo_id, vision, text)
+    path = fc.cache_path(root, key) / "features.safetensors"
+    tensors = load_file(path)
+    tensors["observation.images.front"][20] = float("nan")  # episode 1 (16 frames each), frame 4
+    save_file(tensors, path)
+    with caplog.at_level("WARNING"):
+        assert fc.load_cache(root, key) is None
+    assert "episode 1 frame 4" in caplog.text
+    path.write_bytes(path.read_bytes()[:100])  # truncated
+    assert fc.load_cache(root, key) is None
+    again = fc.build_cache(root, repo_id, vision, text)
+    assert torch.equal(again.frames["observation.images.front"], clean.frames["observation.images.front"])
+
+
+def test_non_finite_features_from_the_frames_name_them(dataset_copy, tiny_backbones, monkeypatch):
+    repo_id, root = dataset_copy
+    vision, text = (str(p) for p in tiny_backbones)
+    real = fc.FeatureCache
+
+    def poisoned(frames, tasks, start, end):
+        frames = {k: v.clone() for k, v in frames.items()}
+        frames["observation.images.reference"][33] = float("inf")  # episode 2, frame 1
+        return real(frames, tasks, start, end)
+
+    monkeypatch.setattr(fc, "FeatureCache", poisoned)
+    with pytest.raises(ValueError, match="observation.images.reference: episode 2 frame 1"):
+        fc.build_cache(root, repo_id, vision, text)
