@@ -22,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script 
 import numpy as np
 import torch
 from lerobot.datasets import LeRobotDataset
+from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
 from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.policies.factory import make_pre_post_processors
 
@@ -69,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     pre, post = make_pre_post_processors(cfg, pretrained_path=str(a.policy))
     sidecar = json.loads((a.dataset / schema.SIDECAR_FILE).read_text())
     repo_id = f"local/{a.dataset.name}"
-    meta = LeRobotDataset(repo_id, root=a.dataset).meta
+    meta = LeRobotDatasetMetadata(repo_id, root=a.dataset)  # the metadata only, not the whole dataset
     episodes = sidecar["splits"][a.split][: a.episodes]
     dataset = LeRobotDataset(repo_id, root=a.dataset, episodes=episodes,
                              delta_timestamps=resolve_delta_timestamps(cfg, meta))
