@@ -13,15 +13,32 @@ IMAGENET_STD = (0.229, 0.224, 0.225)
 
 
 def prepare_frames(frames: Tensor, size: int) -> Tensor:
-    """Any (..., 3, H, W) in [0, 1] or (..., H, W, 3) in [0, 255] -> (..., 3, size, size), ImageNet-normalised.
+    """RGB frames -> (..., 3, size, size), ImageNet-normalised, by one rule wherever frames enter the model.
 
-    The env hands the reference video over channel-last in 0..255 (LeRobot passes extra observation
-    arrays through as float); datasets give channel-first frames in [0, 1].
+    - Layout: the colour axis is the last one (..., H, W, 3) or third from last (..., 3, H, W); a colour axis
+      of another size (grey, RGBA) is refused, naming the fix.
+    - Scale, per frame and from its values, never from its layout: uint8 is 0..255; a float frame whose
+      largest value exceeds 1 is 0..255 (LeRobot hands env arrays over as float), otherwise 0..1. Values
+      outside [0, 255] are refused. NaN and inf pass through, so that a corrupt frame ends as a stop command.
     """
-    if frames.shape[-1] == 3 and frames.shape[-3] != 3:
-        frames = frames.movedim(-1, -3) / 255.0
+    if frames.ndim < 3:
+        raise ValueError(f"expected RGB frames (..., H, W, 3) or (..., 3, H, W), got shape {tuple(frames.shape)}")
+    if frames.shape[-3] != 3 and frames.shape[-1] == 3:
+        frames = frames.movedim(-1, -3)
+    elif frames.shape[-3] != 3:
+        raise ValueError(f"frames of shape {tuple(frames.shape)} have no 3-channel colour axis (first or last); "
+                         "convert grey or RGBA frames to RGB first")
     lead = frames.shape[:-3]
-    x = frames.reshape(-1, *frames.shape[-3:]).float()  # (N, 3, H, W)
+    if frames.dtype == torch.uint8:
+        x = frames.reshape(-1, *frames.shape[-3:]).float() / 255.0  # (N, 3, H, W)
+    else:
+        x = frames.reshape(-1, *frames.shape[-3:]).float()
+        finite = torch.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0)
+        peak = finite.amax(dim=(1, 2, 3), keepdim=True)
+        if x.numel() and (finite.amin() < 0.0 or peak.max() > 255.0):
+            raise ValueError(f"frame values span [{finite.amin().item():.3g}, {peak.max().item():.3g}]; "
+                             "give uint8 frames or floats in [0, 1] or [0, 255]")
+        x = torch.where(peak > 1.0, x / 255.0, x)
     if x.shape[-2:] != (size, size):
         x = F.interpolate(x, size=(size, size), mode="bilinear", align_corners=False, antialias=True)
     mean = x.new_tensor(IMAGENET_MEAN).view(1, 3, 1, 1)

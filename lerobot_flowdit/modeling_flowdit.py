@@ -236,6 +236,9 @@ class FlowDiTModel(nn.Module):
 
     def encode_reference(self, video: Tensor, length: Tensor, language: Tensor) -> ReferenceFeatures:
         """(B, T, ...) whole reference video -> per-frame and per-pair features (once per episode)."""
+        if video.shape[1] == 0 or bool((length < 1).any()):
+            raise ValueError(f"the reference video has length 0 (shape {tuple(video.shape)}, lengths "
+                             f"{length.flatten().tolist()}): give at least one frame, e.g. Stage I's accepted clip")
         frames = prepare_frames(video, self.config.image_size)  # (B, T, 3, S, S)
         b, t = frames.shape[:2]
         length = length.reshape(b).long().clamp(1, t)

@@ -23,20 +23,24 @@ import numpy as np
 import torch
 
 
-def imagine(args: argparse.Namespace, out: Path) -> tuple[Any, dict[str, Any], np.ndarray, int]:
-    """Run the Stage I loop; returns (task, report, frames (T, H, W, 3), fps)."""
+def make_task(args: argparse.Namespace) -> Any:
+    """The Stage I task from --task, or from --instruction / --image / --embodiment (`InputError` if unusable)."""
+    from stage1_agent.records import Task
+    from stage1_agent.tasks import read_image, sim_task_by_id
+
+    if args.task:
+        return sim_task_by_id(args.task)
+    return Task(task_id=Path(args.image).stem, instruction=args.instruction, embodiment=args.embodiment,
+                image=read_image(args.image))
+
+
+def imagine(args: argparse.Namespace, task: Any, out: Path) -> tuple[dict[str, Any], np.ndarray, int]:
+    """Run the Stage I loop on `task`; returns (report, frames (T, H, W, 3), fps)."""
     from stage1_agent.cli import _config
     from stage1_agent.memory import LongTermMemory
-    from stage1_agent.records import Task
     from stage1_agent.runner import build_loop, write_result
-    from stage1_agent.tasks import _read_image, sim_task_by_id
 
     cfg = _config(args)
-    if args.task:
-        task = sim_task_by_id(args.task)
-    else:
-        task = Task(task_id=Path(args.image).stem, instruction=args.instruction, embodiment=args.embodiment,
-                    image=_read_image(args.image))
     memory = Path(cfg.long_term_memory) if cfg.long_term_memory else out / "long_term_memory.json"
     loop = build_loop(cfg, LongTermMemory(memory if cfg.use_long_term_memory else None))
     start = time.perf_counter()
@@ -44,13 +48,14 @@ def imagine(args: argparse.Namespace, out: Path) -> tuple[Any, dict[str, Any], n
     report = write_result(out / "stage1", task, result, cfg, time.perf_counter() - start)
     loop.flush()
     if result.best_video is None:
-        raise SystemExit(f"Stage I produced no video for {task.task_id}; see {out / 'stage1'}")
+        raise SystemExit(f"Stage I produced no video for {task.task_id} ({result.stopped or 'no clip came back'}); "
+                         f"see {out / 'stage1'}")
     if not result.passed and not args.allow_unvalidated:
         raise SystemExit(
             f"Stage I did not validate a video in {result.num_iterations} iterations (best scores "
             f"{report['scores']}); rerun with other backends or pass --allow-unvalidated to use the best one."
         )
-    return task, report, result.best_video.frames, result.best_video.fps
+    return report, result.best_video.frames, result.best_video.fps
 
 
 def policy_problem(path: str) -> str | None:
@@ -157,7 +162,8 @@ def execute_in_sim(policy, pre, post, nav_task, frames: np.ndarray, out: Path, s
 
 
 def main(argv: list[str] | None = None) -> int:
-    from stage1_agent.cli import _backend_args
+    from stage1_agent.cli import _backend_args, output_problem
+    from stage1_agent.records import InputError
 
     from lerobot_flowdit import schema
     from lerobot_flowdit.envs.embodiments import get_embodiment
@@ -183,12 +189,16 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--closed-loop needs a live camera: use it with --task (a sim task)")
     from stage1_agent.video_io import resample
 
-    problem = policy_problem(args.policy)
+    problem = policy_problem(args.policy) or output_problem(args.out)
     if problem:
         parser.error(problem)
+    try:
+        task = make_task(args)
+    except InputError as err:
+        parser.error(str(err))
     policy, pre, post = load_policy(args.policy, args.closed_loop)  # before Stage I spends minutes imagining
     args.out.mkdir(parents=True, exist_ok=True)
-    task, report, frames, fps = imagine(args, args.out)
+    report, frames, fps = imagine(args, task, args.out)
     reference = resample(frames, fps, schema.FPS) if fps != schema.FPS else frames  # one frame per control step
     start = time.perf_counter()
     with torch.no_grad():

@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from dataclasses import replace
 from pathlib import Path
 
 from stage1_agent.config import Stage1Config
-from stage1_agent.records import EMBODIMENTS, Task
+from stage1_agent.records import EMBODIMENTS, InputError, Task
 
 log = logging.getLogger("stage1_agent.cli")
 
@@ -26,6 +27,20 @@ def _backend_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int)
     p.add_argument("--memory", type=Path, help="long-term memory file (default <out>/long_term_memory.json)")
     p.add_argument("--no-memory", action="store_true", help="start every task from an empty long-term memory")
+
+
+def output_problem(out: Path) -> str | None:
+    """Why `out` cannot take a command's outputs (a file, or under a folder this user cannot write), or None."""
+    if out.exists() and not out.is_dir():
+        return f"--out {out} is a file: give a folder (it is created if missing)"
+    probe = out
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        return f"--out {out}: {probe} is a file, not a folder"
+    if not os.access(probe, os.W_OK | os.X_OK):
+        return f"--out {out}: no permission to write in {probe}; choose another folder"
+    return None
 
 
 def _config(args: argparse.Namespace) -> Stage1Config:
@@ -55,33 +70,33 @@ def _suite_tasks(args: argparse.Namespace) -> list[Task]:
         if emb.strip():
             tasks += sim_suite(emb.strip(), args.split, with_image=args.with_images)
     if not tasks:
-        raise SystemExit("give --tasks FILE and/or --sim-suite g1,drone,wheeled")
+        raise InputError("give --tasks FILE and/or --sim-suite g1,drone,wheeled")
     return tasks
 
 
 def cmd_imagine(args: argparse.Namespace) -> int:
     from stage1_agent.runner import run_task, setup_logging, build_loop
     from stage1_agent.memory import LongTermMemory
-    from stage1_agent.tasks import _read_image, sim_task_by_id
+    from stage1_agent.tasks import read_image, sim_task_by_id
 
     cfg = _config(args)
     if args.instruction is not None and not args.instruction.strip():
-        raise SystemExit("--instruction is empty or only whitespace: give the task in words")
+        raise InputError("--instruction is empty or only whitespace: give the task in words")
     if args.task:
         task = sim_task_by_id(args.task)
         if args.instruction:
             task.instruction = args.instruction
     else:
         if not (args.instruction and args.image and args.embodiment):
-            raise SystemExit("imagine needs --task TASK_ID, or --instruction, --image and --embodiment")
+            raise InputError("imagine needs --task TASK_ID, or --instruction, --image and --embodiment")
         task = Task(task_id=args.task_id or Path(args.image).stem, instruction=args.instruction, embodiment=args.embodiment,
-                    image=_read_image(args.image), goal_image=_read_image(args.goal_image) if args.goal_image else None)
+                    image=read_image(args.image), goal_image=read_image(args.goal_image) if args.goal_image else None)
     out: Path = args.out
     setup_logging(out)
     ltm = Path(cfg.long_term_memory) if cfg.long_term_memory else out / "long_term_memory.json"
     loop = build_loop(cfg, LongTermMemory(ltm if cfg.use_long_term_memory else None))
     report = run_task(loop, task, out, cfg, resume=False)
-    print(json.dumps({k: report[k] for k in ("task_id", "passed", "iterations", "scores", "generator")}))
+    print(json.dumps({k: report[k] for k in ("task_id", "passed", "iterations", "scores", "generator", "stopped")}))
     return 0 if report["passed"] else 2
 
 
@@ -203,8 +218,15 @@ def _hub_args(p: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    return int(args.func(args))
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        problem = output_problem(args.out) if getattr(args, "out", None) is not None else None
+        if problem:
+            raise InputError(problem)
+        return int(args.func(args))
+    except InputError as err:  # one line and exit 2, like argparse's own errors
+        parser.error(str(err))
 
 
 if __name__ == "__main__":

@@ -29,6 +29,8 @@ class Intent:
     turn_phase: str = "middle"  # start | middle | end | throughout
     turn_any: bool = False  # a turn of the stated size is needed but either direction will do
     turn_explicit: bool = False  # magnitude stated (degrees, "around"); else only sign + "some turn" are checked
+    stay: bool = False  # the instruction asks the robot not to move ("stay", "do not move", "wait here")
+    understood: bool = True  # False: no motion vocabulary the parser reads (another language, noise)
 
     @property
     def moves(self) -> bool:
@@ -41,6 +43,10 @@ class Intent:
     @property
     def kind(self) -> str:
         """Coarse task kind, used as the long-term-memory key next to the embodiment."""
+        if not self.understood:
+            return "unknown"
+        if self.stay:
+            return "stay"
         if self.turn_sign and self.forward == 0:
             return "turning"
         if self.avoid:
@@ -48,6 +54,23 @@ class Intent:
         if self.turn_sign or self.follow_path:
             return "path"
         return "straight"
+
+
+# Words the parser reads as motion; an instruction with none of them is "not understood", never a default route.
+_MOTION = (r"forward|forwards|ahead|straight|walk\w*|go|goes|going|head\w*|move\w*|drive|fly|proceed|continue|toward|towards|"
+           r"follow|take|enter|cross|turn\w*|rotat\w*|yaw|bank|veer|curve|bear|pivot|spin|left|right|back|backward|backwards|"
+           r"reverse|strafe|sideways|sidestep|step|shift|slide|ascend|climb|descend|rise|land|approach|reach|navigate|"
+           r"avoid|pass|around|through|along|down|up|face|advance|travel|run|steer|circle|return|exit|leave|come|stay|"
+           r"remain|wait|halt|stand|hold|stop|freeze")
+_NEGATED_TARGET = (r"move\w*|go|walk\w*|head\w*|drive|fly|proceed|continue|turn\w*|rotat\w*|yaw|spin|pivot|veer|step|"
+                   r"strafe|back|reverse|climb|ascend|descend|advance|travel|run|leave|enter|cross|pass|left|right|forward|"
+                   r"forwards|ahead|backward|backwards|anywhere")
+# "do not turn left", "never go past the door", "not left": the negated clause runs to the next clause boundary.
+_NEGATION = re.compile(r"\b(?:don't|dont|do not|never|not|no)\s+(?:\w+\s+){0,2}?(?:" + _NEGATED_TARGET + r")\b.*?"
+                       r"(?=[.,;!]|\b(?:but|and|instead|then|rather)\b|$)")
+_STAY = re.compile(r"\b(stay\w*|remain\w*|wait\w*|stand still|standing still|hold (?:your |the )?position|hold still|"
+                   r"freeze|halt|stop|keep still|be still|where you are|right here|in place)\b")
+_KEEP_MOVING = r"\b(keep going|keep moving|without stopping|continue on|don't stop|do not stop)\b"
 
 
 def _number(token: str) -> float | None:
@@ -61,8 +84,20 @@ def _number(token: str) -> float | None:
 
 
 def parse_instruction(text: str) -> Intent:
-    """Read direction, turn, stopping, avoidance and distance from an English instruction."""
-    s = " " + text.lower().replace("-", " ") + " "
+    """Read direction, turn, stopping, avoidance and distance from an English instruction.
+
+    Negated clauses ("do not turn left") are dropped before the rules run; an instruction left with no motion
+    but a negated one or a "stay" word asks the robot to stay; one with no motion vocabulary at all comes back
+    with `understood=False` (and no motion), so that no caller mistakes it for "walk forward".
+    """
+    s = " " + text.lower().replace("\u2019", "'").replace("-", " ") + " "
+    if not re.search(r"\b(?:" + _MOTION + r")\b", s):
+        return Intent(forward=0, stop=True, understood=False)
+    keeps_moving = bool(re.search(_KEEP_MOVING, s))
+    negated = bool(_NEGATION.search(s))
+    s = _NEGATION.sub(" ", s) if negated else s
+    if not keeps_moving and (negated or _STAY.search(s)) and not re.search(r"\b(?:" + _MOTION + r")\b", _STAY.sub(" ", s)):
+        return Intent(forward=0, stop=True, stay=True)
     turn_sign = 0
     turn_deg = 0.0
     m = re.search(r"\b(turn|rotate|yaw|bank|veer|curve|bear|pivot|spin)\w*\b[^.,;]*?\b(left|right|around)\b", s)
@@ -127,7 +162,7 @@ def parse_instruction(text: str) -> Intent:
         turn_deg == 180.0 and "obstacle" not in s and "avoid" not in s and "around the" not in s and "past" not in s
     )
     follow = bool(re.search(r"\b(follow|along|corridor|aisle|hallway|path|route|down the)\b", s))
-    stop = not bool(re.search(r"\b(keep going|keep moving|without stopping|continue on|don't stop|do not stop)\b", s))
+    stop = not keeps_moving
     distance = None
     d = re.search(r"\b(\d+(?:\.\d+)?|one|two|three|four|five|six|seven|eight|nine|ten|half|a)\s*(?:m|meter|meters|metre|metres)\b", s)
     if d:

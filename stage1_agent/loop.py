@@ -20,6 +20,7 @@ from stage1_agent.veto import DEFAULT_MARGIN_M, accepts, apply_veto
 
 log = logging.getLogger(__name__)
 FACT_KEYS = ("collided", "reached_goal", "success", "min_clearance")
+NOT_UNDERSTOOD = "instruction_not_understood"  # the failure mode of a task whose instruction no rule reads
 DROP_MEMORY = "drop_memory"  # the step back from memory's first attempt to the plain one
 
 
@@ -75,6 +76,12 @@ class ImaginationLoop:
         long_term = self.long_term if cfg.use_long_term_memory else LongTermMemory(None)
         memory = MemoryView(rules=self.rules, long_term=long_term, short_term=ShortTermMemory())
         intent = parse_instruction(task.instruction)
+        readers = [c.name for c in (self.vlm, self.evaluator) if getattr(c, "rule_based", False)]
+        if not intent.understood and readers:
+            why = (f"{NOT_UNDERSTOOD}: the offline parser used by {' and '.join(readers)} reads English motion instructions "
+                   f"and found none in {task.instruction!r}; rephrase it, or use a VLM prompter and judge")
+            log.warning("%s: %s", task.task_id, why)
+            return LoopResult(task.task_id, False, None, None, None, [], stopped=why)
         usable = tuple(n for n, g in self.generators.items() if g.supports(task))
         generator = route(task, self.generators, long_term if cfg.use_long_term_memory else None)
         prompt = replace(self.vlm.build_prompt(task, generator, memory), generator=generator)

@@ -11,6 +11,10 @@ EMBODIMENTS = ("g1", "drone", "wheeled")
 SCORE_KEYS = ("PA", "PP", "VQ")
 
 
+class InputError(ValueError):
+    """Input a user gave that cannot be used; the message names it and the fix (the CLIs print it, exit 2)."""
+
+
 @dataclass(frozen=True)
 class MotionPlan:
     """Structured ego-motion the prompt asks for.

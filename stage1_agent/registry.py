@@ -12,6 +12,8 @@ from collections.abc import Mapping
 from types import MappingProxyType
 from typing import Any
 
+from stage1_agent.records import InputError
+
 GENERATORS: Mapping[str, str] = MappingProxyType({
     "wan2.2": "stage1_agent.generators.wan:WanGenerator",
     "ltx": "stage1_agent.generators.ltx:LTXGenerator",
@@ -38,11 +40,18 @@ ROLES: Mapping[str, Mapping[str, str]] = MappingProxyType({
 })
 
 
+class UnknownBackend(InputError, KeyError):
+    """A backend name no registry table holds."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0])
+
+
 def resolve(role: str, name: str) -> type:
     """The backend class registered for `name` in `role`; a clear error lists the valid names."""
     table = ROLES[role]
     if name not in table:
-        raise KeyError(f"unknown {role} {name!r}; choose from {sorted(table)}")
+        raise UnknownBackend(f"unknown {role} {name!r}; choose from {sorted(table)}")
     module_name, _, cls_name = table[name].partition(":")
     return getattr(importlib.import_module(module_name), cls_name)
 

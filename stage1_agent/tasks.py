@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from stage1_agent.records import Task
+from stage1_agent.records import InputError, Task
 
 
 def _sim_tasks_module() -> Any:
@@ -19,12 +19,16 @@ def _sim_tasks_module() -> Any:
         raise RuntimeError("the sim task suite (lerobot_flowdit.envs.tasks) is not available") from err
 
 
-def _read_image(path: str | Path) -> np.ndarray:
+def read_image(path: str | Path) -> np.ndarray:
+    """(H, W, 3) uint8 RGB of an image file, or an `InputError` that says whether it is missing or not an image."""
     import cv2
 
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"image {path}: no such file" if not path.exists() else f"image {path} is not a file")
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if img is None:
-        raise FileNotFoundError(f"cannot read image {path}")
+        raise InputError(f"image {path} is not an image OpenCV can read (give a PNG or JPEG photo)")
     return np.ascontiguousarray(img[..., ::-1])
 
 
@@ -68,28 +72,38 @@ def sim_task_by_id(task_id: str) -> Task:
             for t in suite:
                 if str(t.task_id) == task_id:
                     return task_from_nav(t)
-    raise KeyError(f"no sim task {task_id!r}")
+    raise InputError(f"no sim task {task_id!r}: ids read <embodiment>_<split>_<category>_<index>, "
+                     "e.g. g1_val_straight_line_000 (embodiments g1, drone, wheeled; splits train, val, test)")
 
 
 def load_task_file(path: str | Path) -> list[Task]:
     """JSONL or YAML list of {task_id, instruction, embodiment, image, [goal_image], [category]};
     image paths are relative to the file."""
     path = Path(path)
-    text = path.read_text(encoding="utf-8")
-    if path.suffix in (".yaml", ".yml"):
-        import yaml
+    if not path.is_file():
+        raise InputError(f"task file {path}: no such file")
+    import yaml
 
-        rows = yaml.safe_load(text) or []
-        rows = rows.get("tasks", rows) if isinstance(rows, dict) else rows
-    else:
-        rows = [json.loads(line) for line in text.splitlines() if line.strip()]
+    try:
+        text = path.read_text(encoding="utf-8")
+        if path.suffix in (".yaml", ".yml"):
+            rows = yaml.safe_load(text) or []
+            rows = rows.get("tasks", rows) if isinstance(rows, dict) else rows
+        else:
+            rows = [json.loads(line) for line in text.splitlines() if line.strip()]
+    except (UnicodeDecodeError, ValueError, yaml.YAMLError) as err:
+        raise InputError(f"task file {path} does not parse ({type(err).__name__}: {err}); write one JSON object "
+                         "per line (.jsonl), or a YAML list (.yaml)") from None
     tasks = []
     for i, row in enumerate(rows):
+        if not isinstance(row, dict) or not ("sim_task" in row or str(row.get("instruction", "")).strip()):
+            raise InputError(f"task file {path}, task {i}: give a non-empty 'instruction' (and 'image'), "
+                             "or a 'sim_task' id")
         if "sim_task" in row:
             tasks.append(sim_task_by_id(str(row["sim_task"])))
             continue
-        image = _read_image(path.parent / row["image"]) if row.get("image") else None
-        goal = _read_image(path.parent / row["goal_image"]) if row.get("goal_image") else None
+        image = read_image(path.parent / row["image"]) if row.get("image") else None
+        goal = read_image(path.parent / row["goal_image"]) if row.get("goal_image") else None
         tasks.append(Task(
             task_id=str(row.get("task_id", f"task_{i:04d}")), instruction=str(row["instruction"]),
             embodiment=str(row.get("embodiment", "g1")), image=image, goal_image=goal, category=str(row.get("category", "")),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 import torch
 
@@ -436,3 +437,36 @@ def test_servo_adds_the_heading_correction_in_closed_loop(tiny_backbones):
     expected = 2.0 * horizontal_offset(image_band(live), image_band(prepare_frames(video[:, 0], 224)))
     assert float(expected) != 0.0
     assert torch.allclose(b[:, :2], a[:, :2]) and torch.allclose(b[:, 2], (a[:, 2] + expected).clamp(-1, 1), atol=1e-5)
+
+
+def test_one_frame_rule_for_dtype_range_and_layout():
+    from lerobot_flowdit.encoders import prepare_frames
+
+    unit = torch.rand(2, 4, 3, 32, 32)
+    expected = prepare_frames(unit, 16)
+    # The same pixels channel-last in 0..255 (as the env hands them over), channel-first in 0..255, and uint8.
+    assert torch.allclose(prepare_frames((unit * 255).movedim(-3, -1), 16), expected, atol=1e-5)
+    assert torch.allclose(prepare_frames(unit * 255, 16), expected, atol=1e-5)  # the scale is not guessed from layout
+    assert torch.allclose(prepare_frames((unit * 255).round().to(torch.uint8), 16), expected, atol=0.05)
+    for bad, message in ((torch.rand(2, 1, 8, 8), "3-channel"), (torch.rand(2, 8, 8, 4), "3-channel"),
+                         (-torch.rand(1, 3, 8, 8), "give uint8"), (300 * torch.rand(1, 3, 8, 8) + 1, "give uint8")):
+        with pytest.raises(ValueError, match=message):
+            prepare_frames(bad, 8)
+    corrupt = unit.clone()
+    corrupt[0, 0, 0, 0, 0] = float("nan")
+    assert prepare_frames(corrupt, 16)[0, 0].isnan().any()  # passed on, to end as a stop command
+
+
+def test_a_zero_length_reference_is_refused_by_the_policy_and_the_env(policy):
+    from lerobot_flowdit.envs.reference import resize_frames
+
+    batch = _env_batch(policy)
+    policy.reset()
+    with pytest.raises(ValueError, match="length 0"):
+        policy.select_action({**batch, schema.REFERENCE_LENGTH: torch.tensor([[0.0]])})
+    with pytest.raises(ValueError, match="no frames"):
+        resize_frames(np.zeros((0, 8, 8, 3), np.uint8), 8)
+    unit = np.random.default_rng(0).random((3, 12, 12, 3), dtype=np.float32)
+    np.testing.assert_array_equal(resize_frames(unit, 12), np.rint(unit * 255).astype(np.uint8))  # not cast to black
+    with pytest.raises(ValueError, match="channel-first"):
+        resize_frames(np.zeros((3, 3, 12, 12), np.uint8), 12)

@@ -51,6 +51,16 @@ def test_run_checks_the_policy_before_imagining(checkpoint, tmp_path, capsys):
         with pytest.raises(SystemExit) as err:
             main(["run", "--task", "g1_val_straight_line_000", "--policy", str(policy), "--out", str(tmp_path / "o")])
         assert err.value.code == 2 and message in capsys.readouterr().err
+    (tmp_path / "a_file").write_text("x")
+    (tmp_path / "text.png").write_text("not an image")
+    photo = ["--instruction", "walk forward", "--embodiment", "g1"]
+    for argv, message in ((["--task", "g1_val_straight_line_000", "--out", str(tmp_path / "a_file")], "is a file"),
+                          (["--task", "g1_val_nowhere_000", "--out", str(tmp_path / "o")], "no sim task"),
+                          ([*photo, "--image", str(tmp_path / "none.png"), "--out", str(tmp_path / "o")], "no such file"),
+                          ([*photo, "--image", str(tmp_path / "text.png"), "--out", str(tmp_path / "o")], "not an image")):
+        with pytest.raises(SystemExit) as err:
+            main(["run", *argv, "--policy", str(checkpoint)])
+        assert err.value.code == 2 and message in capsys.readouterr().err
     assert not (tmp_path / "o").exists()  # nothing imagined
 
 

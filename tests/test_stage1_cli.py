@@ -43,11 +43,39 @@ def test_imagine_on_a_photo_writes_video_and_report(tmp_path, photo_tasks):
 
 
 @pytest.mark.parametrize("text", ["", "   ", "\t\n"])
-def test_a_blank_instruction_is_refused_before_imagining(tmp_path, photo_tasks, text):
-    with pytest.raises(SystemExit, match="empty or only whitespace"):
+def test_a_blank_instruction_is_refused_before_imagining(tmp_path, photo_tasks, text, capsys):
+    with pytest.raises(SystemExit) as err:
         main(["imagine", "--instruction", text, "--image", str(photo_tasks / "straight.png"), "--embodiment", "g1",
               "--out", str(tmp_path / "blank")])
+    assert err.value.code == 2 and "empty or only whitespace" in capsys.readouterr().err
     assert not (tmp_path / "blank").exists()
+
+
+def test_bad_inputs_get_one_line_and_exit_2(tmp_path, photo_tasks, capsys):
+    (tmp_path / "a_file").write_text("x")
+    (tmp_path / "not_an_image.png").write_text("plain text")
+    (tmp_path / "tasks.jsonl").write_text('{"instruction": "walk"\n')
+    (tmp_path / "blank.jsonl").write_text('{"instruction": "  ", "image": "x.png"}\n')
+    photo = str(photo_tasks / "straight.png")
+    photo_args = ["--instruction", "walk forward", "--embodiment", "g1"]
+    cases = [
+        (["imagine", *photo_args, "--image", str(tmp_path / "missing.png"), "--out", str(tmp_path / "o")], "no such file"),
+        (["imagine", *photo_args, "--image", str(tmp_path / "not_an_image.png"), "--out", str(tmp_path / "o")],
+         "not an image"),
+        (["imagine", *photo_args, "--image", photo, "--out", str(tmp_path / "a_file")], "is a file"),
+        (["imagine", *photo_args, "--image", photo, "--out", str(tmp_path / "a_file" / "sub")], "is a file"),
+        (["imagine", "--task", "g1_val_nothing_999", "--out", str(tmp_path / "o")], "no sim task"),
+        (["imagine", *photo_args, "--image", photo, "--vlm", "gpt", "--out", str(tmp_path / "o")], "unknown vlm 'gpt'"),
+        (["suite", "--tasks", str(tmp_path / "nowhere.jsonl"), "--out", str(tmp_path / "o")], "no such file"),
+        (["suite", "--tasks", str(tmp_path / "tasks.jsonl"), "--out", str(tmp_path / "o")], "does not parse"),
+        (["suite", "--tasks", str(tmp_path / "blank.jsonl"), "--out", str(tmp_path / "o")], "non-empty 'instruction'"),
+    ]
+    for argv, message in cases:
+        with pytest.raises(SystemExit) as err:
+            main(argv)
+        stderr = capsys.readouterr().err
+        assert err.value.code == 2 and message in stderr and "Traceback" not in stderr, (argv, stderr)
+        assert len(stderr.strip().splitlines()) <= 2  # usage line + one error line
 
 
 def test_suite_shards_resume_dataset_and_merge(tmp_path, photo_tasks):

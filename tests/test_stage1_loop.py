@@ -345,3 +345,22 @@ def test_measured_edit_reapplies_the_latest_clips_measurement_after_a_rollback()
     assert turns[:2] == [-60.0, -80.0]
     assert result.passed and turns[2] == -110.0 and result.num_iterations == 3
     assert result.iterations[2].prompt.edits[0] == "turn_more"  # refined from the best (-60) prompt's edit log
+
+
+def test_an_instruction_no_rule_reads_fails_without_a_default_route(tmp_path):
+    from stage1_agent.evaluators.metric import MetricEvaluator
+    from stage1_agent.loop import NOT_UNDERSTOOD
+    from stage1_agent.runner import write_result
+    from stage1_agent.config import Stage1Config
+
+    task = replace(_task(), instruction="Geh bis zur T\u00fcr und bleib stehen")
+    gen = ScriptedGenerator()
+    loop = ImaginationLoop({"scripted": gen}, FixedPrompter(), MetricEvaluator(), RuleOrchestrator(), rules=load_rules())
+    result = loop.run(task)
+    assert not result.passed and result.num_iterations == 0 and not gen.calls  # nothing was imagined
+    assert result.stopped.startswith(NOT_UNDERSTOOD) and "metric" in result.stopped
+    report = write_result(tmp_path, task, result, Stage1Config(), 0.0)
+    assert report["stopped"].startswith(NOT_UNDERSTOOD) and report["video"] is None
+    # A prompter and a judge that read the instruction themselves (VLMs) are not held to the parser.
+    judge = ScriptedJudge({"PA": 90.0, "PP": 90.0, "VQ": 90.0}, {}, {})
+    assert _loop(judge).run(task).passed

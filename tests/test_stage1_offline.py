@@ -42,6 +42,37 @@ def test_intent_parser_reads_direction_turns_and_stops():
     assert parse_instruction("Walk forward 3 m").distance_m == 3.0
 
 
+@pytest.mark.parametrize("text", ["Do not move.", "Stay where you are", "stay put", "Wait here", "Halt!",
+                                  "Don’t go anywhere", "Never move forward"])
+def test_stay_and_negated_motion_ask_for_no_motion(text):
+    i = parse_instruction(text)
+    assert i.stay and i.understood and not i.moves and i.forward == 0 and i.turn_sign == 0 and i.kind == "stay"
+
+
+@pytest.mark.parametrize(("text", "forward", "turn"), [
+    ("Don't turn left, turn right in place", 0, -1), ("Walk forward and do not turn", 1, 0),
+    ("Go forward, not left", 1, 0), ("Walk to the door without stopping, do not turn right", 1, 0),
+])
+def test_negated_clauses_are_dropped_not_obeyed(text, forward, turn):
+    i = parse_instruction(text)
+    assert (i.forward, i.turn_sign, i.stay) == (forward, turn, False)
+
+
+@pytest.mark.parametrize("text", ["Geh geradeaus zur Tür", "avanza hacia la puerta", "前进到门口", "qwerty zxcv"])
+def test_text_the_parser_cannot_read_is_not_a_default_route(text):
+    i = parse_instruction(text)
+    assert not i.understood and not i.moves and i.forward == 0 and i.kind == "unknown"
+
+
+def test_a_stay_instruction_accepts_a_still_clip_and_rejects_motion(room):
+    still = np.repeat(room[None], 30, axis=0)
+    assert _judge("Stay where you are", still).scores.mean >= 80
+    forward = EgoMotionGenerator().generate(Task("e", "Walk forward", "g1", image=room),
+                                            Prompt("x", motion=MotionPlan(distance_m=3.0)), seed=0)
+    ev = _judge("Do not move", forward.frames)
+    assert ev.scores.PA < 80 and "unwanted_translation" in ev.critique.failure_modes
+
+
 def test_template_prompt_describes_only_ego_motion(room):
     task = Task("p", "Walk forward and turn right at the end", "g1", image=room)
     p = TemplatePrompter().build_prompt(task, "egomotion", _memory())

@@ -81,7 +81,7 @@ class SourceResult:
     clipped_actions: int = 0
 
 
-class SourceError(Exception):
+class SourceError(ValueError):
     """A source file is malformed; the message says what is wrong (the caller adds the file name)."""
 
 

@@ -57,12 +57,21 @@ def load_episode_frames(root: str | Path, episode_index: int, key: str = REFEREN
 
 
 def resize_frames(frames: np.ndarray, size: int) -> np.ndarray:
-    """(T, H, W, 3) -> (T, size, size, 3) uint8; reference videos from Stage I need not match the camera."""
+    """(T, H, W, 3) -> (T, size, size, 3) uint8; reference videos from Stage I need not match the camera.
+
+    Each frame goes through the converters' one frame rule (`as_rgb_uint8`: dtype, range, grey / RGBA), so
+    a float video in [0, 1] is not cast to black and a channel-first one is refused, naming the fix.
+    """
     import cv2
 
-    if frames.shape[1:3] == (size, size):
-        return frames.astype(np.uint8, copy=False)
-    return np.stack([cv2.resize(f, (size, size), interpolation=cv2.INTER_AREA) for f in frames]).astype(np.uint8)
+    from lerobot_flowdit.datasets.convert_common import as_rgb_uint8
+
+    if len(frames) == 0:
+        raise ValueError("the reference video has no frames: give at least one (T, H, W, 3) frame")
+    rgb = [as_rgb_uint8(f, f"reference frame {i}") for i, f in enumerate(frames)]
+    if rgb[0].shape[:2] == (size, size):
+        return np.stack(rgb)
+    return np.stack([cv2.resize(f, (size, size), interpolation=cv2.INTER_AREA) for f in rgb])
 
 
 def pad_video(frames: np.ndarray, length: int) -> tuple[np.ndarray, int]:

@@ -59,6 +59,8 @@ def turn_penalties(intent: Intent, turn: float, tolerance: float) -> dict[str, f
         if abs(ratio) > tolerance:
             return {"under_turn" if ratio < 0 else "over_turn": min(45.0, 50.0 * (abs(ratio) - tolerance) + 12.0)}
         return {}
+    if intent.stay:  # asked not to move: any clear turn fails adherence
+        return {"unwanted_turn": 60.0} if abs(turn) > 15.0 else {}
     if abs(turn) > (70.0 if intent.avoid or intent.follow_path else 25.0):
         return {"unwanted_turn": min(45.0, 0.6 * (abs(turn) - 25.0) + 15.0)}
     return {}
@@ -72,6 +74,7 @@ class MetricEvaluator:
     """
 
     name = "metric"
+    rule_based = True  # reads the instruction with `parse_instruction`
 
     def __init__(self, use_sim_facts: bool = True, thresholds: MetricThresholds | None = None) -> None:
         self.use_sim_facts = use_sim_facts
@@ -126,7 +129,7 @@ class MetricEvaluator:
             elif moved_fwd > -th.forward_min:
                 translation_modes["missing_translation"] = 45.0
         elif intent.forward == 0 and not intent.lateral and abs(moved_fwd) > 2.5 * th.forward_min:
-            translation_modes["unwanted_translation"] = 25.0
+            translation_modes["unwanted_translation"] = 60.0 if intent.stay else 25.0
         if translation_modes and support < th.min_translation_support:
             abstained += list(translation_modes)
         else:
@@ -141,7 +144,7 @@ class MetricEvaluator:
         m["end_motion_ratio"] = round(end_motion / max(peak, 1e-6), 3)
         if intent.stop and peak > th.active_px and end_motion > th.stop_ratio * peak:
             modes["no_stop"] = 25.0
-        if not active.any():
+        if not active.any() and not intent.stay:
             modes["static_video"] = 70.0
         # Visual arrival: where the clip ends relative to the instruction's landmark, seen in its frames.
         arrival = judge_arrival(task, video, prompt, intent)

@@ -22,6 +22,7 @@ def first_image(task: Task):
 
 class TemplatePrompter:
     name = "template"
+    rule_based = True  # reads the instruction with `parse_instruction`
 
     def __init__(self, max_memory_negatives: int = 4, ground: bool = True) -> None:
         self.max_memory_negatives = max_memory_negatives
