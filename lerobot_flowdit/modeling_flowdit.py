@@ -22,6 +22,7 @@ from lerobot_flowdit import schema
 from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
 from lerobot_flowdit.dit import ActionDiT
 from lerobot_flowdit.encoders import ConditionNorm, FlowEncoder, FrozenEncoders, prepare_frames, thumbnail_descriptor
+from lerobot_flowdit.dataset_checks import check_actions
 from lerobot_flowdit.feature_cache import FeatureCache, build_cache
 from lerobot_flowdit.frame_cache import FrameCache, build_frame_cache
 from lerobot_flowdit.hardware import native_bf16
@@ -359,6 +360,8 @@ class FlowDiTPolicy(PreTrainedPolicy):
         config.validate_features()
         self.config = config
         self.model = FlowDiTModel(config)
+        if dataset_meta is not None:  # made for training: a NaN action would train a NaN model
+            check_actions(dataset_meta.root)
         if config.use_feature_cache and dataset_meta is not None:
             self.model.cache = build_cache(
                 dataset_meta.root, dataset_meta.repo_id, config.vision_backbone, config.text_encoder,

@@ -59,7 +59,8 @@ class VelocityLimitProcessorStep(PolicyActionProcessorStep):
     """Last line of defence before the robot: finite commands inside the embodiment's bounds.
 
     It runs after unnormalisation, in the robot's units, so a command with any non-finite value becomes
-    a stop (all zeros) there, with a warning.
+    a stop there, with a warning. That stop is written as -0.0 on every axis: zero velocity for any consumer,
+    and a mark the `actionnav` env counts (`nonfinite_stops` in its episode metrics).
     """
 
     low: float = -1.0
@@ -69,7 +70,7 @@ class VelocityLimitProcessorStep(PolicyActionProcessorStep):
         bad = ~torch.isfinite(action).all(dim=-1, keepdim=True)
         if bool(bad.any()):
             logger.warning("%d non-finite velocity command(s): the robot is told to stop", int(bad.sum()))
-        return action.masked_fill(bad, 0.0).clamp(self.low, self.high)
+        return action.masked_fill(bad, -0.0).clamp(self.low, self.high)
 
     def get_config(self) -> dict[str, Any]:
         return {"low": self.low, "high": self.high}

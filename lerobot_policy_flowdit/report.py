@@ -142,6 +142,8 @@ def format_report(results: dict[str, dict[str, dict[str, float]]], meta: dict[st
             else:
                 lines.append(_row(name, result))
         lines.append("")
+    stops = sum(int(r.get("nonfinite_stops", 0)) for table in results.values() for r in table.values())
+    lines += [f"Non-finite policy commands, stopped instead of executed: {stops} control step(s) in all runs above.", ""]
     return "\n".join(lines)
 
 

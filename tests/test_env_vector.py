@@ -108,3 +108,31 @@ def test_one_record_per_episode_and_a_rerun_replaces_it(tmp_path, monkeypatch):
     records = load_records(tmp_path)
     assert [r["run_id"] for r in records] == ["20260101T000500-2"]
     assert write_report(tmp_path)["n_records"] == 1
+
+
+def test_non_finite_commands_are_stops_and_counted(tmp_path):
+    """Raw NaN/inf and the policy's stop mark (-0.0 on every axis) stop the robot and are counted per episode."""
+    import torch
+
+    import lerobot_flowdit.envs.gym_env as gym_env
+    from lerobot_flowdit.envs.metrics import aggregate
+    from lerobot_flowdit.envs.tasks import make_task_suite
+    from lerobot_flowdit.processor_flowdit import VelocityLimitProcessorStep
+
+    marked = VelocityLimitProcessorStep().action(torch.tensor([[float("nan"), 0.3, 0.1]]))[0].numpy()
+    assert not marked.any()  # zero velocity in any consumer's eyes
+    task = make_task_suite("g1", "val")[0]
+    env = gym_env.ActionNavEnv(task, suite="g1/all", episode_length=6, image_size=32, metrics_dir=str(tmp_path))
+    try:
+        env.reset(seed=0)
+        start = env._sim.pose.copy()
+        commands = [marked, np.array([np.inf, 0.0, 0.0]), np.array([np.nan, np.nan, np.nan]), np.zeros(3),
+                    np.array([0.0, -0.0, 0.0]), marked]
+        for a in commands:
+            _, _, terminated, truncated, info = env.step(a)
+        assert truncated and info["nonfinite_stops"] == 4  # plain zeros are not counted
+        assert np.hypot(*(env._sim.pose[:2] - start[:2])) < 0.05  # and nothing walked
+    finally:
+        env.close()
+    records = [json.loads(line) for line in (tmp_path / gym_env.METRICS_FILE).read_text().splitlines()]
+    assert aggregate(records)["g1/all"]["nonfinite_stops"] == 4

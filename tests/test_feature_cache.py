@@ -106,3 +106,26 @@ def test_non_finite_features_from_the_frames_name_them(dataset_copy, tiny_backbo
     monkeypatch.setattr(fc, "FeatureCache", poisoned)
     with pytest.raises(ValueError, match="observation.images.reference: episode 2 frame 1"):
         fc.build_cache(root, repo_id, vision, text)
+
+
+def test_a_dataset_with_non_finite_actions_is_refused_before_training(dataset_copy, tiny_backbones):
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from lerobot_flowdit.dataset_checks import non_finite_actions
+
+    repo_id, root = dataset_copy
+    meta = LeRobotDataset(repo_id, root=root).meta
+    assert non_finite_actions(root) == []
+    path = next((root / "data").rglob("*.parquet"))
+    table = pq.read_table(path)
+    actions = np.asarray(table.column("action").combine_chunks().flatten()).reshape(table.num_rows, 3).copy()
+    actions[3, 0], actions[-1, 2] = np.nan, np.inf
+    column = pa.FixedSizeListArray.from_arrays(pa.array(actions.ravel(), pa.float32()), 3)
+    pq.write_table(table.set_column(table.schema.get_field_index("action"), "action", column), path)
+    episodes, frames = table.column("episode_index").to_numpy(), table.column("frame_index").to_numpy()
+    expected = [(int(episodes[i]), int(frames[i])) for i in (3, table.num_rows - 1)]
+    assert non_finite_actions(root) == expected
+    with pytest.raises(ValueError, match=f"episode {expected[0][0]} frame {expected[0][1]}"):
+        FlowDiTPolicy(tiny_config(tiny_backbones), dataset_meta=meta)

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from lerobot.configs.video import RGBEncoderConfig
 from lerobot.datasets import LeRobotDataset
 
@@ -242,6 +243,9 @@ class ResumableDatasetWriter:
         self.summary.clipped_actions += result.clipped_actions
 
     def _add_episode(self, episode: Episode) -> None:
+        bad = np.flatnonzero(~np.isfinite(episode.action).all(axis=1))
+        if bad.size:  # converters drop non-finite samples; an episode that still has one is never written
+            raise ValueError(f"episode of {episode.task!r} has non-finite actions at frames {bad[:8].tolist()}")
         for t in range(len(episode)):
             frame = episode.frames[t]
             self._dataset.add_frame(

@@ -77,6 +77,7 @@ class ActionNavEnv(gym.Env):
         self._monitor = EpisodeMonitor(task.goal)
         self._commands: list[np.ndarray] = []
         self._metrics: dict[str, float] | None = None  # the finished episode's, written once
+        self._nonfinite_stops = 0  # control steps stopped because the command was not finite
         self._frame: np.ndarray | None = None
         self._steps = 0
 
@@ -128,12 +129,15 @@ class ActionNavEnv(gym.Env):
         assert self._sim is not None
         self._sim.reset()
         self._monitor.start(self._sim.pose)
-        self._commands, self._steps, self._metrics = [], 0, None
+        self._commands, self._steps, self._metrics, self._nonfinite_stops = [], 0, None, 0
         return self._observation(), {"is_success": False, "task_id": self.nav_task.task_id}
 
     def step(self, action: np.ndarray):
         assert self._sim is not None, "call reset() first"
         a = np.asarray(action, dtype=np.float64).reshape(3)
+        # A non-finite command, or the policy's stop mark for one (-0.0 on every axis), is a stop, and counted.
+        if not np.isfinite(a).all() or (not a.any() and np.signbit(a).all()):
+            self._nonfinite_stops += 1
         a = np.clip(np.where(np.isfinite(a), a, 0.0), -1.0, 1.0)
         info_step = self._sim.step(a)
         self._commands.append(a)
@@ -159,6 +163,7 @@ class ActionNavEnv(gym.Env):
         )
         goal = self.nav_task.goal.position
         m["goal_distance_m"] = float(np.hypot(*(self._monitor.poses[-1][:2] - np.asarray(goal))))  # for diagnosis
+        m["nonfinite_stops"] = float(self._nonfinite_stops)
         if self.metrics_dir:
             record = {"run_id": RUN_ID, "task_id": self.nav_task.task_id, "suite": self.suite, "category": self.nav_task.category,
                       "embodiment": self.embodiment.name, "split": self.nav_task.split, **m}

@@ -133,6 +133,8 @@ def aggregate(records: list[dict[str, Any]]) -> dict[str, Any]:
     def summary(rs: list[dict[str, Any]]) -> dict[str, float]:
         mean = lambda k: float(np.nanmean([r[k] for r in rs]))  # noqa: E731
         return {"n_episodes": len(rs), "SR": 100.0 * mean("success"), "ATE_m": mean("ate"), "DA": 100.0 * mean("da"),
-                "SPL": mean("spl"), "nDTW": mean("ndtw"), "collision_rate": 100.0 * mean("collided")}
+                "SPL": mean("spl"), "nDTW": mean("ndtw"), "collision_rate": 100.0 * mean("collided"),
+                # control steps where the policy's command was not finite and the robot was stopped instead
+                "nonfinite_stops": int(sum(r.get("nonfinite_stops", 0) for r in rs))}
 
     return {k: summary(v) for k, v in sorted(groups.items())}
