@@ -9,6 +9,12 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("WANDB_MODE", "disabled")
 
 import pytest  # noqa: E402
+from hypothesis import settings  # noqa: E402
+
+# The fuzz suite's budget: bounded in CI (examples per test), larger on demand with HYPOTHESIS_PROFILE=deep.
+settings.register_profile("ci", max_examples=100, deadline=None, print_blob=True)
+settings.register_profile("deep", max_examples=2000, deadline=None, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 from tests.helpers import write_toy_dataset  # noqa: E402
 

@@ -141,8 +141,9 @@ def test_accelerate_launch_two_cpu_processes(toy_dataset, tiny_backbones, tmp_pa
         "--policy.push_to_hub=false", "--wandb.enable=false", "--steps=2", "--batch_size=2", "--save_freq=2",
         "--num_workers=0", f"--output_dir={out}",
     ]
-    proc = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "HF_HUB_OFFLINE": "1"},
-                          timeout=600)
+    # One thread per rank: two ranks with several threads each on a small CPU oversubscribe it many times over.
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "Effective batch size: 2 x 2 = 4" in proc.stdout + proc.stderr
     assert FlowDiTPolicy.from_pretrained(out / "checkpoints" / "last" / "pretrained_model") is not None

@@ -135,6 +135,8 @@ class MetricEvaluator:
         else:
             modes.update(translation_modes)
         m["abstained"] = abstained
+        if intent.stay and abs(lateral) >= th.lateral_px:
+            modes["unwanted_translation"] = 60.0
         if intent.lateral:
             if np.sign(lateral) != intent.lateral or abs(lateral) < th.lateral_px:
                 modes["wrong_direction" if abs(lateral) >= th.lateral_px else "missing_translation"] = 50.0
