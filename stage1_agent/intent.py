@@ -10,6 +10,8 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+MAX_TURN_DEG = 720.0  # stated sizes beyond these are read as these (a typo must not plan an endless route)
+MAX_DISTANCE_M = 50.0
 _NUMBER_WORDS = {"one": 1, "two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7, "eight": 8,
                  "nine": 9, "ten": 10, "half": 0.5, "a": 1}
 
@@ -116,7 +118,7 @@ def parse_instruction(text: str) -> Intent:
                 turn_deg = 30.0
         deg = re.search(r"(\d+(?:\.\d+)?)\s*(?:degrees|degree|deg|°)", s)
         if deg:
-            turn_deg = float(deg.group(1))
+            turn_deg = min(float(deg.group(1)), MAX_TURN_DEG)
         if re.search(r"\b(half a turn|180)\b", s):
             turn_deg = 180.0
     elif re.search(r"\b(go|head|walk|move|drive|fly|continue|take)\b[^.,;]*\b(left|right)\b", s) and not re.search(
@@ -166,7 +168,7 @@ def parse_instruction(text: str) -> Intent:
     distance = None
     d = re.search(r"\b(\d+(?:\.\d+)?|one|two|three|four|five|six|seven|eight|nine|ten|half|a)\s*(?:m|meter|meters|metre|metres)\b", s)
     if d:
-        distance = _number(d.group(1))
+        distance = min(_number(d.group(1)) or 0.0, MAX_DISTANCE_M)
     phase = "middle"
     if turn_sign and forward == 0:
         phase = "throughout"
