@@ -137,6 +137,20 @@ def start_height(task: Task) -> float | None:
     return float(sim.start_pose[2]) if sim is not None and task.embodiment == "drone" else None
 
 
+def ground_missing_goal(plan: MotionPlan, task: Task) -> MotionPlan:
+    """A VLM's plan that names no goal offset gets the one this module reads from I_0 (and says so), so that
+    no generator has to guess where the route ends. The VLM's own turn, distance and wording are kept."""
+    if plan.goal_forward_m is not None and plan.goal_left_m is not None:
+        return plan
+    from stage1_agent.intent import parse_instruction
+    from stage1_agent.vlms.template import first_image
+
+    grounded = ground_plan(plan, parse_instruction(task.instruction), task, first_image(task))
+    return plan.with_(goal_forward_m=grounded.goal_forward_m, goal_left_m=grounded.goal_left_m,
+                      target=plan.target or grounded.target, grounding_method=grounded.grounding_method,
+                      grounding=f"goal from I_0 by the offline grounding (the VLM gave none): {grounded.grounding}")
+
+
 def ground_plan(plan: MotionPlan, intent: Intent, task: Task, image: np.ndarray | None) -> MotionPlan:
     """Fill the plan's goal offset, turn and target from the instruction and I_0."""
     camera = camera_for(task.embodiment, start_height(task))

@@ -13,7 +13,7 @@ from stage1_agent.priming import (PrimingPolicy, calibrate_from_memory, calibrat
                                   state_scopes, task_states)
 from stage1_agent.orchestrators.candidates import remeasured
 from stage1_agent.protocols import Evaluator, Orchestrator, PromptVLM, VideoGenerator
-from stage1_agent.records import Critique, Evaluation, IterationRecord, LoopResult, Prompt, Task
+from stage1_agent.records import Critique, Evaluation, GenerationFailed, IterationRecord, LoopResult, Prompt, Task
 from stage1_agent.refinements import BY_KEY, SWITCH_PREFIX, apply_refinement
 from stage1_agent.routing import route
 from stage1_agent.veto import DEFAULT_MARGIN_M, accepts, apply_veto
@@ -106,8 +106,17 @@ class ImaginationLoop:
         for iteration in range(1, cfg.k_max + 1):
             start = time.perf_counter()
             gen = self.generators[prompt.generator]
-            video = gen.generate(task, prompt, seed=cfg.seed + prompt.motion.seed)
-            ev = apply_veto(self._evaluate(task, video, prompt), video.info, cfg.veto_clearance_m)
+            try:
+                video = gen.generate(task, prompt, seed=cfg.seed + prompt.motion.seed)
+            except GenerationFailed as err:  # no clip: the attempt fails with its named mode, and so does the task
+                records.append(IterationRecord(iteration, prompt, prompt.generator, None, Critique([err.mode], str(err)),
+                                               None, None, time.perf_counter() - start, False, {}))
+                stopped = str(err)
+                log.warning("%s: %s", task.task_id, err)
+                break
+            # The rehearsal's physics facts veto unsafe clips, unless the judge is held to pixels only.
+            facts_for_veto = video.info if getattr(self.evaluator, "use_sim_facts", True) else {}
+            ev = apply_veto(self._evaluate(task, video, prompt), facts_for_veto, cfg.veto_clearance_m)
             facts = {k: video.info[k] for k in FACT_KEYS if k in video.info}
             record = IterationRecord(iteration, prompt, prompt.generator, ev.scores, ev.critique, None, None, 0.0, False, facts)
             records.append(record)

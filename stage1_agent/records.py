@@ -15,6 +15,14 @@ class InputError(ValueError):
     """Input a user gave that cannot be used; the message names it and the fix (the CLIs print it, exit 2)."""
 
 
+class GenerationFailed(RuntimeError):
+    """A generator could not make this attempt's clip; `mode` is the failure mode the task is recorded with."""
+
+    def __init__(self, mode: str, message: str) -> None:
+        super().__init__(f"{mode}: {message}")
+        self.mode = mode
+
+
 @dataclass(frozen=True)
 class MotionPlan:
     """Structured ego-motion the prompt asks for.

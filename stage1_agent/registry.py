@@ -18,7 +18,8 @@ GENERATORS: Mapping[str, str] = MappingProxyType({
     "wan2.2": "stage1_agent.generators.wan:WanGenerator",
     "ltx": "stage1_agent.generators.ltx:LTXGenerator",
     "sim": "stage1_agent.generators.sim:SimRehearsalGenerator",
-    "sim-expert": "stage1_agent.generators.sim:ExpertRehearsalGenerator",
+    "sim-oracle": "stage1_agent.generators.sim:OracleMapRehearsalGenerator",
+    "sim-oracle-goal": "stage1_agent.generators.sim:OracleGoalRehearsalGenerator",
     "egomotion": "stage1_agent.generators.egomotion:EgoMotionGenerator",
 })
 VLMS: Mapping[str, str] = MappingProxyType({

@@ -147,8 +147,9 @@ def test_sim_refinements_change_the_rehearsal():
 
     task = next(t for t in sim_suite("g1") if "obstacle" in t.category)
     gen = SimRehearsalGenerator()
-    a = gen.generate(task, Prompt("", motion=MotionPlan()), seed=0)
-    b = gen.generate(task, Prompt("", motion=MotionPlan(clearance_m=0.6, speed_scale=0.6)), seed=0)
+    ahead = MotionPlan(goal_forward_m=4.0, goal_left_m=0.0)
+    a = gen.generate(task, Prompt("", motion=ahead), seed=0)
+    b = gen.generate(task, Prompt("", motion=ahead.with_(clearance_m=0.6, speed_scale=0.6)), seed=0)
     assert len(b.frames) > len(a.frames)  # slower
     assert b.info["min_clearance"] >= a.info["min_clearance"] - 1e-6
 

@@ -9,6 +9,7 @@ from injected drift, which is what makes its labels useful corrective demonstrat
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,6 +20,7 @@ from lerobot_flowdit.envs.planning import OccupancyGrid, build_grid, cell_cost, 
 from lerobot_flowdit.envs.sim import NavSim
 from lerobot_flowdit.envs.tasks import PLANNER_CLEARANCE, NavTask
 
+KnownMap = Callable[[float], OccupancyGrid]  # inflate (m) -> the grid a planner may use
 CRUISE_FRACTION = 0.8  # expert cruises at this fraction of each limit (room for corrections)
 
 
@@ -57,10 +59,13 @@ class ExpertRollout:
     perturbed_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
 
-def plan_task_route(task: NavTask, emb: Embodiment, params: ExpertParams) -> tuple[np.ndarray, OccupancyGrid]:
-    """Smoothed (M, 2) route from the task's start to its goal centre."""
+def plan_task_route(task: NavTask, emb: Embodiment, params: ExpertParams,
+                    known_map: KnownMap | None = None) -> tuple[np.ndarray, OccupancyGrid]:
+    """Smoothed (M, 2) route from the task's start to its goal centre, planned on `known_map(inflate)`
+    (default: the whole scene, which the expert knows)."""
+    known_map = known_map or (lambda inflate: build_grid(task.scene(), inflate))
     clearance = PLANNER_CLEARANCE if params.clearance is None else params.clearance
-    grid = build_grid(task.scene(), emb.radius + clearance)
+    grid = known_map(emb.radius + clearance)
     start, goal = np.array(task.start_pose[:2]), np.array(task.goal.position)
     noise = None
     if params.seed:
@@ -73,7 +78,7 @@ def plan_task_route(task: NavTask, emb: Embodiment, params: ExpertParams) -> tup
     else:
         route = plan_path(grid, start, goal, cost)
     if route is None:  # the robot cannot get there with this clearance: try the bare radius
-        route = plan_path(build_grid(task.scene(), emb.radius + 0.02), start, goal)
+        route = plan_path(known_map(emb.radius + 0.02), start, goal)
     if route is None:
         route = np.stack([start, goal])
     return route, grid
@@ -82,11 +87,12 @@ def plan_task_route(task: NavTask, emb: Embodiment, params: ExpertParams) -> tup
 class ExpertController:
     """Pure-pursuit style tracking of the route with a braking speed profile."""
 
-    def __init__(self, task: NavTask, params: ExpertParams = ExpertParams(), route: np.ndarray | None = None) -> None:
+    def __init__(self, task: NavTask, params: ExpertParams = ExpertParams(), route: np.ndarray | None = None,
+                 known_map: KnownMap | None = None) -> None:
         self.task = task
         self.emb = get_embodiment(task.embodiment)
         self.params = params
-        self.route = route if route is not None else plan_task_route(task, self.emb, params)[0]
+        self.route = route if route is not None else plan_task_route(task, self.emb, params, known_map)[0]
         seg = np.linalg.norm(np.diff(self.route, axis=0), axis=1) if len(self.route) > 1 else np.zeros(0)
         self.arc = np.concatenate([[0.0], np.cumsum(seg)])  # (M,) arclength
         self.length = float(self.arc[-1])
@@ -175,10 +181,12 @@ def _heading(route: np.ndarray, i: int) -> float:
 
 
 def run_expert(task: NavTask, params: ExpertParams = ExpertParams(), perturbations: tuple[Perturbation, ...] = (),
-               sim: NavSim | None = None, max_steps: int | None = None) -> ExpertRollout:
-    """Drive the task with the expert in physics until success (or the step limit)."""
+               sim: NavSim | None = None, max_steps: int | None = None,
+               known_map: KnownMap | None = None) -> ExpertRollout:
+    """Drive the task with the expert in physics until success (or the step limit); the route is planned
+    on `known_map` (default: the whole scene) and driven in the true physics."""
     emb = get_embodiment(task.embodiment)
-    controller = ExpertController(task, params)
+    controller = ExpertController(task, params, known_map=known_map)
     sim = sim or NavSim(task.scene(), emb, task.start_pose)
     sim.reset()
     monitor = EpisodeMonitor(task.goal)

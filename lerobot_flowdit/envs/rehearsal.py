@@ -13,7 +13,7 @@ import numpy as np
 
 from lerobot_flowdit.envs.embodiments import get_embodiment
 from lerobot_flowdit.envs.episode import EpisodeMonitor
-from lerobot_flowdit.envs.expert import ExpertParams, run_expert
+from lerobot_flowdit.envs.expert import ExpertParams, KnownMap, run_expert
 from lerobot_flowdit.envs.planning import box_distance
 from lerobot_flowdit.envs.sim import NavSim
 from lerobot_flowdit.envs.tasks import NavTask
@@ -32,10 +32,11 @@ class RouteRender:
 
 
 def plan_route(task: NavTask, *, speed_scale: float = 1.0, clearance: float | None = None,
-               stop_distance: float | None = None, seed: int = 0) -> np.ndarray:
-    """The expert's normalised (N, 3) command sequence for `task` under these planner settings."""
+               stop_distance: float | None = None, seed: int = 0, known_map: KnownMap | None = None) -> np.ndarray:
+    """The expert's normalised (N, 3) command sequence for `task` under these planner settings, planned on
+    `known_map` (default: the true scene) and driven in the true physics."""
     params = ExpertParams(speed_scale=speed_scale, clearance=clearance, stop_distance=stop_distance, seed=seed)
-    return run_expert(task, params).commands
+    return run_expert(task, params, known_map=known_map).commands
 
 
 def render_route(task: NavTask, commands: np.ndarray, sim: NavSim | None = None) -> RouteRender:

@@ -171,6 +171,23 @@ class NavSim:
         self._renderer.update_scene(self.data, camera=self._cam, scene_option=self._scene_option)
         return self._renderer.render().copy()
 
+    def render_depth(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """Depth of the current first-person view: ((H, W) metres along the view axis, camera position (3,),
+        camera axes (3, 3) as world-frame columns (right, up, backward), vertical field of view in degrees)."""
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, self.image_size, self.image_size)
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)
+        self._renderer.update_scene(self.data, camera=self._cam, scene_option=self._scene_option)
+        self._renderer.enable_depth_rendering()
+        try:
+            depth = self._renderer.render().copy()
+        finally:
+            self._renderer.disable_depth_rendering()
+        pos = self.data.cam_xpos[self._cam].copy()
+        axes = self.data.cam_xmat[self._cam].reshape(3, 3).copy()
+        return depth, pos, axes, float(self.model.cam_fovy[self._cam])
+
     def close(self) -> None:
         if self._renderer is not None:
             self._renderer.close()

@@ -81,6 +81,8 @@ class MetricEvaluator:
         self.th = thresholds or MetricThresholds()
 
     def evaluate(self, task: Task, video: Video, prompt: Prompt) -> Evaluation:
+        if not self.use_sim_facts:  # pixels only: nothing the generator reported about its clip is read
+            video = Video(video.frames, video.fps, video.generator)
         th = self.th
         intent = parse_instruction(task.instruction)
         lim = limits_for(task.embodiment)

@@ -2,13 +2,16 @@
 (goal offset and turn estimated from I_0, speed, clearance margin, stopping distance, seed), and the
 head camera renders it.
 
-This is the paper's "digital rehearsal" made literal for sim tasks. By default (`goal="plan"`) the
-route ends where the *plan* says the goal is, never at the task's true goal: imagination is grounded
-in what Stage I knows (instruction + I_0), like a real video generator, so first attempts can be
-wrong and refinements really change the clip. The planner still avoids the scene's obstacles (that
-is physics, which a rehearsal legitimately provides). `goal="true"` (registry name `sim-expert`)
-keeps the old privileged behaviour for comparison only. The render comes with ground truth
-(collision, true goal reached) used to check the judge, never inside the loop.
+This is the paper's "digital rehearsal" made literal for sim tasks, and it sees what a video generator
+sees: the first frame and the prompt. `sim` (the default) plans on the obstacles the first frame shows
+(its depth, standing in for monocular depth; unseen space is free, `envs/first_view.py`) and ends the
+route where the *plan* puts the goal; a plan with no goal fails the attempt as `ungrounded_plan`. The
+route is then driven in the true physics, so an obstacle the first view hid is really met.
+
+The privileged modes carry `oracle` in their names, and every report made with them says so:
+`sim-oracle` plans on the whole true map (the plan's goal), `sim-oracle-goal` drives to the task's true
+goal. The render comes with physics facts (collision, clearance, camera path) and the truth (true goal
+reached), which judges read only where their mode says (docs/stage1.md).
 """
 
 from __future__ import annotations
@@ -20,7 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from stage1_agent.records import Prompt, Task, Video
+from stage1_agent.records import GenerationFailed, Prompt, Task, Video
+
+WORLDS = ("first_view", "oracle")  # what the route is planned on: the first frame's obstacles, or the true map
+GOALS = ("plan", "oracle")  # where it ends: the plan's goal estimate, or the task's true goal
+UNGROUNDED = "ungrounded_plan"
 
 
 def _rehearsal_module() -> Any | None:
@@ -37,25 +44,47 @@ def sim_available() -> bool:
 class SimRehearsalGenerator:
     name = "sim"
 
-    def __init__(self, fps: int | None = None, hold_s: float = 1.0, goal: str = "plan") -> None:
+    def __init__(self, fps: int | None = None, hold_s: float = 1.0, world: str = "first_view", goal: str = "plan") -> None:
         from lerobot_flowdit.schema import FPS
 
-        if goal not in ("plan", "true"):
-            raise ValueError(f"goal must be 'plan' (grounded) or 'true' (privileged expert), got {goal!r}")
+        if world not in WORLDS or goal not in GOALS:
+            raise ValueError(f"world must be one of {WORLDS} and goal one of {GOALS}, got {world!r}, {goal!r}")
+        if goal == "oracle" and world != "oracle":
+            raise ValueError("the true goal comes only with the oracle world (registry name sim-oracle-goal)")
         self.fps = fps or FPS
         self.hold_s = hold_s  # rest appended when the plan stops, so the clip shows the stop itself
-        self.goal = goal
+        self.world, self.goal = world, goal
+        self._seen: dict[str, np.ndarray] = {}  # task id -> obstacle points of its first view (same every attempt)
 
-    def planned_task(self, nav_task: Any, prompt: Prompt) -> Any:
+    @property
+    def oracle(self) -> bool:
+        return self.world == "oracle" or self.goal == "oracle"
+
+    def known_map(self, nav_task: Any) -> Any | None:
+        """inflate -> the grid the route is planned on; None: the planner's own (the whole true scene)."""
+        if self.world == "oracle":
+            return None
+        from lerobot_flowdit.envs.first_view import first_view_grid, first_view_points
+
+        key = str(nav_task.task_id)
+        if key not in self._seen:
+            self._seen = {key: first_view_points(nav_task)}
+        points = self._seen[key]
+        return lambda inflate: first_view_grid(nav_task, inflate, points=points)
+
+    def planned_task(self, nav_task: Any, prompt: Prompt, known_map: Any | None = None) -> Any:
         """The sim task with its goal replaced by the plan's estimate (start frame -> world)."""
         plan = prompt.motion
-        if self.goal == "true" or plan.goal_forward_m is None or plan.goal_left_m is None:
+        if self.goal == "oracle":
             return nav_task
+        if plan.goal_forward_m is None or plan.goal_left_m is None:
+            raise GenerationFailed(UNGROUNDED, "the motion plan has no goal offset (goal_forward_m / goal_left_m) "
+                                               "to drive to; the prompter must ground it in I_0")
         x, y, _, yaw = nav_task.start_pose
         c, s = math.cos(yaw), math.sin(yaw)
         gx = x + c * plan.goal_forward_m - s * plan.goal_left_m
         gy = y + s * plan.goal_forward_m + c * plan.goal_left_m
-        gx, gy = _reachable(nav_task, (x, y), (gx, gy))
+        gx, gy = _reachable(nav_task, (x, y), (gx, gy), known_map)
         goal = nav_task.goal
         yaw_goal = None
         if math.hypot(plan.goal_forward_m, plan.goal_left_m) < 1e-6 and plan.turn_deg:
@@ -80,15 +109,16 @@ class SimRehearsalGenerator:
         if rehearsal is None or task.sim_task is None:
             raise RuntimeError("the sim generator needs lerobot_flowdit.envs.rehearsal and a sim task")
         kwargs = self.planner_kwargs(prompt, seed)
-        planned = self.planned_task(task.sim_task, prompt)
-        commands = np.asarray(rehearsal.plan_route(planned, **kwargs), dtype=np.float32).reshape(-1, 3)
+        known_map = self.known_map(task.sim_task)
+        planned = self.planned_task(task.sim_task, prompt, known_map)
+        commands = np.asarray(rehearsal.plan_route(planned, known_map=known_map, **kwargs), dtype=np.float32).reshape(-1, 3)
         if prompt.motion.stop and self.hold_s > 0:
             commands = np.concatenate([commands, np.zeros((int(round(self.hold_s * self.fps)), 3), np.float32)])
         render = rehearsal.render_route(task.sim_task, commands)
         frames = np.asarray(render.frames, dtype=np.uint8)
         info = {
             "kind": "sim_rehearsal",
-            "planner": {**kwargs, "goal": self.goal, "goal_xy": [float(v) for v in planned.goal.position],
+            "planner": {**kwargs, "world": self.world, "goal": self.goal, "goal_xy": [float(v) for v in planned.goal.position],
                         "goal_yaw": planned.goal.yaw},
             "collided": bool(render.collided),
             "reached_goal": bool(render.reached_goal),
@@ -100,25 +130,37 @@ class SimRehearsalGenerator:
         return Video(frames=frames, fps=self.fps, generator=self.name, info=info, commands=commands)
 
 
-class ExpertRehearsalGenerator(SimRehearsalGenerator):
-    """The privileged rehearsal: the expert drives to the task's TRUE goal. Comparison only."""
+class OracleMapRehearsalGenerator(SimRehearsalGenerator):
+    """Privileged: the route is planned on the whole true map (the plan's goal). Comparison only."""
 
-    name = "sim-expert"
+    name = "sim-oracle"
 
     def __init__(self, fps: int | None = None, hold_s: float = 1.0) -> None:
-        super().__init__(fps=fps, hold_s=hold_s, goal="true")
+        super().__init__(fps=fps, hold_s=hold_s, world="oracle")
 
 
-def _reachable(nav_task: Any, start: tuple[float, float], goal: tuple[float, float]) -> tuple[float, float]:
-    """Pull an estimated goal that lies inside a wall or obstacle back toward the start until free.
+class OracleGoalRehearsalGenerator(SimRehearsalGenerator):
+    """Privileged: the expert drives to the task's TRUE goal on the true map. Comparison only."""
+
+    name = "sim-oracle-goal"
+
+    def __init__(self, fps: int | None = None, hold_s: float = 1.0) -> None:
+        super().__init__(fps=fps, hold_s=hold_s, world="oracle", goal="oracle")
+
+
+def _reachable(nav_task: Any, start: tuple[float, float], goal: tuple[float, float],
+               known_map: Any | None = None) -> tuple[float, float]:
+    """Pull an estimated goal that lies inside a known wall or obstacle back toward the start until free.
 
     A monocular estimate can land behind a shelf face; a planner asked to go there would give up and
-    drive straight at it, so the rehearsal stops at the nearest free point on the way instead.
+    drive straight at it, so the rehearsal stops at the nearest free point on the way instead. Only the
+    obstacles the planner knows count (`known_map`; default: the true scene).
     """
     from lerobot_flowdit.envs.embodiments import get_embodiment
     from lerobot_flowdit.envs.planning import build_grid
 
-    grid = build_grid(nav_task.scene(), get_embodiment(nav_task.embodiment).radius + 0.05)
+    inflate = get_embodiment(nav_task.embodiment).radius + 0.05
+    grid = known_map(inflate) if known_map is not None else build_grid(nav_task.scene(), inflate)
     s, g = np.asarray(start, float), np.asarray(goal, float)
     for t in np.linspace(1.0, 0.0, 41):
         p = s + t * (g - s)

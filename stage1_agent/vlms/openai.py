@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 
+from stage1_agent.grounding import ground_missing_goal
 from stage1_agent.intent import parse_instruction
 from stage1_agent.memory import MemoryView
 from stage1_agent.openai_client import ModelReplyError, OpenAIEndpoint, chat, image_part
@@ -41,5 +42,6 @@ class OpenAIPrompter:
             except ValueError as err:
                 errors.append(str(err))
                 continue
-            return Prompt(text=text, negative=negative or BASE_NEGATIVE, motion=plan, generator=generator)
+            return Prompt(text=text, negative=negative or BASE_NEGATIVE, motion=ground_missing_goal(plan, task),
+                          generator=generator)
         raise ModelReplyError(f"prompt VLM gave no valid JSON after {self.retries + 1} tries: {errors}")

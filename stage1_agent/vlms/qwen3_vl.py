@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from stage1_agent.grounding import ground_missing_goal
 from stage1_agent.intent import parse_instruction
 from stage1_agent.memory import MemoryView
 from stage1_agent.openai_client import ModelReplyError
@@ -55,5 +56,6 @@ class Qwen3VLPrompter:
             except ValueError as err:
                 errors.append(str(err))
                 continue
-            return Prompt(text=text, negative=negative or BASE_NEGATIVE, motion=plan, generator=generator)
+            return Prompt(text=text, negative=negative or BASE_NEGATIVE, motion=ground_missing_goal(plan, task),
+                          generator=generator)
         raise ModelReplyError(f"{self.model_id} gave no valid prompt JSON after {self.retries + 1} tries: {errors}")

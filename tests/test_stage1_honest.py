@@ -1,0 +1,138 @@
+"""The offline Stage I world sees only what a real system could: I_0 and the prompt (issue: honest offline)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pytest
+
+from lerobot_flowdit.envs.first_view import first_view_grid, first_view_points
+from lerobot_flowdit.envs.planning import box_distance
+from lerobot_flowdit.envs.scenes import Box
+from lerobot_flowdit.envs.tasks import NavTask, make_task_suite
+from stage1_agent.evaluators.metric import MetricEvaluator
+from stage1_agent.generators.sim import UNGROUNDED, OracleGoalRehearsalGenerator, SimRehearsalGenerator
+from stage1_agent.loop import ImaginationLoop
+from stage1_agent.memory import LongTermMemory, MemoryView, ShortTermMemory, load_rules
+from stage1_agent.orchestrators.rule import RuleOrchestrator
+from stage1_agent.records import MotionPlan, Prompt, Task, Video
+from stage1_agent.tasks import task_from_nav
+from stage1_agent.vlms.template import TemplatePrompter
+
+
+@dataclass(frozen=True)
+class SceneWithBox(NavTask):
+    """A task whose scene has one more solid box (the world changed where I_0 cannot see)."""
+
+    extra: Box | None = None
+
+    def scene(self):
+        base = super().scene()
+        return replace(base, boxes=base.boxes + ((self.extra,) if self.extra else ()))
+
+
+def _beside(task: NavTask, distance: float = 1.1) -> Box:
+    """A crate at the robot's left, outside its field of view (75 deg wide)."""
+    x, y, _, yaw = task.start_pose
+    side = yaw + math.pi / 2
+    return Box("unseen", "crate", (x + distance * math.cos(side), y + distance * math.sin(side), 0.5), (0.3, 0.3, 0.5))
+
+
+@pytest.fixture(scope="module")
+def g1_task() -> NavTask:
+    return make_task_suite("g1", "val")[20]  # an obstacle task: something in view
+
+
+def test_first_view_points_lie_on_real_surfaces_in_view(g1_task):
+    from lerobot_flowdit.envs.first_view import SHADOW_M
+
+    points = first_view_points(g1_task)
+    shadows = int(round(SHADOW_M / 0.1))
+    seen = points[: len(points) // (shadows + 1)]  # the visible faces come first, their shadows after
+    assert len(seen) > 1000
+    assert np.median(box_distance(g1_task.scene(), seen)) < 0.05  # on walls and obstacles, not in free space
+    x, y, _, yaw = g1_task.start_pose
+    bearing = np.degrees(np.arctan2(seen[:, 1] - y, seen[:, 0] - x) - yaw)
+    bearing = (bearing + 180) % 360 - 180
+    assert np.abs(bearing).max() < 60  # nothing from outside the field of view (75 deg vertical, square image)
+
+
+def test_an_unseen_obstacle_does_not_change_the_plan(g1_task):
+    from lerobot_flowdit.envs.embodiments import get_embodiment
+    from lerobot_flowdit.envs.expert import ExpertParams, plan_task_route
+
+    changed = SceneWithBox(**{**g1_task.__dict__, "extra": _beside(g1_task)})
+    assert box_distance(changed.scene(), np.array(changed.extra.center[:2])) == 0.0  # really in the world
+    emb = get_embodiment("g1")
+    routes = []
+    for task in (g1_task, changed):
+        points = first_view_points(task)
+        known = lambda inflate, t=task, p=points: first_view_grid(t, inflate, points=p)  # noqa: E731
+        routes.append(plan_task_route(task, emb, ExpertParams(), known)[0])
+    np.testing.assert_array_equal(routes[0], routes[1])
+    # The oracle planner does see it, so the check above is not vacuous: its route changes.
+    oracle = [plan_task_route(task, emb, ExpertParams())[0] for task in (g1_task, changed)]
+    assert oracle[0].shape != oracle[1].shape or not np.allclose(oracle[0], oracle[1])
+
+
+def _first_prompt(task: Task, generator: str) -> Prompt:
+    memory = MemoryView(load_rules(), LongTermMemory(None), ShortTermMemory())
+    return replace(TemplatePrompter().build_prompt(task, generator, memory), generator=generator)
+
+
+def test_moving_the_true_goal_does_not_change_a_non_oracle_clip(g1_task):
+    moved = replace(g1_task, goal=replace(g1_task.goal, position=(g1_task.goal.position[0] + 2.0, g1_task.goal.position[1] - 1.5)))
+    clips = []
+    for nav in (g1_task, moved):
+        task = task_from_nav(nav)
+        clips.append(SimRehearsalGenerator().generate(task, _first_prompt(task, "sim"), seed=0))
+    np.testing.assert_array_equal(clips[0].frames, clips[1].frames)
+    np.testing.assert_array_equal(clips[0].commands, clips[1].commands)
+    # The privileged generator follows the true goal, so the same move changes its clip.
+    oracle = [OracleGoalRehearsalGenerator().generate(task_from_nav(n), Prompt(""), seed=0) for n in (g1_task, moved)]
+    assert oracle[0].commands.shape != oracle[1].commands.shape or not np.array_equal(oracle[0].commands, oracle[1].commands)
+
+
+class _PlainPrompter:
+    """A VLM-like prompter that writes words and no goal offset."""
+
+    name = "plain"
+
+    def build_prompt(self, task, generator, memory):
+        return Prompt("walk ahead and stop", motion=MotionPlan(), generator=generator)
+
+
+def test_an_ungrounded_plan_fails_the_attempt_and_never_uses_the_true_goal(g1_task):
+    task = task_from_nav(g1_task)
+    loop = ImaginationLoop({"sim": SimRehearsalGenerator()}, _PlainPrompter(), MetricEvaluator(), RuleOrchestrator(),
+                           rules=load_rules())
+    result = loop.run(task)
+    assert not result.passed and result.best_video is None and result.stopped.startswith(UNGROUNDED)
+    assert result.iterations[0].critique.failure_modes == [UNGROUNDED]
+
+
+def test_vlm_prompters_ground_a_plan_without_a_goal_in_i0(g1_task):
+    from stage1_agent.grounding import ground_missing_goal
+
+    task = task_from_nav(g1_task)
+    plan = ground_missing_goal(MotionPlan(), task)
+    assert plan.goal_forward_m is not None and plan.goal_left_m is not None and "the VLM gave none" in plan.grounding
+    moved = task_from_nav(replace(g1_task, goal=replace(g1_task.goal, position=(0.0, 0.0))))
+    assert ground_missing_goal(MotionPlan(), moved) == plan  # from I_0 and the words, not the task's goal
+
+
+def test_a_pixels_only_judge_reads_no_sim_fact(g1_task):
+    task = task_from_nav(g1_task)
+    video = SimRehearsalGenerator().generate(task, _first_prompt(task, "sim"), seed=0)
+    bare = Video(video.frames, video.fps, video.generator)
+    judge = MetricEvaluator(use_sim_facts=False)
+    with_facts, without = judge.evaluate(task, video, Prompt("")), judge.evaluate(task, bare, Prompt(""))
+    assert with_facts.scores == without.scores and with_facts.critique.failure_modes == without.critique.failure_modes
+    assert with_facts.critique.measurements == without.critique.measurements
+    # Lying facts change nothing either; the sim-facts judge does read them.
+    lying = replace(video, info={**video.info, "collided": True, "poses": [[0, 0, 1.2, 0]] * len(video.frames),
+                                 "max_speed_fraction": 9.0})
+    assert judge.evaluate(task, lying, Prompt("")).scores == without.scores
+    assert MetricEvaluator().evaluate(task, lying, Prompt("")).scores != without.scores
