@@ -121,9 +121,10 @@ def cmd_suite(args: argparse.Namespace) -> int:
 
             push_goal_dataset(out / "dataset", args.repo_id, private=args.private)
     passed = sum(r["passed"] for r in outcome.reports)
+    failed = [r["task_id"] for r in outcome.reports if r.get("error")]
     print(json.dumps({"tasks": len(outcome.reports), "passed": passed, "skipped_finished": outcome.skipped,
-                      "dataset": None if args.no_dataset else str(out / "dataset")}))
-    return 0
+                      "backend_failed": failed, "dataset": None if args.no_dataset else str(out / "dataset")}))
+    return 1 if failed else 0  # rerun the same command to retry the failed tasks
 
 
 def cmd_merge(args: argparse.Namespace) -> int:
@@ -155,7 +156,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
         warmup += load_task_file(args.warmup_tasks)
     embodiments = [e.strip() for e in (args.sim_suite or "").split(",") if e.strip()]
-    if args.warmup and embodiments:
+    if args.warmup and embodiments and not args.agentic_only:
         from stage1_agent.experiment import warmup_tasks
 
         from lerobot_flowdit.envs.tasks import SUITES
@@ -163,7 +164,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         for emb in embodiments:  # default: twice as many as the suite has of that embodiment
             warmup += warmup_tasks([emb], args.warmup if args.warmup > 0 else 2 * sum(SUITES[emb].values()))
     summary = run_experiment(cfg, _suite_tasks(args), args.out, resume=not args.no_resume, progress=not args.quiet,
-                             warmup=warmup)
+                             warmup=warmup, memory=not args.agentic_only)
     print(summary["markdown"])
     return 0
 
@@ -197,6 +198,8 @@ def build_parser() -> argparse.ArgumentParser:
                            help="memory condition: first learn on N sim tasks per --sim-suite embodiment from fresh "
                                 "train-range scene seeds, none in any suite (default: twice the suite's size; 0: none)")
             p.add_argument("--warmup-tasks", type=Path, help="JSONL/YAML tasks the memory condition learns on first")
+            p.add_argument("--agentic-only", action="store_true",
+                           help="single-shot and agentic rows only (no memory conditions): a quarter of the time")
         if name == "suite":
             p.add_argument("--shard", help="I/N: run every N-th task starting at I")
             p.add_argument("--no-dataset", action="store_true")

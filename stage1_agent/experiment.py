@@ -24,6 +24,8 @@ EMB_NAMES = {"g1": "Unitree G1 (humanoid)", "drone": "Drone", "wheeled": "Mobile
 
 
 def _single_shot(report: dict[str, Any], tau: float) -> dict[str, Any]:
+    if not report["history"]:  # nothing was imagined (instruction not understood, backend failed)
+        return report
     first = report["history"][0]
     scores = first["scores"]
     return report | {"passed": _judge_pass(first, tau), "scores": scores, "iterations": 1, "facts": first.get("facts", {})}
@@ -155,16 +157,22 @@ def _memory_run(cfg: Stage1Config, tasks: list[Task], warmup: list[Task], out: P
 
 
 def run_experiment(cfg: Stage1Config, tasks: list[Task], out: Path, *, resume: bool = True, progress: bool = True,
-                   warmup: list[Task] | None = None) -> dict[str, Any]:
+                   warmup: list[Task] | None = None, memory: bool = True) -> dict[str, Any]:
+    """The study; `memory=False` runs the single-shot and agentic conditions only."""
     out.mkdir(parents=True, exist_ok=True)
-    warmup = list(warmup or [])
+    warmup = list(warmup or []) if memory else []
     no_mem = replace(cfg, use_long_term_memory=False)
     agentic = run_suite(no_mem, tasks, out / "agentic", resume=resume, progress=progress).reports
-    memory = _memory_run(cfg, tasks, warmup, out / "agentic_memory", resume, progress)
     single = [_single_shot(r, cfg.tau) for r in agentic]
-    rows = {"single-shot": _rows(single), "agentic": _rows(agentic), "agentic + memory": _rows(memory)}
-    curves = {"agentic": best_so_far_curve(agentic, cfg.k_max), "agentic + memory": best_so_far_curve(memory, cfg.k_max)}
-    runs = [agentic, memory]
+    rows = {"single-shot": _rows(single), "agentic": _rows(agentic)}
+    curves = {"agentic": best_so_far_curve(agentic, cfg.k_max)}
+    runs = [agentic]
+    with_memory: list[dict[str, Any]] = []
+    if memory:
+        with_memory = _memory_run(cfg, tasks, warmup, out / "agentic_memory", resume, progress)
+        rows["agentic + memory"] = _rows(with_memory)
+        curves["agentic + memory"] = best_so_far_curve(with_memory, cfg.k_max)
+        runs.append(with_memory)
     if warmup:  # the same memory without the warm-up: what online learning within the suite alone gives
         cold = _memory_run(cfg, tasks, [], out / "agentic_memory_cold", resume, progress)
         rows["agentic + memory, cold start"] = _rows(cold)
@@ -178,21 +186,25 @@ def run_experiment(cfg: Stage1Config, tasks: list[Task], out: Path, *, resume: b
     collision_pairs = [(_judge_pass(h, cfg.tau), not h["facts"]["collided"])
                        for rs in runs for r in rs for h in r["history"] if "collided" in h.get("facts", {})]
     video_only = _video_only_verdicts(agentic, tasks, out / "agentic", cfg)
+    oracle = [g for g in cfg.generators if "oracle" in g]
     summary: dict[str, Any] = {
         "rows": rows, "curves": curves,
         "mean_iterations": {name: table["all"]["iterations"] for name, table in rows.items() if name != "single-shot"},
         "memory_warmup_tasks": len(warmup),
-        "stopped_by_memory": sum(str(r.get("stopped", "")).startswith("memory") for r in memory),
+        "stopped_by_memory": sum(str(r.get("stopped", "")).startswith("memory") for r in with_memory),
         "judge_vs_sim_success_all_candidates": confusion(iter_pairs),
         "judge_vs_sim_no_collision_all_candidates": confusion(collision_pairs),
         "video_only_judge_vs_sim_success_returned": confusion(video_only),
-        "tasks": len(tasks), "tau": cfg.tau, "k_max": cfg.k_max, "config": cfg.to_dict(),
+        "tasks": len(tasks), "tau": cfg.tau, "k_max": cfg.k_max, "config": cfg.to_dict(), "oracle": bool(oracle),
     }
-    md = ["# Stage I: single-shot vs agentic vs agentic + long-term memory", "",
+    world = (f"PRIVILEGED (oracle) generators {oracle}: not what a real system can do" if oracle
+             else "non-privileged world (generators see I_0 and the prompt only)")
+    mem_note = ("no memory conditions (--agentic-only)" if not memory else
+                f"learned on {len(warmup)} warm-up tasks outside the suite, then online through it" if warmup
+                else "from empty, learned online through the suite")
+    md = ["# Stage I: single-shot vs agentic" + (" vs agentic + long-term memory" if memory else ""), "",
           f"{len(tasks)} tasks, tau = {cfg.tau:.0f}, K_max = {cfg.k_max}; generators {cfg.generators}, VLM {cfg.vlm}, "
-          f"judge {cfg.evaluator}, orchestrator {cfg.orchestrator}. Long-term memory: "
-          + (f"learned on {len(warmup)} warm-up tasks outside the suite, then online through it"
-             if warmup else "from empty, learned online through the suite") + ".", "",
+          f"judge {cfg.evaluator}, orchestrator {cfg.orchestrator}; {world}. Long-term memory: {mem_note}.", "",
           _fmt_table(rows, order), "",
           "Mean score (best so far) per iteration: " + ", ".join(
               f"{name}: " + " -> ".join(f"{v:.1f}" for v in c) for name, c in curves.items()), "",

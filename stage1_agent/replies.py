@@ -10,14 +10,14 @@ import json
 import re
 from typing import Any
 
-from stage1_agent.records import Critique, Evaluation, MotionPlan, Scores
+from stage1_agent.records import SCORE_KEYS, Critique, Evaluation, MotionPlan, Scores
 
 FAILURE_MODES = (
     "wrong_turn", "missing_turn", "under_turn", "over_turn", "unwanted_turn", "wrong_direction", "missing_translation",
     "unwanted_translation", "no_stop", "static_video", "scale_mismatch_short", "scale_mismatch_long", "overshoot",
     "collision", "near_collision", "obstacle_fixation", "looming_without_stopping", "kinematic_limit",
     "nonholonomic_violation", "zoom_no_parallax", "implausible_motion", "flicker", "jitter", "motion_blur",
-    "temporal_incoherence", "artifacts", "low_sharpness",
+    "temporal_incoherence", "artifacts", "low_sharpness", "route_stalled", "target_not_seen",
 )
 
 RUBRIC = """You are a strict judge of first-person robot navigation videos.
@@ -57,35 +57,64 @@ def first_json_object(text: str) -> dict[str, Any] | None:
     return None
 
 
-def _score(value: Any) -> float | None:
+def _score(value: Any) -> tuple[float | None, float]:
+    """(score as written, the scale it names: 100 unless written "x/10")."""
     if isinstance(value, bool):
-        return None
+        return None, 100.0
+    scale = 100.0
     if isinstance(value, str):
-        m = re.fullmatch(r"\s*(\d+(?:\.\d+)?)\s*(?:/\s*100)?\s*", value)
+        m = re.fullmatch(r"\s*(\d+(?:\.\d+)?)\s*(?:/\s*(100|10))?\s*", value)
+        if m and m.group(2) == "10":
+            scale = 10.0
         value = float(m.group(1)) if m else None
-    if isinstance(value, (int, float)) and 0.0 <= float(value) <= 100.0:
-        return float(value)
-    return None
+    if isinstance(value, (int, float)) and 0.0 <= float(value) <= scale:
+        return float(value), scale
+    return None, scale
+
+
+def _answer_text(text: str) -> str | None:
+    """The part of a reply that holds the verdict: inside <answer>, else outside any <think> block; None when
+    the reply is reasoning that was cut off (an unclosed <think> and no answer), which holds no verdict."""
+    answer = re.search(r"<answer>(.*?)(?:</answer>|$)", text, flags=re.S | re.I)
+    if answer:
+        return answer.group(1)
+    if re.search(r"<think>", text, flags=re.I) and not re.search(r"</think>", text, flags=re.I):
+        return None
+    return re.sub(r"<think>.*?</think>", "", text, flags=re.S | re.I)
+
+
+def _missing(why: str, text: str) -> Evaluation:
+    return Evaluation(scores=None, critique=Critique(["evaluator_missing"], why), raw=text[:2000])
 
 
 def parse_judge_reply(text: str) -> Evaluation:
     """Tolerant reader of `<think>..</think><answer>{json}</answer>` (or bare JSON, or `PA: 80` lines).
-    Anything without three in-range scores is a missing verdict, never a default score."""
-    answer = re.search(r"<answer>(.*?)(?:</answer>|$)", text, flags=re.S | re.I)
-    body = answer.group(1) if answer else re.sub(r"<think>.*?</think>", "", text, flags=re.S | re.I)
+
+    Anything without three in-range 0-100 scores is a missing verdict, never a default score: reasoning cut
+    off before its answer holds none (its text is never mined for numbers), and scores on a 0-10 scale are
+    rescaled only when the reply says so ("8/10"); three scores all at most 10 otherwise are ambiguous and
+    missing. Failure modes are matched in any case and with hyphens or spaces for underscores."""
+    body = _answer_text(text)
+    if body is None:
+        return _missing("judge reasoning was cut off before its answer (raise max_new_tokens)", text)
     obj = first_json_object(body) or {}
-    values = {k: _score(obj.get(k, obj.get(k.lower()))) for k in ("PA", "PP", "VQ")}
-    if any(v is None for v in values.values()):
-        for key in ("PA", "PP", "VQ"):
-            if values[key] is None:
-                m = re.search(rf"\b{key}\b\s*[:=]\s*(\d+(?:\.\d+)?)", body)
-                values[key] = _score(m.group(1)) if m else None
+    parsed = {k: _score(obj.get(k, obj.get(k.lower()))) for k in SCORE_KEYS}
+    for key in SCORE_KEYS:
+        if parsed[key][0] is None:
+            m = re.search(rf"\b{key}\b\s*[:=]\s*(\d+(?:\.\d+)?(?:\s*/\s*(?:100|10)\b)?)", body)
+            parsed[key] = _score(m.group(1)) if m else (None, 100.0)
+    if any(v is None for v, _ in parsed.values()):
+        return _missing("unparseable judge reply", text)
+    tens = [scale == 10.0 for _, scale in parsed.values()]
+    if any(tens) and not all(tens):
+        return _missing("judge mixed 0-10 and 0-100 scores", text)
+    values = {k: v * (100.0 / scale) for k, (v, scale) in parsed.items()}
+    if not any(tens) and max(values.values()) <= 10.0 and max(values.values()) > 0.0:
+        return _missing("scores all at most 10 look like a 0-10 scale; the rubric asks for 0-100", text)
     raw_modes = obj.get("failure_modes", [])
-    modes = [str(m).strip().lower().replace(" ", "_") for m in raw_modes] if isinstance(raw_modes, list) else []
+    modes = [re.sub(r"[\s-]+", "_", str(m).strip().lower()) for m in raw_modes] if isinstance(raw_modes, list) else []
     modes = [m for m in modes if m in FAILURE_MODES]
     notes = str(obj.get("critique", ""))[:500]
-    if any(v is None for v in values.values()):
-        return Evaluation(scores=None, critique=Critique(["evaluator_missing"], "unparseable judge reply"), raw=text[:2000])
     return Evaluation(scores=Scores(values["PA"], values["PP"], values["VQ"]), critique=Critique(modes, notes), raw=text[:2000])
 
 

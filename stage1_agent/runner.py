@@ -15,11 +15,12 @@ from stage1_agent import registry
 from stage1_agent.config import Stage1Config
 from stage1_agent.loop import ImaginationLoop
 from stage1_agent.memory import LongTermMemory, atomic_write_json, load_rules
-from stage1_agent.records import LoopResult, Task
+from stage1_agent.records import InputError, LoopResult, Task
 from stage1_agent.video_io import write_mp4
 
 log = logging.getLogger(__name__)
 REPORT = "report.json"
+ERROR = "error.json"  # a task whose backend failed: why, until a resumed run finishes it
 VIDEO = "video.mp4"
 COMMANDS = "commands.npy"
 
@@ -53,6 +54,7 @@ def is_done(out: Path, task: Task) -> bool:
 def write_result(out: Path, task: Task, result: LoopResult, cfg: Stage1Config, seconds: float) -> dict[str, Any]:
     folder = task_dir(out, task)
     folder.mkdir(parents=True, exist_ok=True)
+    (folder / ERROR).unlink(missing_ok=True)  # an earlier failure of this task is over
     video = result.best_video
     if video is not None:
         write_mp4(folder / VIDEO, video.frames, video.fps)
@@ -120,12 +122,33 @@ def run_suite(cfg: Stage1Config, tasks: list[Task], out: Path, *, resume: bool =
     loop = build_loop(cfg, LongTermMemory(ltm_path if cfg.use_long_term_memory else None))
     reports, skipped = [], 0
     bar = tqdm(tasks, desc="stage1", unit="task", disable=not progress)
+    failed = 0
     for task in bar:
         if resume and is_done(out, task):
             skipped += 1
             reports.append(json.loads((task_dir(out, task) / REPORT).read_text()))
             continue
-        reports.append(run_task(loop, task, out, cfg, resume=resume))
+        try:
+            reports.append(run_task(loop, task, out, cfg, resume=resume))
+        except (InputError, KeyboardInterrupt):
+            raise
+        except Exception as err:  # noqa: BLE001 - one task's backend failing must not end the suite
+            failed += 1
+            log.exception("%s: the backend failed; recorded as failed, a resumed run retries it", task.task_id)
+            reports.append(record_failure(out, task, err))
         passed = sum(r["passed"] for r in reports)
-        bar.set_postfix(passed=f"{passed}/{len(reports)}")
+        bar.set_postfix(passed=f"{passed}/{len(reports)}", failed=failed)
     return SuiteOutcome(reports, skipped)
+
+
+def record_failure(out: Path, task: Task, err: BaseException) -> dict[str, Any]:
+    """A failed task's stand-in report (not `report.json`, so `resume` runs the task again)."""
+    why = f"{type(err).__name__}: {err}"[:1000]
+    report = {"task_id": task.task_id, "instruction": task.instruction, "embodiment": task.embodiment,
+              "category": task.category, "passed": False, "iterations": 0, "best_iteration": None,
+              "stopped": f"backend_failed: {why}", "scores": None, "mean": None, "generator": None, "video": None,
+              "fps": None, "facts": {}, "history": [], "error": why}
+    folder = task_dir(out, task)
+    folder.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(folder / ERROR, report)
+    return report

@@ -168,3 +168,30 @@ def test_a_memory_file_that_cannot_be_written_loses_no_finished_task(tmp_path, p
               "--embodiment", "g1", "--out", str(out), "--generator", "egomotion"])
     report = json.loads((out / "tasks" / "straight" / "report.json").read_text())
     assert report["iterations"] >= 1
+
+
+def test_a_failing_backend_fails_its_task_only_and_resume_retries_it(tmp_path, photo_tasks, monkeypatch, capsys):
+    from stage1_agent.generators.egomotion import EgoMotionGenerator
+
+    real = EgoMotionGenerator.generate
+
+    def flaky(self, task, prompt, *, seed):
+        if task.task_id == "left":
+            raise RuntimeError("CUDA out of memory (simulated)")
+        return real(self, task, prompt, seed=seed)
+
+    monkeypatch.setattr(EgoMotionGenerator, "generate", flaky)
+    out = tmp_path / "suite"
+    argv = ["suite", "--tasks", str(photo_tasks / "tasks.jsonl"), "--out", str(out), "--generator", "egomotion",
+            "--no-dataset", "--quiet", "--k-max", "1"]
+    assert main(argv) == 1  # a failed task makes the run say so
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["tasks"] == 4 and summary["backend_failed"] == ["left"]
+    error = json.loads((out / "tasks" / "left" / "error.json").read_text())
+    assert "CUDA out of memory" in error["stopped"] and not (out / "tasks" / "left" / "report.json").exists()
+    assert all((out / "tasks" / t / "report.json").exists() for t in ("straight", "right", "climb"))
+    monkeypatch.setattr(EgoMotionGenerator, "generate", real)  # the backend is back
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["skipped_finished"] == 3 and summary["backend_failed"] == []
+    assert (out / "tasks" / "left" / "report.json").exists() and not (out / "tasks" / "left" / "error.json").exists()

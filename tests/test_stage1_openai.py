@@ -33,11 +33,15 @@ class _Server:
                 body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
                 outer.requests.append(body)
                 outer.auth.append(self.headers.get("Authorization", ""))
-                text = outer.replies.pop(0) if outer.replies else "no more replies"
-                data = json.dumps({"choices": [{"message": {"role": "assistant", "content": text}}]}).encode()
-                self.send_response(200)
+                reply = outer.replies.pop(0) if outer.replies else "no more replies"
+                status, headers, data = reply if isinstance(reply, tuple) else (200, {}, None)
+                if data is None:
+                    data = json.dumps({"choices": [{"message": {"role": "assistant", "content": reply}}]}).encode()
+                self.send_response(status)
                 self.send_header("Content-Type", "application/json")
-                self.send_header("Content-Length", str(len(data)))
+                self.send_header("Content-Length", str(headers.pop("Content-Length", len(data))))
+                for key, value in headers.items():
+                    self.send_header(key, value)
                 self.end_headers()
                 self.wfile.write(data)
 
@@ -148,3 +152,83 @@ def test_judge_parser_is_tolerant_but_never_invents_scores(text, expected):
         assert ev.missing
     else:
         assert ev.scores.as_dict() == dict(zip(("PA", "PP", "VQ"), map(float, expected), strict=True))
+
+
+def _ok(text: str) -> bytes:
+    return json.dumps({"choices": [{"message": {"role": "assistant", "content": text}}]}).encode()
+
+
+JUDGE_OK = '{"PA": 90, "PP": 80, "VQ": 85, "failure_modes": [], "critique": "fine"}'
+
+
+def test_rate_limits_server_errors_and_cut_bodies_are_retried_with_backoff(server, monkeypatch):
+    from stage1_agent import openai_client
+    from stage1_agent.openai_client import OpenAIEndpoint, chat
+
+    waits: list[float] = []
+    monkeypatch.setattr(openai_client, "_sleep", waits.append)
+    server.replies = [(429, {"Retry-After": "7"}, b"{}"), (503, {}, b"{}"),
+                      (200, {"Content-Length": "500"}, _ok("cut")),  # IncompleteRead: fewer bytes than promised
+                      (200, {}, _ok("done"))]
+    assert chat(OpenAIEndpoint.from_env(), [{"role": "user", "content": "hi"}]) == "done"
+    assert len(server.requests) == 4 and waits == [7.0, 2.0, 4.0]  # Retry-After honoured, then doubling
+    server.replies = [(400, {}, b"{}")]
+    with pytest.raises(ModelReplyError, match="HTTP 400"):  # a client error is not retried
+        chat(OpenAIEndpoint.from_env(), [{"role": "user", "content": "hi"}])
+    assert len(server.requests) == 5
+    server.replies = [(503, {}, b"{}")] * 3
+    with pytest.raises(ModelReplyError, match="failed after 3 tries") as err:
+        chat(OpenAIEndpoint.from_env(retries=2), [{"role": "user", "content": "hi"}])
+    assert SECRET not in str(err.value)
+
+
+def test_non_utf8_bodies_and_the_timeout_setting(server, monkeypatch):
+    from stage1_agent.openai_client import OpenAIEndpoint, chat
+
+    server.replies = [(200, {}, b"\xff\xfe not text")]
+    with pytest.raises(ModelReplyError, match="not UTF-8"):
+        chat(OpenAIEndpoint.from_env(), [{"role": "user", "content": "hi"}])
+    monkeypatch.setenv("ACTION_AGENT_OPENAI_TIMEOUT_S", "7.5")
+    monkeypatch.setenv("ACTION_AGENT_OPENAI_RETRIES", "1")
+    endpoint = OpenAIEndpoint.from_env()
+    assert (endpoint.timeout_s, endpoint.retries) == (7.5, 1)
+    monkeypatch.setenv("ACTION_AGENT_OPENAI_TIMEOUT_S", "soon")
+    with pytest.raises(ValueError, match="TIMEOUT_S"):
+        OpenAIEndpoint.from_env()
+
+
+def test_a_retry_after_a_bad_reply_tells_the_model_what_was_wrong(server):
+    server.replies = ['{"prompt": "x", "motion": {"turn_deg": 999}}',
+                      '{"prompt": "The camera turns left 90 degrees.", "motion": {"turn_deg": 90, "forward": 0}}']
+    OpenAIPrompter().build_prompt(_task(), "egomotion", _memory())
+    first, second = (r["messages"] for r in server.requests)
+    assert len(first) == 1 and len(second) == 3  # not the identical request again
+    assert second[1] == {"role": "assistant", "content": '{"prompt": "x", "motion": {"turn_deg": 999}}'}
+    assert "turn_deg" in second[2]["content"] and "could not be used" in second[2]["content"]
+
+
+@pytest.mark.parametrize(("reply", "scores", "modes"), [
+    ("<think>PA: 90 looks right, PP: 85 and VQ: 88, but wait", None, ["evaluator_missing"]),  # cut off: no answer
+    ('{"PA": 8, "PP": 9, "VQ": 7}', None, ["evaluator_missing"]),  # a 0-10 scale, unsaid
+    ('{"PA": "8/10", "PP": "9/10", "VQ": "7/10"}', (80.0, 90.0, 70.0), []),  # said: rescaled
+    ('<answer>{"PA": 60, "PP": 70, "VQ": 90, "failure_modes": ["wrong-turn", "Route Stalled", "target_not_seen"]}</answer>',
+     (60.0, 70.0, 90.0), ["wrong_turn", "route_stalled", "target_not_seen"]),
+])
+def test_judge_replies_never_give_invented_scores(reply, scores, modes):
+    ev = parse_judge_reply(reply)
+    assert (None if ev.scores is None else (ev.scores.PA, ev.scores.PP, ev.scores.VQ)) == scores
+    assert ev.critique.failure_modes == modes
+
+
+def test_every_failure_mode_an_evaluator_emits_parses():
+    import re
+    from pathlib import Path
+
+    import stage1_agent.evaluators as evaluators
+    from stage1_agent.replies import FAILURE_MODES
+
+    emitted = set()
+    for source in Path(evaluators.__file__).parent.glob("*.py"):
+        emitted |= set(re.findall(r"modes\[\"([a-z_]+)\"\]", source.read_text()))
+    assert {"route_stalled", "target_not_seen", "no_stop", "collision"} <= emitted
+    assert emitted <= set(FAILURE_MODES), emitted - set(FAILURE_MODES)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from stage1_agent.intent import parse_instruction
 from stage1_agent.memory import MemoryView
-from stage1_agent.openai_client import ModelReplyError, OpenAIEndpoint, chat
+from stage1_agent.openai_client import ModelReplyError, OpenAIEndpoint, chat, correction
 from stage1_agent.orchestrators.candidates import allowed, switch_options
 from stage1_agent.records import Evaluation, Prompt, Task
 from stage1_agent.refinements import apply_refinement
@@ -31,12 +31,15 @@ class OpenAIOrchestrator:
             rules=memory.rules, instruction=task.instruction, embodiment=task.embodiment, scores=scores, bottleneck=bottleneck,
             modes=evaluation.critique.failure_modes, notes=evaluation.critique.notes, tried=sorted(memory.short_term.tried()),
             options=options)
+        messages: list[dict] = [{"role": "user", "content": text}]
         errors = []
         for _ in range(self.retries + 1):
+            reply = chat(self.endpoint, messages, max_tokens=200)
             try:
-                key = parse_choice_reply(chat(self.endpoint, [{"role": "user", "content": text}], max_tokens=200), options)
+                key = parse_choice_reply(reply, options)
             except ValueError as err:
                 errors.append(str(err))
+                messages += correction(reply, str(err))
                 continue
             return apply_refinement(prompt, key, intent), key
         raise ModelReplyError(f"orchestrator gave no valid choice after {self.retries + 1} tries: {errors}")

@@ -7,7 +7,7 @@ import logging
 from stage1_agent.grounding import ground_missing_goal
 from stage1_agent.intent import parse_instruction
 from stage1_agent.memory import MemoryView
-from stage1_agent.openai_client import ModelReplyError, OpenAIEndpoint, chat, image_part
+from stage1_agent.openai_client import ModelReplyError, OpenAIEndpoint, chat, correction, image_part
 from stage1_agent.records import Prompt, Task
 from stage1_agent.replies import PROMPT_REQUEST, parse_prompt_reply
 from stage1_agent.vlms.motion_text import BASE_NEGATIVE, plan_from_intent
@@ -34,13 +34,15 @@ class OpenAIPrompter:
         content = [{"type": "text", "text": prompt_request(task, generator, memory)}]
         if task.image is not None:
             content.append(image_part(task.image))
+        messages: list[dict] = [{"role": "user", "content": content}]
         errors = []
         for _ in range(self.retries + 1):
-            reply = chat(self.endpoint, [{"role": "user", "content": content}], max_tokens=self.max_tokens)
+            reply = chat(self.endpoint, messages, max_tokens=self.max_tokens)
             try:
                 text, negative, plan = parse_prompt_reply(reply, default)
             except ValueError as err:
                 errors.append(str(err))
+                messages += correction(reply, str(err))  # the next try is told what was wrong, not asked again
                 continue
             return Prompt(text=text, negative=negative or BASE_NEGATIVE, motion=ground_missing_goal(plan, task),
                           generator=generator)

@@ -7,7 +7,7 @@ from typing import Any
 from stage1_agent.grounding import ground_missing_goal
 from stage1_agent.intent import parse_instruction
 from stage1_agent.memory import MemoryView
-from stage1_agent.openai_client import ModelReplyError
+from stage1_agent.openai_client import ModelReplyError, correction
 from stage1_agent.records import Prompt, Task
 from stage1_agent.replies import parse_prompt_reply
 from stage1_agent.vlms.motion_text import BASE_NEGATIVE, plan_from_intent
@@ -32,14 +32,16 @@ class Qwen3VLPrompter:
 
             self._processor, self._model = load_vl_model(self.model_id, AutoModelForImageTextToText, self.device_name, self.dtype_name)
 
-    def reply(self, text: str, images: list[Any]) -> str:
-        """One greedy generation for a user turn of images followed by text."""
+    def reply(self, text: str, images: list[Any], follow_up: list[dict] = ()) -> str:
+        """One greedy generation for a user turn of images followed by text (and `follow_up` turns after it)."""
         import torch
         from PIL import Image
 
         self._load()
         content = [{"type": "image"} for _ in images] + [{"type": "text", "text": text}]
-        chat_text = self._processor.apply_chat_template([{"role": "user", "content": content}], add_generation_prompt=True, tokenize=False)
+        turns = [{"role": m["role"], "content": [{"type": "text", "text": m["content"]}]} for m in follow_up]
+        chat_text = self._processor.apply_chat_template([{"role": "user", "content": content}, *turns],
+                                                        add_generation_prompt=True, tokenize=False)
         inputs = self._processor(text=[chat_text], images=[Image.fromarray(i) for i in images] or None, return_tensors="pt")
         inputs = inputs.to(self._model.device)
         with torch.no_grad():
@@ -49,12 +51,15 @@ class Qwen3VLPrompter:
     def build_prompt(self, task: Task, generator: str, memory: MemoryView) -> Prompt:
         default = plan_from_intent(parse_instruction(task.instruction), task.embodiment)
         request = prompt_request(task, generator, memory)
-        errors = []
+        errors: list[str] = []
+        follow_up: list[dict] = []
         for _ in range(self.retries + 1):
+            reply = self.reply(request, [task.image] if task.image is not None else [], follow_up)
             try:
-                text, negative, plan = parse_prompt_reply(self.reply(request, [task.image] if task.image is not None else []), default)
+                text, negative, plan = parse_prompt_reply(reply, default)
             except ValueError as err:
                 errors.append(str(err))
+                follow_up += correction(reply, str(err))  # greedy decoding would repeat itself if asked again
                 continue
             return Prompt(text=text, negative=negative or BASE_NEGATIVE, motion=ground_missing_goal(plan, task),
                           generator=generator)
