@@ -19,7 +19,7 @@ from stage1_agent.routing import route
 from stage1_agent.veto import DEFAULT_MARGIN_M, accepts, apply_veto
 
 log = logging.getLogger(__name__)
-FACT_KEYS = ("collided", "reached_goal", "success", "min_clearance")
+FACT_KEYS = ("collided", "reached_goal", "success", "min_clearance", "conditioned_on")
 NOT_UNDERSTOOD = "instruction_not_understood"  # the failure mode of a task whose instruction no rule reads
 DROP_MEMORY = "drop_memory"  # the step back from memory's first attempt to the plain one
 

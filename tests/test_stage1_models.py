@@ -55,6 +55,12 @@ def test_wan_generator_end_to_end_on_a_tiny_pipeline(tmp_path):
     assert video.frames.dtype == np.uint8 and video.frames.shape == (gen.num_frames, gen.height, gen.width, 3)
     again = gen.generate(task, Prompt("the camera walks forward", negative="flicker"), seed=0)
     assert np.array_equal(video.frames, again.frames)  # seeded
+    assert video.info["conditioned_on"] == ["first_image"]
+    # A TI2V pipeline (expand_timesteps) ignores last_image: a goal-image task is not routed to it, never dropped.
+    goal_task = Task("g", "Walk to the door", "g1", image=render_room(0, (64, 64)), goal_image=render_room(3, (64, 64)))
+    assert gen.first_frame_only and not gen.supports(goal_task)
+    with pytest.raises(ValueError, match="ignore the goal image"):
+        gen.generate(goal_task, Prompt("walk"), seed=0)
 
 
 def _tiny_ltx(path):
@@ -75,7 +81,11 @@ def _tiny_ltx(path):
                                              attention_head_dim=8, cross_attention_dim=32, num_layers=1, caption_channels=32)
     text_encoder = T5EncoderModel(T5Config(vocab_size=100, d_model=32, d_kv=8, d_ff=32, num_layers=1, num_heads=4,
                                            relative_attention_num_buckets=8, pad_token_id=0, decoder_start_token_id=0))
-    pipe = LTXConditionPipeline(scheduler=FlowMatchEulerDiscreteScheduler(), vae=vae, text_encoder=text_encoder,
+    # Configured like the LTX-Video checkpoints' scheduler_config.json (0.9.0 / 0.9.1 ship dynamic shifting on).
+    scheduler = FlowMatchEulerDiscreteScheduler(base_image_seq_len=1024, base_shift=0.95, max_image_seq_len=4096, max_shift=2.05,
+                                                num_train_timesteps=1000, shift=1.0, shift_terminal=0.1,
+                                                use_dynamic_shifting=True)
+    pipe = LTXConditionPipeline(scheduler=scheduler, vae=vae, text_encoder=text_encoder,
                                 tokenizer=_tiny_tokenizer(path / "tok"), transformer=transformer)
     pipe.save_pretrained(path / "ltx")
     return path / "ltx"
@@ -90,5 +100,7 @@ def test_ltx_generator_keyframe_interpolation_on_a_tiny_pipeline(tmp_path):
                        device="cpu", max_sequence_length=16)
     assert gen.num_frames == 9 and (gen.height, gen.width) == (32, 32)
     task = Task("d", "Fly forward", "drone", image=render_room(1, (64, 64)), goal_image=render_room(2, (64, 64)))
-    video = gen.generate(task, Prompt("the camera flies forward"), seed=0)
+    video = gen.generate(task, Prompt("the camera flies forward"), seed=0)  # no "mu must be passed"
     assert video.frames.shape == (9, 32, 32, 3) and video.info["keyframes"] == 2
+    assert video.info["conditioned_on"] == ["first_image", "goal_image"]
+    assert not gen.pipeline().scheduler.config.use_dynamic_shifting

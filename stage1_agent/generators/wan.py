@@ -15,7 +15,9 @@ class WanGenerator:
     """Single-image generation: humanoid / wheeled first-person views (paper's routing).
 
     Defaults are the 5B TI2V model's: 121 frames at 24 fps, 704x1280, sizes in multiples of 32.
-    For the A14B I2V model use num_frames=81, fps=16, spatial=16.
+    For the A14B I2V model use num_frames=81, fps=16, spatial=16 (and `guidance_scale_2` for its
+    low-noise expert). A pipeline with `expand_timesteps` (TI2V-5B) conditions on the first frame only and
+    would drop a goal image without a word, so goal-image tasks are not routed to it (`supports`).
     """
 
     name = "wan2.2"
@@ -34,6 +36,9 @@ class WanGenerator:
         dtype: str | None = None,
         max_sequence_length: int = 512,
         cpu_offload: bool = False,
+        guidance_scale_2: float | None = None,  # A14B: the low-noise expert's guidance (None: as guidance_scale)
+        vae_dtype: str | None = "float32",  # the model cards keep the Wan VAE in float32
+        vae_tiling: bool = True,
     ) -> None:
         self.model_id = model_id
         rule = WAN_A14B if (spatial == 16 or (spatial is None and "A14B" in model_id)) else WAN_TI2V_5B
@@ -45,16 +50,28 @@ class WanGenerator:
         self.dtype_name = dtype
         self.max_sequence_length = max_sequence_length
         self.cpu_offload = cpu_offload
+        self.guidance_2, self.vae_dtype, self.vae_tiling = guidance_scale_2, vae_dtype, vae_tiling
+        # TI2V-5B checkpoints set expand_timesteps, where last_image is ignored; read from the loaded pipeline.
+        self.first_frame_only = "TI2V" in model_id
         self._pipe: Any = None
 
     def supports(self, task: Task) -> bool:
-        return task.image is not None
+        """A first image is needed; a goal image only where the pipeline conditions on the last frame too."""
+        return task.image is not None and not (task.goal_image is not None and self.first_frame_only)
 
     def pipeline(self) -> Any:
         if self._pipe is None:
-            from diffusers import WanImageToVideoPipeline
+            from diffusers import AutoencoderKLWan, WanImageToVideoPipeline
 
-            pipe = WanImageToVideoPipeline.from_pretrained(self.model_id, torch_dtype=pick_dtype(self.dtype_name, self.device))
+            kwargs: dict[str, Any] = {}
+            if self.vae_dtype:
+                kwargs["vae"] = AutoencoderKLWan.from_pretrained(self.model_id, subfolder="vae",
+                                                                 torch_dtype=pick_dtype(self.vae_dtype, self.device))
+            pipe = WanImageToVideoPipeline.from_pretrained(self.model_id, torch_dtype=pick_dtype(self.dtype_name, self.device),
+                                                           **kwargs)
+            self.first_frame_only = bool(pipe.config.get("expand_timesteps", False))
+            if self.vae_tiling:
+                pipe.vae.enable_tiling()
             if self.cpu_offload and self.device.startswith("cuda"):
                 pipe.enable_model_cpu_offload()
             else:
@@ -69,6 +86,9 @@ class WanGenerator:
         if task.image is None:
             raise ValueError("wan2.2 image-to-video needs the first image")
         pipe = self.pipeline()
+        if task.goal_image is not None and self.first_frame_only:
+            raise ValueError(f"{self.model_id} conditions on the first frame only (expand_timesteps) and would ignore "
+                             "the goal image: route this task to ltx, or use a Wan A14B image-to-video checkpoint")
         first = Image.fromarray(fit_image(task.image, self.height, self.width))
         kwargs: dict[str, Any] = {}
         if task.goal_image is not None:
@@ -88,8 +108,11 @@ class WanGenerator:
             generator=seeded(self.device, seed),
             output_type="np",
             max_sequence_length=self.max_sequence_length,
+            **({"guidance_scale_2": self.guidance_2} if self.guidance_2 is not None else {}),
             **kwargs,
         )
         frames = to_uint8_frames(out.frames)
+        conditioned = ["first_image", *(["goal_image"] if "last_image" in kwargs else [])]
         return Video(frames=frames, fps=self.fps, generator=self.name,
-                     info={"kind": "diffusion", "model": self.model_id, "shape": list(np.shape(frames))})
+                     info={"kind": "diffusion", "model": self.model_id, "conditioned_on": conditioned,
+                           "shape": list(np.shape(frames))})
