@@ -127,6 +127,14 @@ def test_cosmos_reason1_judge_reports_missing_not_a_score_on_garbage(tmp_path):
     ev = judge.evaluate(_task(), video, Prompt("walk"))
     assert ev.scores is None and ev.missing and ev.critique.failure_modes == ["evaluator_missing"]
     assert type(judge._model).__name__ == "Qwen2_5_VLForConditionalGeneration"
+    # The video processor is told the sampled frames' real rate (4 of 9 frames at 10 fps: 4.44 fps).
+    seen = []
+    processor = judge._processor
+    judge._processor = type("Spy", (), {"__getattr__": lambda s, k: getattr(processor, k),
+                                        "__call__": lambda s, **kw: seen.append(kw) or processor(**kw)})()
+    judge.evaluate(_task(), video, Prompt("walk"))
+    judge._processor = processor
+    assert seen[0]["video_metadata"][0]["fps"] == pytest.approx(10 * 4 / 9)
 
     # Inside the loop: the judge is asked again a bounded number of times, and no score is invented.
     count = []

@@ -38,7 +38,10 @@ class CosmosReason1Evaluator:
         messages = [{"role": "user", "content": [{"type": "video"}, {"type": "text", "text": text}]}]
         chat_text = self._processor.apply_chat_template(messages, add_generation_prompt=True, tokenize=False)
         clip = np.stack(sample_frames(video.frames, self.frames))
-        inputs = self._processor(text=[chat_text], videos=[clip], return_tensors="pt").to(self._model.device)
+        # The sampled frames' own rate, so the model's temporal positions match the clip's real timing.
+        fps = float(video.fps) * len(clip) / max(len(video.frames), 1)
+        inputs = self._processor(text=[chat_text], videos=[clip], return_tensors="pt", do_sample_frames=False,
+                                 video_metadata=[{"fps": fps, "total_num_frames": len(clip)}]).to(self._model.device)
         with torch.no_grad():
             out = self._model.generate(**inputs, max_new_tokens=self.max_new_tokens, do_sample=False)
         reply = self._processor.batch_decode(out[:, inputs["input_ids"].shape[1]:], skip_special_tokens=True)[0]
