@@ -15,6 +15,7 @@ from stage1_agent.orchestrators.candidates import remeasured
 from stage1_agent.protocols import Evaluator, Orchestrator, PromptVLM, VideoGenerator
 from stage1_agent.records import Critique, Evaluation, GenerationFailed, IterationRecord, LoopResult, Prompt, Task
 from stage1_agent.refinements import BY_KEY, SWITCH_PREFIX, apply_refinement
+from stage1_agent.residency import release_others
 from stage1_agent.routing import route
 from stage1_agent.veto import DEFAULT_MARGIN_M, accepts, apply_veto
 
@@ -60,7 +61,13 @@ class ImaginationLoop:
         self.rules = rules if rules is not None else load_rules()
         self.config = config
 
+    @property
+    def components(self) -> list:
+        """Every backend of the loop (prompter, generators, judge, orchestrator)."""
+        return [self.vlm, *self.generators.values(), self.evaluator, self.orchestrator]
+
     def _evaluate(self, task: Task, video, prompt: Prompt) -> Evaluation:
+        release_others(self.evaluator, self.components)
         ev = self.evaluator.evaluate(task, video, prompt)
         for _ in range(self.config.evaluator_retries):
             if not ev.missing:
@@ -84,6 +91,7 @@ class ImaginationLoop:
             return LoopResult(task.task_id, False, None, None, None, [], stopped=why)
         usable = tuple(n for n, g in self.generators.items() if g.supports(task))
         generator = route(task, self.generators, long_term if cfg.use_long_term_memory else None)
+        release_others(self.vlm, self.components)  # one large model on the accelerator at a time
         prompt = replace(self.vlm.build_prompt(task, generator, memory), generator=generator)
         estimate = prompt.motion  # the first estimate from I_0, before memory corrects it
         primed: tuple[str, ...] = ()
@@ -106,6 +114,7 @@ class ImaginationLoop:
         for iteration in range(1, cfg.k_max + 1):
             start = time.perf_counter()
             gen = self.generators[prompt.generator]
+            release_others(gen, self.components)
             try:
                 video = gen.generate(task, prompt, seed=cfg.seed + prompt.motion.seed)
             except GenerationFailed as err:  # no clip: the attempt fails with its named mode, and so does the task

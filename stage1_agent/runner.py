@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +17,7 @@ from stage1_agent.config import Stage1Config
 from stage1_agent.loop import ImaginationLoop
 from stage1_agent.memory import LongTermMemory, atomic_write_json, load_rules
 from stage1_agent.records import InputError, LoopResult, Task
+from stage1_agent.residency import memory_plan
 from stage1_agent.video_io import write_mp4
 
 log = logging.getLogger(__name__)
@@ -27,7 +29,7 @@ COMMANDS = "commands.npy"
 
 def build_loop(cfg: Stage1Config, long_term: LongTermMemory) -> ImaginationLoop:
     generators = {name: registry.build("generator", name, cfg.options_for(name, "generator")) for name in cfg.generators}
-    return ImaginationLoop(
+    loop = ImaginationLoop(
         generators=generators,
         vlm=registry.build("vlm", cfg.vlm, cfg.options_for(cfg.vlm, "vlm")),
         evaluator=registry.build("evaluator", cfg.evaluator, cfg.options_for(cfg.evaluator, "evaluator")),
@@ -36,6 +38,9 @@ def build_loop(cfg: Stage1Config, long_term: LongTermMemory) -> ImaginationLoop:
         rules=load_rules(cfg.rules),
         config=cfg.loop_config(),
     )
+    if any(hasattr(c, "to_host") for c in loop.components):
+        log.info("%s", memory_plan(loop.components))
+    return loop
 
 
 def safe_name(task_id: str) -> str:
@@ -80,10 +85,19 @@ def write_result(out: Path, task: Task, result: LoopResult, cfg: Stage1Config, s
         "tau": cfg.tau,
         "k_max": cfg.k_max,
         "seconds": round(seconds, 3),
+        **_accelerator_peak(),
         "history": [r.to_dict() for r in result.iterations],
     }
     atomic_write_json(folder / REPORT, report)
     return report
+
+
+def _accelerator_peak() -> dict[str, float]:
+    """Peak CUDA memory so far (GB) when a model-backed backend put torch on a GPU; nothing otherwise."""
+    torch = sys.modules.get("torch")
+    if torch is None or not torch.cuda.is_available():
+        return {}
+    return {"cuda_peak_gb": round(torch.cuda.max_memory_allocated() / 2**30, 2)}
 
 
 def run_task(loop: ImaginationLoop, task: Task, out: Path, cfg: Stage1Config, *, resume: bool = True) -> dict[str, Any]:

@@ -364,3 +364,33 @@ def test_an_instruction_no_rule_reads_fails_without_a_default_route(tmp_path):
     # A prompter and a judge that read the instruction themselves (VLMs) are not held to the parser.
     judge = ScriptedJudge({"PA": 90.0, "PP": 90.0, "VQ": 90.0}, {}, {})
     assert _loop(judge).run(task).passed
+
+
+def test_one_model_backed_backend_is_resident_at_a_time():
+    """Before each phase, every other backend that holds weights is moved to host memory."""
+    calls: list[str] = []
+
+    class Resident:
+        def __init__(self, inner, name):
+            self.inner, self.name, self.model_id = inner, name, ""
+
+        def __getattr__(self, key):
+            return getattr(self.inner, key)
+
+        def to_host(self):
+            calls.append(f"host:{self.name}")
+
+    gen = ScriptedGenerator()
+    judge = ScriptedJudge({"PA": 79.0, "PP": 79.0, "VQ": 79.0}, {}, {"PA": ["no_stop"]})
+    prompter, generator, evaluator = Resident(FixedPrompter(), "vlm"), Resident(gen, "gen"), Resident(judge, "judge")
+    generator.generate = lambda *a, **k: calls.append("generate") or gen.generate(*a, **k)
+    evaluator.evaluate = lambda *a: calls.append("evaluate") or judge.evaluate(*a)
+    loop = ImaginationLoop({"scripted": generator}, prompter, evaluator, RuleOrchestrator(), rules=load_rules(),
+                           config=LoopConfig(k_max=2))
+    loop.run(_task())
+    # The prompter's phase sends the generator and judge away; the generator's the prompter and judge; ...
+    assert calls[:2] == ["host:gen", "host:judge"]
+    assert calls[2:5] == ["host:vlm", "host:judge", "generate"] and calls[5:8] == ["host:vlm", "host:gen", "evaluate"]
+    from stage1_agent.residency import memory_plan
+
+    assert "one model resident at a time" in memory_plan(loop.components)

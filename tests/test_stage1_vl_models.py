@@ -108,10 +108,15 @@ def test_qwen3_vl_prompter_runs_retries_and_fails_clearly_on_garbage(tmp_path):
     vlm = Qwen3VLPrompter(model_id=str(tmp_path / "qwen3vl"), device="cpu", dtype="float32", max_new_tokens=6, retries=1)
     calls = []
     real = vlm.reply
-    vlm.reply = lambda text, images: calls.append(len(images)) or real(text, images)  # type: ignore[method-assign]
+    follow_ups = []
+    vlm.reply = lambda text, images, follow_up=(): (calls.append(len(images)), follow_ups.append(list(follow_up)))[0] \
+        or real(text, images, follow_up)  # type: ignore[method-assign]
     with pytest.raises(ModelReplyError, match="no valid prompt JSON after 2 tries"):
         vlm.build_prompt(_task(), "wan2.2", _memory())
     assert calls == [1, 1]  # bounded: 1 try + 1 retry, the first image shown each time
+    # The retry shows the model its reply and what was wrong with it (greedy decoding would repeat itself).
+    assert follow_ups[0] == [] and [m["role"] for m in follow_ups[1]] == ["assistant", "user"]
+    assert "could not be used" in follow_ups[1][1]["content"]
     assert type(vlm._model).__name__ == "Qwen3VLForConditionalGeneration"
 
 
@@ -140,8 +145,7 @@ def test_cosmos_reason1_judge_reports_missing_not_a_score_on_garbage(tmp_path):
     count = []
     real = judge.evaluate
     judge.evaluate = lambda *a: count.append(1) or real(*a)  # type: ignore[method-assign]
-    loop = ImaginationLoop.__new__(ImaginationLoop)
-    loop.evaluator, loop.config = judge, LoopConfig(evaluator_retries=1)
+    loop = ImaginationLoop({"egomotion": object()}, object(), judge, object(), config=LoopConfig(evaluator_retries=1))
     assert loop._evaluate(_task(), video, Prompt("walk")).scores is None
     assert len(count) == 2
 

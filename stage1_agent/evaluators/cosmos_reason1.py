@@ -8,6 +8,7 @@ from typing import Any
 
 from stage1_agent.evaluators.frames_sample import sample_frames
 from stage1_agent.records import Evaluation, Prompt, Task, Video
+from stage1_agent.residency import move_module
 from stage1_agent.replies import FAILURE_MODES, RUBRIC, parse_judge_reply
 
 
@@ -28,6 +29,18 @@ class CosmosReason1Evaluator:
             from stage1_agent.generators.diffusers_common import load_vl_model
 
             self._processor, self._model = load_vl_model(self.model_id, Qwen2_5_VLForConditionalGeneration, self.device_name, self.dtype_name)
+        else:
+            move_module(self._model, self._device())
+
+    def _device(self) -> str:
+        from stage1_agent.generators.diffusers_common import pick_device
+
+        return pick_device(self.device_name)
+
+    def to_host(self) -> None:
+        """Weights to host memory while another model runs (see `residency`)."""
+        if self._model is not None:
+            move_module(self._model, "cpu")
 
     def evaluate(self, task: Task, video: Video, prompt: Prompt) -> Evaluation:
         import numpy as np

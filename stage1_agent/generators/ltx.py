@@ -16,6 +16,7 @@ import numpy as np
 from stage1_agent.generators.diffusers_common import pick_device, pick_dtype, seeded
 from stage1_agent.generators.frames import LTX, fit_image, normalise_frames, normalise_size, to_uint8_frames
 from stage1_agent.records import Prompt, Task, Video
+from stage1_agent.residency import move_module
 
 log = logging.getLogger(__name__)
 
@@ -65,7 +66,14 @@ class LTXGenerator:
             pipe.to(self.device)
             pipe.set_progress_bar_config(disable=True)
             self._pipe = pipe
+        elif not getattr(self, "cpu_offload", False):
+            move_module(self._pipe, self.device)
         return self._pipe
+
+    def to_host(self) -> None:
+        """Weights to host memory while another model runs (see `residency`)."""
+        if self._pipe is not None and not getattr(self, "cpu_offload", False):
+            move_module(self._pipe, "cpu")
 
     def generate(self, task: Task, prompt: Prompt, *, seed: int) -> Video:
         from diffusers.pipelines.ltx.pipeline_ltx_condition import LTXVideoCondition

@@ -9,6 +9,7 @@ from stage1_agent.intent import parse_instruction
 from stage1_agent.memory import MemoryView
 from stage1_agent.openai_client import ModelReplyError, correction
 from stage1_agent.records import Prompt, Task
+from stage1_agent.residency import move_module
 from stage1_agent.replies import parse_prompt_reply
 from stage1_agent.vlms.motion_text import BASE_NEGATIVE, plan_from_intent
 from stage1_agent.vlms.openai import prompt_request
@@ -31,6 +32,18 @@ class Qwen3VLPrompter:
             from stage1_agent.generators.diffusers_common import load_vl_model
 
             self._processor, self._model = load_vl_model(self.model_id, AutoModelForImageTextToText, self.device_name, self.dtype_name)
+        else:
+            move_module(self._model, self._device())
+
+    def _device(self) -> str:
+        from stage1_agent.generators.diffusers_common import pick_device
+
+        return pick_device(self.device_name)
+
+    def to_host(self) -> None:
+        """Weights to host memory while another model runs (see `residency`)."""
+        if self._model is not None:
+            move_module(self._model, "cpu")
 
     def reply(self, text: str, images: list[Any], follow_up: list[dict] = ()) -> str:
         """One greedy generation for a user turn of images followed by text (and `follow_up` turns after it)."""
