@@ -10,8 +10,9 @@ from stage1_agent.records import Task
 
 # Preference order per input situation. Single-image diffusion suits humanoid / wheeled head-camera
 # views; keyframe interpolation suits drones (large viewpoint change) or any task with a goal image.
-SINGLE_IMAGE_ORDER = ("sim", "wan2.2", "ltx", "egomotion")
-KEYFRAME_ORDER = ("sim", "ltx", "wan2.2", "egomotion")
+SIM = ("sim", "sim-oracle", "sim-oracle-goal")  # rehearsals (the oracle ones for comparison runs only)
+SINGLE_IMAGE_ORDER = (*SIM, "wan2.2", "ltx", "egomotion")
+KEYFRAME_ORDER = (*SIM, "ltx", "wan2.2", "egomotion")
 MIN_EVIDENCE = 3  # attempts before memory may override the rule-based choice
 
 
