@@ -4,8 +4,8 @@ A real video generator sees one image and a prompt. The `sim` rehearsal therefor
 grid, not on the scene: the first view's depth (standing in for monocular depth on a photo) is lifted into
 3-D points, and those at obstacle height become occupied cells, each with a short shadow behind it (a
 seen face is taken to belong to an object up to `SHADOW_M` deep, the one prior about unseen space).
-Everything else the first frame does not show (outside the field of view, farther behind) is free. Unseen obstacles are then met by the physics when
-the route is driven, which is what a judge must catch.
+Everything else the first frame does not show (outside the field of view, farther behind) is free.
+Unseen obstacles are then met by the physics when the route is driven, which is what a judge must catch.
 """
 
 from __future__ import annotations
