@@ -130,7 +130,12 @@ def test_a_pixels_only_judge_reads_no_sim_fact(g1_task):
     judge = MetricEvaluator(use_sim_facts=False)
     with_facts, without = judge.evaluate(task, video, Prompt("")), judge.evaluate(task, bare, Prompt(""))
     assert with_facts.scores == without.scores and with_facts.critique.failure_modes == without.critique.failure_modes
-    assert with_facts.critique.measurements == without.critique.measurements
+    # The same measurements (OpenCV's threaded optical flow may differ in the last rounded digit).
+    a, b = with_facts.critique.measurements, without.critique.measurements
+    assert a.keys() == b.keys()
+    for key in a:
+        same = a[key] == pytest.approx(b[key], rel=1e-3, abs=1e-3) if isinstance(a[key], float) else a[key] == b[key]
+        assert same, (key, a[key], b[key])
     # Lying facts change nothing either; the sim-facts judge does read them.
     lying = replace(video, info={**video.info, "collided": True, "poses": [[0, 0, 1.2, 0]] * len(video.frames),
                                  "max_speed_fraction": 9.0})
