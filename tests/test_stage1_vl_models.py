@@ -1,4 +1,4 @@
-"""qwen3-vl prompter and cosmos-reason1 judge end to end on tiny random models built here.
+"""qwen3-vl prompter and cosmos-reason1 judge end to end on tiny random models (`stage1_agent.tiny_models`).
 
 No checkpoint can be downloaded, so each test builds a random model from its config class, a word-level
 tokenizer holding the Qwen chat/vision special tokens, and the real processor classes, saves them to
@@ -16,76 +16,7 @@ from stage1_agent.replies import parse_judge_reply
 pytest.importorskip("transformers")
 pytest.importorskip("torchvision")
 
-SPECIAL = ["<|endoftext|>", "<|im_start|>", "<|im_end|>", "<|vision_start|>", "<|vision_end|>", "<|image_pad|>",
-           "<|video_pad|>", "<think>", "</think>", "<answer>", "</answer>"]
-CHAT_TEMPLATE = (
-    "{% for m in messages %}<|im_start|>{{ m['role'] }}\n"
-    "{% if m['content'] is string %}{{ m['content'] }}{% else %}{% for c in m['content'] %}"
-    "{% if c['type'] == 'image' %}<|vision_start|><|image_pad|><|vision_end|>"
-    "{% elif c['type'] == 'video' %}<|vision_start|><|video_pad|><|vision_end|>"
-    "{% else %}{{ c['text'] }}{% endif %}{% endfor %}{% endif %}<|im_end|>\n{% endfor %}"
-    "{% if add_generation_prompt %}<|im_start|>assistant\n{% endif %}"
-)
-VOCAB = 256
-
-
-def _tokenizer():
-    from tokenizers import Tokenizer, models, pre_tokenizers
-    from transformers import PreTrainedTokenizerFast
-
-    words = ["[UNK]", *SPECIAL, *[chr(c) for c in range(33, 127)], "user", "assistant"]
-    vocab = {w: i for i, w in enumerate(words)}
-    tok = Tokenizer(models.WordLevel(vocab, unk_token="[UNK]"))
-    tok.pre_tokenizer = pre_tokenizers.Whitespace()
-    fast = PreTrainedTokenizerFast(tokenizer_object=tok, unk_token="[UNK]", eos_token="<|im_end|>", pad_token="<|endoftext|>")
-    fast.add_special_tokens({"additional_special_tokens": SPECIAL})
-    return fast
-
-
-def _text_kwargs(tok) -> dict:
-    return dict(vocab_size=VOCAB, hidden_size=32, intermediate_size=64, num_hidden_layers=1, num_attention_heads=2,
-                num_key_value_heads=1, max_position_embeddings=4096, eos_token_id=tok.convert_tokens_to_ids("<|im_end|>"),
-                pad_token_id=tok.pad_token_id)
-
-
-def _ids(tok) -> dict:
-    return {k: tok.convert_tokens_to_ids(t) for k, t in (("image_token_id", "<|image_pad|>"), ("video_token_id", "<|video_pad|>"),
-                                                          ("vision_start_token_id", "<|vision_start|>"),
-                                                          ("vision_end_token_id", "<|vision_end|>"))}
-
-
-def _save_qwen3_vl(path) -> None:
-    from transformers import (Qwen2VLImageProcessor, Qwen3VLConfig, Qwen3VLForConditionalGeneration, Qwen3VLProcessor,
-                              Qwen3VLVideoProcessor)
-
-    tok = _tokenizer()
-    text = _text_kwargs(tok) | {"head_dim": 16, "rope_scaling": {"rope_type": "default", "mrope_section": [2, 3, 3],
-                                                                 "mrope_interleaved": True}}
-    vision = dict(depth=1, hidden_size=32, intermediate_size=64, num_heads=2, out_hidden_size=32, patch_size=16,
-                  spatial_merge_size=2, temporal_patch_size=2, num_position_embeddings=64, deepstack_visual_indexes=[0])
-    cfg = Qwen3VLConfig(text_config=text, vision_config=vision, **_ids(tok))
-    Qwen3VLForConditionalGeneration(cfg).eval().save_pretrained(path)
-    image = Qwen2VLImageProcessor(patch_size=16, merge_size=2, temporal_patch_size=2, min_pixels=64 * 64, max_pixels=128 * 128)
-    video = Qwen3VLVideoProcessor(patch_size=16, merge_size=2, temporal_patch_size=2, size={"shortest_edge": 64 * 64,
-                                                                                            "longest_edge": 128 * 128})
-    Qwen3VLProcessor(image_processor=image, tokenizer=tok, video_processor=video, chat_template=CHAT_TEMPLATE).save_pretrained(path)
-
-
-def _save_qwen2_5_vl(path) -> None:
-    from transformers import (Qwen2_5_VLConfig, Qwen2_5_VLForConditionalGeneration, Qwen2_5_VLProcessor,
-                              Qwen2VLImageProcessor, Qwen2VLVideoProcessor)
-
-    tok = _tokenizer()
-    text = _text_kwargs(tok) | {"rope_scaling": {"type": "mrope", "mrope_section": [2, 3, 3]}}
-    vision = dict(depth=1, hidden_size=32, intermediate_size=64, num_heads=2, out_hidden_size=32, patch_size=14,
-                  spatial_merge_size=2, temporal_patch_size=2, window_size=56, fullatt_block_indexes=[0])
-    cfg = Qwen2_5_VLConfig(text_config=text, vision_config=vision, **_ids(tok))
-    Qwen2_5_VLForConditionalGeneration(cfg).eval().save_pretrained(path)
-    image = Qwen2VLImageProcessor(patch_size=14, merge_size=2, temporal_patch_size=2, min_pixels=56 * 56, max_pixels=112 * 112)
-    video = Qwen2VLVideoProcessor(patch_size=14, merge_size=2, temporal_patch_size=2, size={"shortest_edge": 56 * 56,
-                                                                                          "longest_edge": 112 * 112})
-    Qwen2_5_VLProcessor(image_processor=image, tokenizer=tok, video_processor=video, chat_template=CHAT_TEMPLATE).save_pretrained(path)
-
+from stage1_agent.tiny_models import save_tiny_qwen2_5_vl, save_tiny_qwen3_vl  # noqa: E402
 
 def _task(image: bool = True):
     from stage1_agent.records import Task
@@ -104,7 +35,7 @@ def test_qwen3_vl_prompter_runs_retries_and_fails_clearly_on_garbage(tmp_path):
     from stage1_agent.openai_client import ModelReplyError
     from stage1_agent.vlms.qwen3_vl import Qwen3VLPrompter
 
-    _save_qwen3_vl(tmp_path / "qwen3vl")
+    save_tiny_qwen3_vl(tmp_path / "qwen3vl")
     vlm = Qwen3VLPrompter(model_id=str(tmp_path / "qwen3vl"), device="cpu", dtype="float32", max_new_tokens=6, retries=1)
     calls = []
     real = vlm.reply
@@ -125,7 +56,7 @@ def test_cosmos_reason1_judge_reports_missing_not_a_score_on_garbage(tmp_path):
     from stage1_agent.loop import ImaginationLoop, LoopConfig
     from stage1_agent.records import Prompt, Video
 
-    _save_qwen2_5_vl(tmp_path / "cosmos")
+    save_tiny_qwen2_5_vl(tmp_path / "cosmos")
     judge = CosmosReason1Evaluator(model_id=str(tmp_path / "cosmos"), device="cpu", dtype="float32", frames=4, max_new_tokens=6)
     frames = np.random.default_rng(1).integers(0, 255, (9, 56, 56, 3), dtype=np.uint8)
     video = Video(frames=frames, fps=10, generator="egomotion")
