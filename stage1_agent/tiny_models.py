@@ -112,6 +112,16 @@ def _ids(tok) -> dict:
                                                           ("vision_end_token_id", "<|vision_end|>"))}
 
 
+def _save_processor(path: Path, tok, patch: int, image_cls, video_cls, processor_cls) -> None:
+    """The real processor classes around `tok`, sized for images of 4 to 8 patches a side."""
+    merge = 2 * patch * 2  # smallest side: two merged 2x2 patch groups
+    image = image_cls(patch_size=patch, merge_size=2, temporal_patch_size=2, min_pixels=merge * merge,
+                      max_pixels=4 * merge * merge)
+    video = video_cls(patch_size=patch, merge_size=2, temporal_patch_size=2,
+                      size={"shortest_edge": merge * merge, "longest_edge": 4 * merge * merge})
+    processor_cls(image_processor=image, tokenizer=tok, video_processor=video, chat_template=CHAT_TEMPLATE).save_pretrained(path)
+
+
 def save_tiny_qwen3_vl(path: Path) -> Path:
     from transformers import (Qwen2VLImageProcessor, Qwen3VLConfig, Qwen3VLForConditionalGeneration, Qwen3VLProcessor,
                               Qwen3VLVideoProcessor)
@@ -123,10 +133,7 @@ def save_tiny_qwen3_vl(path: Path) -> Path:
                   spatial_merge_size=2, temporal_patch_size=2, num_position_embeddings=64, deepstack_visual_indexes=[0])
     cfg = Qwen3VLConfig(text_config=text, vision_config=vision, **_ids(tok))
     Qwen3VLForConditionalGeneration(cfg).eval().save_pretrained(path)
-    image = Qwen2VLImageProcessor(patch_size=16, merge_size=2, temporal_patch_size=2, min_pixels=64 * 64, max_pixels=128 * 128)
-    video = Qwen3VLVideoProcessor(patch_size=16, merge_size=2, temporal_patch_size=2, size={"shortest_edge": 64 * 64,
-                                                                                            "longest_edge": 128 * 128})
-    Qwen3VLProcessor(image_processor=image, tokenizer=tok, video_processor=video, chat_template=CHAT_TEMPLATE).save_pretrained(path)
+    _save_processor(path, tok, 16, Qwen2VLImageProcessor, Qwen3VLVideoProcessor, Qwen3VLProcessor)
     return path
 
 
@@ -140,8 +147,5 @@ def save_tiny_qwen2_5_vl(path: Path) -> Path:
                   spatial_merge_size=2, temporal_patch_size=2, window_size=56, fullatt_block_indexes=[0])
     cfg = Qwen2_5_VLConfig(text_config=text, vision_config=vision, **_ids(tok))
     Qwen2_5_VLForConditionalGeneration(cfg).eval().save_pretrained(path)
-    image = Qwen2VLImageProcessor(patch_size=14, merge_size=2, temporal_patch_size=2, min_pixels=56 * 56, max_pixels=112 * 112)
-    video = Qwen2VLVideoProcessor(patch_size=14, merge_size=2, temporal_patch_size=2, size={"shortest_edge": 56 * 56,
-                                                                                          "longest_edge": 112 * 112})
-    Qwen2_5_VLProcessor(image_processor=image, tokenizer=tok, video_processor=video, chat_template=CHAT_TEMPLATE).save_pretrained(path)
+    _save_processor(path, tok, 14, Qwen2VLImageProcessor, Qwen2VLVideoProcessor, Qwen2_5_VLProcessor)
     return path

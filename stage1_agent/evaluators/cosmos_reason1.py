@@ -4,43 +4,20 @@ rubric prompt and the tolerant parser are ours."""
 
 from __future__ import annotations
 
-from typing import Any
-
 from stage1_agent.evaluators.frames_sample import sample_frames
+from stage1_agent.generators.diffusers_common import LocalVLModel
 from stage1_agent.records import Evaluation, Prompt, Task, Video
-from stage1_agent.residency import move_module
 from stage1_agent.replies import FAILURE_MODES, RUBRIC, parse_judge_reply
 
 
-class CosmosReason1Evaluator:
+class CosmosReason1Evaluator(LocalVLModel):
     name = "cosmos-reason1"
+    model_class = "Qwen2_5_VLForConditionalGeneration"
 
     def __init__(self, model_id: str = "nvidia/Cosmos-Reason1-7B", device: str | None = None, dtype: str | None = None,
                  frames: int = 16, max_new_tokens: int = 1024) -> None:
-        self.model_id, self.device_name, self.dtype_name = model_id, device, dtype
+        super().__init__(model_id, device, dtype)
         self.frames, self.max_new_tokens = frames, max_new_tokens
-        self._model: Any = None
-        self._processor: Any = None
-
-    def _load(self) -> None:
-        if self._model is None:
-            from transformers import Qwen2_5_VLForConditionalGeneration
-
-            from stage1_agent.generators.diffusers_common import load_vl_model
-
-            self._processor, self._model = load_vl_model(self.model_id, Qwen2_5_VLForConditionalGeneration, self.device_name, self.dtype_name)
-        else:
-            move_module(self._model, self._device())
-
-    def _device(self) -> str:
-        from stage1_agent.generators.diffusers_common import pick_device
-
-        return pick_device(self.device_name)
-
-    def to_host(self) -> None:
-        """Weights to host memory while another model runs (see `residency`)."""
-        if self._model is not None:
-            move_module(self._model, "cpu")
 
     def evaluate(self, task: Task, video: Video, prompt: Prompt) -> Evaluation:
         import numpy as np

@@ -35,3 +35,33 @@ def load_vl_model(model_id: str, model_class: Any, device: str | None, dtype: st
     processor = AutoProcessor.from_pretrained(model_id)
     model = model_class.from_pretrained(model_id, dtype=pick_dtype(dtype, resolved)).to(resolved).eval()
     return processor, model
+
+
+class LocalVLModel:
+    """A transformers vision-language checkpoint held by a backend: loaded by name on first use, moved back to
+    its device when it runs again, and to host memory while another model runs (`residency`)."""
+
+    model_class = "AutoModelForImageTextToText"  # a transformers class name
+
+    def __init__(self, model_id: str, device: str | None, dtype: str | None) -> None:
+        self.model_id, self.device_name, self.dtype_name = model_id, device, dtype
+        self._model: Any = None
+        self._processor: Any = None
+
+    def _load(self) -> None:
+        from stage1_agent.residency import move_module
+
+        if self._model is None:
+            import transformers
+
+            self._processor, self._model = load_vl_model(self.model_id, getattr(transformers, self.model_class),
+                                                         self.device_name, self.dtype_name)
+        else:
+            move_module(self._model, pick_device(self.device_name))
+
+    def to_host(self) -> None:
+        """Weights to host memory while another model runs (see `residency`)."""
+        from stage1_agent.residency import move_module
+
+        if self._model is not None:
+            move_module(self._model, "cpu")

@@ -4,46 +4,25 @@ from __future__ import annotations
 
 from typing import Any
 
+from stage1_agent.generators.diffusers_common import LocalVLModel
 from stage1_agent.grounding import ground_missing_goal
 from stage1_agent.intent import parse_instruction
 from stage1_agent.memory import MemoryView
 from stage1_agent.openai_client import ModelReplyError, correction
 from stage1_agent.records import Prompt, Task
-from stage1_agent.residency import move_module
 from stage1_agent.replies import parse_prompt_reply
 from stage1_agent.vlms.motion_text import BASE_NEGATIVE, plan_from_intent
 from stage1_agent.vlms.openai import prompt_request
 
 
-class Qwen3VLPrompter:
+class Qwen3VLPrompter(LocalVLModel):
     name = "qwen3-vl"
+    model_class = "AutoModelForImageTextToText"
 
     def __init__(self, model_id: str = "Qwen/Qwen3-VL-8B-Instruct", device: str | None = None, dtype: str | None = None,
                  max_new_tokens: int = 600, retries: int = 2) -> None:
-        self.model_id, self.device_name, self.dtype_name = model_id, device, dtype
+        super().__init__(model_id, device, dtype)
         self.max_new_tokens, self.retries = max_new_tokens, retries
-        self._model: Any = None
-        self._processor: Any = None
-
-    def _load(self) -> None:
-        if self._model is None:
-            from transformers import AutoModelForImageTextToText
-
-            from stage1_agent.generators.diffusers_common import load_vl_model
-
-            self._processor, self._model = load_vl_model(self.model_id, AutoModelForImageTextToText, self.device_name, self.dtype_name)
-        else:
-            move_module(self._model, self._device())
-
-    def _device(self) -> str:
-        from stage1_agent.generators.diffusers_common import pick_device
-
-        return pick_device(self.device_name)
-
-    def to_host(self) -> None:
-        """Weights to host memory while another model runs (see `residency`)."""
-        if self._model is not None:
-            move_module(self._model, "cpu")
 
     def reply(self, text: str, images: list[Any], follow_up: list[dict] = ()) -> str:
         """One greedy generation for a user turn of images followed by text (and `follow_up` turns after it)."""
