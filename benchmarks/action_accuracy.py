@@ -26,7 +26,7 @@ from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
 from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.policies.factory import make_pre_post_processors
 
-from lerobot_flowdit import schema
+from actionnav import schema
 from lerobot_flowdit.modeling_flowdit import FlowDiTPolicy
 
 

@@ -23,7 +23,7 @@ import torch
 from lerobot.configs import FeatureType, PolicyFeature
 from transformers import CLIPTextConfig, CLIPTextModelWithProjection, Dinov2Config, Dinov2Model
 
-from lerobot_flowdit import schema
+from actionnav import schema
 from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
 from lerobot_flowdit.modeling_flowdit import FlowDiTPolicy
 from lerobot_flowdit.tiny_backbones import make_tokenizer

@@ -24,13 +24,13 @@ import numpy as np
 import torch
 from transformers import AutoModel
 
-from lerobot_flowdit.datasets.sim_episodes import _perturbations, align_progress
+from actionnav.datasets.sim_episodes import _perturbations, align_progress
 from lerobot_flowdit.encoders import prepare_frames, thumbnail_descriptor
-from lerobot_flowdit.envs.embodiments import get_embodiment
-from lerobot_flowdit.envs.expert import ExpertParams, run_expert
-from lerobot_flowdit.envs.rehearsal import render_route
-from lerobot_flowdit.envs.sim import NavSim
-from lerobot_flowdit.envs.tasks import make_task_suite
+from actionnav.envs.embodiments import get_embodiment
+from actionnav.envs.expert import ExpertParams, run_expert
+from actionnav.envs.rehearsal import render_route
+from actionnav.envs.sim import NavSim
+from actionnav.envs.tasks import make_task_suite
 from lerobot_flowdit.modeling_flowdit import track_progress
 from lerobot_flowdit.tiny_backbones import save_tiny_backbones
 

@@ -1,1 +1,1 @@
-"""Stage II of Action Agent: the FlowDiT policy, the MuJoCo navigation envs and the dataset tools."""
+"""Stage II of Action Agent: the FlowDiT velocity policy (config, model, processors, encoders, caches, viz)."""

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig, DiffuserSchedulerConfig
 
-from lerobot_flowdit import schema
+from actionnav import schema
 
 # Named model sizes: (blocks, hidden, heads). "paper" is Table I; the others are for CPU demos and tests.
 MODEL_PRESETS: dict[str, tuple[int, int, int]] = {
@@ -151,7 +151,7 @@ class FlowDiTConfig(PreTrainedConfig):
     yaw_scale: float = 1.0
     action_limit: float = 1.0
 
-    # Hub: an actionnav_metrics.json (from lerobot-eval + `python -m lerobot_flowdit.envs.report`) for the card.
+    # Hub: an actionnav_metrics.json (from lerobot-eval + `python -m actionnav.envs.report`) for the card.
     eval_report: str | None = None
 
     # Optimiser (Table I: AdamW, lr 1e-4).
@@ -260,7 +260,7 @@ class FlowDiTConfig(PreTrainedConfig):
             raise ValueError(
                 f"FlowDiT needs the reference video as input feature {schema.REFERENCE_IMAGE!r}; the dataset "
                 "has " + ", ".join(sorted(self.input_features)) + ". Build it with "
-                "`python -m lerobot_flowdit.datasets.build_sim` or one of the converters."
+                "`python -m actionnav.datasets.build_sim` or one of the converters."
             )
         if self.closed_loop and schema.LIVE_IMAGE not in self.input_features:
             raise ValueError(

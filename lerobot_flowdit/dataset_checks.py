@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_flowdit import schema
+from actionnav import schema
 
 
 def non_finite_actions(root: str | Path, key: str = schema.ACTION) -> list[tuple[int, int]]:

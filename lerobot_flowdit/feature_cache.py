@@ -28,7 +28,7 @@ from safetensors.torch import load_file, save_file
 from torch import Tensor
 from tqdm import tqdm
 
-from lerobot_flowdit import schema
+from actionnav import schema
 
 CACHE_DIR = "feature_cache"
 CACHE_FORMAT = 1  # bump when the preprocessing or the file layout changes

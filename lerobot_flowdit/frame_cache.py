@@ -30,7 +30,7 @@ import torch.nn.functional as F  # noqa: N812
 from torch import Tensor
 from tqdm import tqdm
 
-from lerobot_flowdit import schema
+from actionnav import schema
 from lerobot_flowdit.encoders import IMAGENET_MEAN, IMAGENET_STD
 from lerobot_flowdit.feature_cache import CAMERAS, dataset_fingerprint, episode_window, write_entry
 

@@ -18,7 +18,7 @@ from lerobot.utils.constants import ACTION, OBS_LANGUAGE_ATTENTION_MASK, OBS_LAN
 from torch import Tensor, nn
 
 from lerobot_flowdit import processor_flowdit  # noqa: F401  (registers the steps a saved pipeline names)
-from lerobot_flowdit import schema
+from actionnav import schema
 from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
 from lerobot_flowdit.dit import ActionDiT
 from lerobot_flowdit.encoders import ConditionNorm, FlowEncoder, FrozenEncoders, prepare_frames, thumbnail_descriptor

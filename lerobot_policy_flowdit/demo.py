@@ -45,7 +45,7 @@ def _train_losses(log_file: Path) -> list[float]:
 
 def eval_tasks(per_category: int) -> list:
     """The validation tasks lerobot-eval runs with `--env.task_ids=[0..per_category-1]`."""
-    from lerobot_flowdit.envs.tasks import make_task_suite, suite_categories
+    from actionnav.envs.tasks import make_task_suite, suite_categories
 
     return [t for cat in suite_categories("g1") for t in make_task_suite("g1", "val", category=cat)[:per_category]]
 
@@ -66,8 +66,8 @@ def imagine_eval_tasks(out: Path, per_category: int) -> dict:
 
 
 def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
-    from lerobot_flowdit import schema
-    from lerobot_flowdit.envs.report import format_table, write_report
+    from actionnav import schema
+    from actionnav.envs.report import format_table, write_report
     from lerobot_flowdit.hardware import native_bf16
     from lerobot_flowdit.tiny_backbones import save_tiny_backbones
 
@@ -84,7 +84,7 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
     _say(f"[2/6] expert dataset: {sizes.episodes} G1 episodes -> {data}")
     if not (data / schema.SIDECAR_FILE).exists():
         results["timings_s"]["dataset"] = _run(
-            [sys.executable, "-m", "lerobot_flowdit.datasets.build_sim", "--out", str(data), "--recipe", "g1_sim_large",
+            [sys.executable, "-m", "actionnav.datasets.build_sim", "--out", str(data), "--recipe", "g1_sim_large",
              "--episodes", str(sizes.episodes), "--perturb-fraction", str(sizes.perturb_fraction),
              "--repo-id", "local/demo_g1_sim"], logs / "build_sim.log")
     sidecar = json.loads((data / schema.SIDECAR_FILE).read_text())

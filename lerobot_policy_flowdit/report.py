@@ -58,7 +58,7 @@ class EvalRun:
 def evaluate(run: EvalRun, out: Path, tasks_per_category: int, reference_dataset: str | None,
              device: str) -> dict[str, float]:
     """SR / ATE / DA (and the rest of the suite summary) of one run; reuses a finished run's report."""
-    from lerobot_flowdit.envs.report import REPORT_FILE, write_report
+    from actionnav.envs.report import REPORT_FILE, write_report
 
     eval_dir = out / "evals" / run.name
     if not (eval_dir / REPORT_FILE).exists():

@@ -95,7 +95,7 @@ def load_policy(path: str, closed_loop: bool):
 
 def reference_observation(frames: np.ndarray, instruction: str) -> dict[str, Any]:
     """An env-style observation holding the whole reference (what lerobot-eval hands the policy)."""
-    from lerobot_flowdit import schema
+    from actionnav import schema
 
     video = torch.from_numpy(np.ascontiguousarray(frames)).float()[None]  # (1, T, H, W, 3), 0..255
     first = torch.from_numpy(np.ascontiguousarray(frames[0])).permute(2, 0, 1).float()[None] / 255.0
@@ -127,7 +127,7 @@ def execute_in_sim(policy, pre, post, nav_task, frames: np.ndarray, out: Path, s
     """Run the episode in MuJoCo with the imagined reference; save metrics and a rerun recording."""
     from lerobot.envs.utils import preprocess_observation
 
-    from lerobot_flowdit.envs.gym_env import ActionNavEnv
+    from actionnav.envs.gym_env import ActionNavEnv
     from lerobot_flowdit.viz import EpisodeLog, frame_dump, save_recording
 
     env = ActionNavEnv(nav_task, nav_task.category, reference_video=frames,
@@ -165,8 +165,8 @@ def main(argv: list[str] | None = None) -> int:
     from stage1_agent.cli import _backend_args, output_problem
     from stage1_agent.records import InputError
 
-    from lerobot_flowdit import schema
-    from lerobot_flowdit.envs.embodiments import get_embodiment
+    from actionnav import schema
+    from actionnav.envs.embodiments import get_embodiment
 
     parser = argparse.ArgumentParser(prog="action-agent run", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -44,7 +44,7 @@ def call(fn: Callable[[], object]) -> str:
 
 
 def main() -> int:
-    from lerobot_flowdit import schema
+    from actionnav import schema
     from lerobot_flowdit.tiny_backbones import save_tiny_backbones
 
     tmp = Path(tempfile.mkdtemp(prefix="probes_"))
@@ -66,7 +66,7 @@ def main() -> int:
         return f"vx, vy, omega = {post(torch.tensor([[float('nan'), 0.0, 0.0]]))[0].tolist()}"
 
     def float_frame() -> str:
-        from lerobot_flowdit.datasets.convert_common import as_rgb_uint8
+        from actionnav.datasets.convert_common import as_rgb_uint8
 
         frame = np.full((4, 4, 3), 0.5, np.float32)
         return f"pixel value {int(as_rgb_uint8(frame)[0, 0, 0])} (0.5 of white)"
@@ -84,13 +84,13 @@ def main() -> int:
         return prepare_frames(torch.rand(1, 1, 8, 8), 8).shape
 
     def empty_reference() -> str:
-        from lerobot_flowdit.envs.reference import resize_frames
+        from actionnav.envs.reference import resize_frames
 
         return resize_frames(np.zeros((0, 8, 8, 3), np.uint8), 8).shape
 
     def env_nan() -> str:
-        from lerobot_flowdit.envs.gym_env import ActionNavEnv
-        from lerobot_flowdit.envs.tasks import make_task_suite
+        from actionnav.envs.gym_env import ActionNavEnv
+        from actionnav.envs.tasks import make_task_suite
 
         env = ActionNavEnv(make_task_suite("g1", "val")[0], suite="g1/all", episode_length=3, image_size=16)
         try:

@@ -159,7 +159,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if args.warmup and embodiments and not args.agentic_only:
         from stage1_agent.experiment import warmup_tasks
 
-        from lerobot_flowdit.envs.tasks import SUITES
+        from actionnav.envs.tasks import SUITES
 
         for emb in embodiments:  # default: twice as many as the suite has of that embodiment
             warmup += warmup_tasks([emb], args.warmup if args.warmup > 0 else 2 * sum(SUITES[emb].values()))

@@ -1,6 +1,6 @@
 """Goal-video LeRobotDataset (one episode per Stage I task) and merging of shard datasets.
 
-Episodes follow `lerobot_flowdit.schema`: the reference video is `observation.images.reference`
+Episodes follow `actionnav.schema`: the reference video is `observation.images.reference`
 (also copied to `observation.images.front`, the open-loop convention), state is zeros, actions are
 the rehearsal's commands when the clip came from the simulator and zeros otherwise. The side-car
 JSON says, per episode, which task it came from, the embodiment, whether it passed and its scores.
@@ -39,7 +39,7 @@ def build_goal_dataset(reports: list[tuple[Path, dict[str, Any]]], root: Path, r
                        include_failed: bool = True) -> int:
     """Write (replacing) a dataset at `root` from finished task folders; returns the episode count."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
-    from lerobot_flowdit import schema
+    from actionnav import schema
 
     if root.exists():
         shutil.rmtree(root)
@@ -70,7 +70,7 @@ def build_goal_dataset(reports: list[tuple[Path, dict[str, Any]]], root: Path, r
 
 
 def write_sidecar(root: Path, episodes: list[dict[str, Any]]) -> None:
-    from lerobot_flowdit import schema
+    from actionnav import schema
 
     atomic_write_json(root / schema.SIDECAR_FILE, {
         "kind": SIDECAR_KIND,
@@ -81,7 +81,7 @@ def write_sidecar(root: Path, episodes: list[dict[str, Any]]) -> None:
 
 
 def read_sidecar(root: Path) -> dict[str, Any]:
-    from lerobot_flowdit import schema
+    from actionnav import schema
 
     return json.loads((root / schema.SIDECAR_FILE).read_text())
 

@@ -139,7 +139,7 @@ WARMUP_START = 5_000  # seed-stream offset of warm-up tasks: clear of the suites
 
 def warmup_tasks(embodiments: list[str], count: int) -> list[Task]:
     """`count` sim tasks per embodiment on fresh train-range scene seeds, none of them in any split's suite."""
-    from lerobot_flowdit.envs.tasks import make_task_variants
+    from actionnav.envs.tasks import make_task_variants
 
     from stage1_agent.tasks import task_from_nav
 

@@ -37,7 +37,7 @@ _FALLBACK = {
 def limits_for(embodiment: str) -> Limits:
     fallback = _FALLBACK[embodiment]
     try:
-        from lerobot_flowdit.envs.embodiments import get_embodiment
+        from actionnav.envs.embodiments import get_embodiment
     except ImportError:
         return fallback
     e = get_embodiment(embodiment)

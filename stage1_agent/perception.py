@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Paint colours of the sim's coloured landmarks (mirrors lerobot_flowdit.envs.scenes.COLOURS).
+# Paint colours of the sim's coloured landmarks (mirrors actionnav.envs.scenes.COLOURS).
 PAINT: dict[str, tuple[float, float, float]] = {
     "red": (0.85, 0.12, 0.12), "green": (0.1, 0.7, 0.2), "blue": (0.12, 0.3, 0.9),
     "yellow": (0.95, 0.85, 0.1), "orange": (0.95, 0.5, 0.1), "purple": (0.55, 0.2, 0.75),
@@ -52,7 +52,7 @@ def camera_for(embodiment: str, height_m: float | None = None) -> Camera:
     """The embodiment's camera from the sim's embodiment table (fallback: the documented rigs)."""
     fallback = {"g1": (75.0, 1.2, -12.0), "wheeled": (75.0, 0.4, -3.0), "drone": (85.0, 1.2, -8.0)}[embodiment]
     try:
-        from lerobot_flowdit.envs.embodiments import get_embodiment
+        from actionnav.envs.embodiments import get_embodiment
 
         e = get_embodiment(embodiment)
         fovy, h, pitch = e.fovy_deg, e.camera_height, e.camera_pitch_deg

@@ -113,7 +113,7 @@ class Task:
     embodiment: str
     image: np.ndarray | None = None  # (H, W, 3) uint8 first observation I_0
     goal_image: np.ndarray | None = None  # (H, W, 3) uint8 I_g for keyframe interpolation
-    sim_task: Any = None  # lerobot_flowdit.envs.tasks.NavTask when the task lives in the sim
+    sim_task: Any = None  # actionnav.envs.tasks.NavTask when the task lives in the sim
     category: str = ""  # straight | obstacle | path | turning | ... (for memory keys and reports)
 
     def __post_init__(self) -> None:

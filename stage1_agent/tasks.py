@@ -14,9 +14,9 @@ from stage1_agent.records import InputError, Task
 
 def _sim_tasks_module() -> Any:
     try:
-        return importlib.import_module("lerobot_flowdit.envs.tasks")
+        return importlib.import_module("actionnav.envs.tasks")
     except ImportError as err:
-        raise RuntimeError("the sim task suite (lerobot_flowdit.envs.tasks) is not available") from err
+        raise RuntimeError("the sim task suite (actionnav.envs.tasks) is not available") from err
 
 
 def read_image(path: str | Path) -> np.ndarray:
@@ -35,7 +35,7 @@ def read_image(path: str | Path) -> np.ndarray:
 def sim_first_frame(nav_task: Any) -> np.ndarray | None:
     """The start observation of a sim task (rendered by the rehearsal module), if the API offers it."""
     try:
-        rehearsal = importlib.import_module("lerobot_flowdit.envs.rehearsal")
+        rehearsal = importlib.import_module("actionnav.envs.rehearsal")
     except ImportError:
         return None
     render = rehearsal.render_route(nav_task, np.zeros((0, 3), np.float32))  # frame 0 is the start view

@@ -8,7 +8,7 @@ import numpy as np
 import torch
 from lerobot.configs import FeatureType, PolicyFeature
 
-from lerobot_flowdit import schema
+from actionnav import schema
 
 
 def toy_frames(n: int, size: int = schema.IMAGE_SIZE, shift: int = 3, seed: int = 0) -> np.ndarray:

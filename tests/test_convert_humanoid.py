@@ -9,8 +9,8 @@ import cv2
 import h5py
 import numpy as np
 
-from lerobot_flowdit import schema
-from lerobot_flowdit.datasets import convert_humanoid
+from actionnav import schema
+from actionnav.datasets import convert_humanoid
 
 VEL = np.array([0.5, 0.25, -0.5])  # m/s, m/s, rad/s -> (0.5, 0.5, -0.5) with the G1 limits (1.0, 0.5, 1.0)
 

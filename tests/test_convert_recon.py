@@ -12,9 +12,9 @@ import h5py
 import numpy as np
 import pytest
 
-from lerobot_flowdit import schema
-from lerobot_flowdit.datasets import convert_recon
-from lerobot_flowdit.datasets.convert_common import ResampleSpec, VelocityLimits, build_episode, output_times
+from actionnav import schema
+from actionnav.datasets import convert_recon
+from actionnav.datasets.convert_common import ResampleSpec, VelocityLimits, build_episode, output_times
 
 V, W = 1.0, 0.4  # m/s, rad/s -> normalised 0.5, 0.1 with the Jackal limits (2.0, 4.0)
 
@@ -76,7 +76,7 @@ def load(out: Path):
 
 def test_frames_follow_one_dtype_range_and_layout_rule() -> None:
     """Float frames in [0, 1] are scaled (not cast to black), grey is repeated, the rest is refused by name."""
-    from lerobot_flowdit.datasets.convert_common import SourceError, as_rgb_uint8, square_frame
+    from actionnav.datasets.convert_common import SourceError, as_rgb_uint8, square_frame
 
     rgb = np.random.default_rng(0).integers(0, 256, (6, 8, 3), dtype=np.uint8)
     np.testing.assert_array_equal(as_rgb_uint8(rgb.astype(np.float32) / 255.0), rgb)

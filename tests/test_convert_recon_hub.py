@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lerobot_flowdit import schema
-from lerobot_flowdit.datasets import recon_hub
+from actionnav import schema
+from actionnav.datasets import recon_hub
 
 YAW = 0.3
 STEP = 0.3  # m per 1/3 s -> 0.9 m/s -> 0.45 of the Jackal's 2.0 m/s

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from lerobot_flowdit.envs.embodiments import EMBODIMENTS, get_embodiment
-from lerobot_flowdit.envs.scenes import SceneSpec, _outer_walls
-from lerobot_flowdit.envs.sim import NavSim
+from actionnav.envs.embodiments import EMBODIMENTS, get_embodiment
+from actionnav.envs.scenes import SceneSpec, _outer_walls
+from actionnav.envs.sim import NavSim
 
 
 def _open_sim(name: str) -> NavSim:

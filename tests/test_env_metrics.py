@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from lerobot_flowdit.envs.embodiments import get_embodiment
-from lerobot_flowdit.envs.metrics import aggregate, ate, direction_accuracy, ndtw, spl
+from actionnav.envs.embodiments import get_embodiment
+from actionnav.envs.metrics import aggregate, ate, direction_accuracy, ndtw, spl
 
 G1 = get_embodiment("g1")
 

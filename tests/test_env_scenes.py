@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from lerobot_flowdit.envs.embodiments import get_embodiment
-from lerobot_flowdit.envs.mjcf import scene_mjcf
-from lerobot_flowdit.envs.scenes import HOSPITAL, SCENE_KINDS, WAREHOUSE, generate_scene
-from lerobot_flowdit.envs.sim import NavSim
+from actionnav.envs.embodiments import get_embodiment
+from actionnav.envs.mjcf import scene_mjcf
+from actionnav.envs.scenes import HOSPITAL, SCENE_KINDS, WAREHOUSE, generate_scene
+from actionnav.envs.sim import NavSim
 
 
 def _frames(kind: str, seed: int, steps: int = 3) -> np.ndarray:

@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from lerobot_flowdit.envs.embodiments import get_embodiment
-from lerobot_flowdit.envs.episode import EpisodeMonitor
-from lerobot_flowdit.envs.expert import run_expert
-from lerobot_flowdit.envs.rehearsal import plan_route, render_route
-from lerobot_flowdit.envs.sim import NavSim
-from lerobot_flowdit.envs.tasks import SUITES, NavTask, make_task_suite, make_task_variants
+from actionnav.envs.embodiments import get_embodiment
+from actionnav.envs.episode import EpisodeMonitor
+from actionnav.envs.expert import run_expert
+from actionnav.envs.rehearsal import plan_route, render_route
+from actionnav.envs.sim import NavSim
+from actionnav.envs.tasks import SUITES, NavTask, make_task_suite, make_task_variants
 
 
 @pytest.fixture(scope="module")

@@ -9,10 +9,10 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.envs.factory import make_env_config
 from lerobot.envs.utils import NEW_ROLLOUT_OPTION, env_to_policy_features, preprocess_observation
 
-from lerobot_flowdit import schema
-from lerobot_flowdit.envs.configuration import ActionNavEnvConfig
-from lerobot_flowdit.envs.report import load_records, write_report
-from lerobot_flowdit.envs.scripted import evaluate
+from actionnav import schema
+from actionnav.envs.configuration import ActionNavEnvConfig
+from actionnav.envs.report import load_records, write_report
+from actionnav.envs.scripted import evaluate
 
 
 def test_registered_with_features():
@@ -86,8 +86,8 @@ def test_expert_replay_sr_and_random_sr_full_suites(emb):
 
 def test_one_record_per_episode_and_a_rerun_replaces_it(tmp_path, monkeypatch):
     """Stepping a finished env again writes nothing more; the report keeps each task's latest run only."""
-    import lerobot_flowdit.envs.gym_env as gym_env
-    from lerobot_flowdit.envs.tasks import make_task_suite
+    import actionnav.envs.gym_env as gym_env
+    from actionnav.envs.tasks import make_task_suite
 
     task = make_task_suite("wheeled", "val")[0]
     env = gym_env.ActionNavEnv(task, suite="wheeled/all", episode_length=3, image_size=32, metrics_dir=str(tmp_path))
@@ -114,9 +114,9 @@ def test_non_finite_commands_are_stops_and_counted(tmp_path):
     """Raw NaN/inf and the policy's stop mark (-0.0 on every axis) stop the robot and are counted per episode."""
     import torch
 
-    import lerobot_flowdit.envs.gym_env as gym_env
-    from lerobot_flowdit.envs.metrics import aggregate
-    from lerobot_flowdit.envs.tasks import make_task_suite
+    import actionnav.envs.gym_env as gym_env
+    from actionnav.envs.metrics import aggregate
+    from actionnav.envs.tasks import make_task_suite
     from lerobot_flowdit.processor_flowdit import VelocityLimitProcessorStep
 
     marked = VelocityLimitProcessorStep().action(torch.tensor([[float("nan"), 0.3, 0.1]]))[0].numpy()

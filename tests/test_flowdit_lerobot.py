@@ -11,7 +11,7 @@ import pytest
 import torch
 from lerobot.policies.factory import make_pre_post_processors
 
-from lerobot_flowdit import schema
+from actionnav import schema
 from lerobot_flowdit.modeling_flowdit import FlowDiTPolicy
 from lerobot_flowdit.processor_flowdit import make_flowdit_pre_post_processors
 from tests.helpers import tiny_config, toy_frames

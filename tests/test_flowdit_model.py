@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from lerobot_flowdit import schema
+from actionnav import schema
 from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
 from lerobot_flowdit.modeling_flowdit import FlowDiTPolicy
 from lerobot_flowdit.params import parameter_table
@@ -458,7 +458,7 @@ def test_one_frame_rule_for_dtype_range_and_layout():
 
 
 def test_a_zero_length_reference_is_refused_by_the_policy_and_the_env(policy):
-    from lerobot_flowdit.envs.reference import resize_frames
+    from actionnav.envs.reference import resize_frames
 
     batch = _env_batch(policy)
     policy.reset()

@@ -10,7 +10,8 @@ import torch
 from lerobot.datasets import LeRobotDataset
 from lerobot.datasets.factory import resolve_delta_timestamps
 
-from lerobot_flowdit import feature_cache, frame_cache, schema
+from actionnav import schema
+from lerobot_flowdit import feature_cache, frame_cache
 from lerobot_flowdit.modeling_flowdit import FlowDiTPolicy
 from lerobot_flowdit.processor_flowdit import make_flowdit_pre_post_processors
 from tests.helpers import tiny_config, write_toy_dataset

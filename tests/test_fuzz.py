@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
-from lerobot_flowdit import schema
+from actionnav import schema
 
 pytestmark = pytest.mark.fuzz
 
@@ -78,8 +78,8 @@ def test_policy_commands_are_finite_bounded_and_stop_on_non_finite_input(flowdit
 
 @pytest.fixture(scope="module")
 def env():
-    from lerobot_flowdit.envs.gym_env import ActionNavEnv
-    from lerobot_flowdit.envs.tasks import make_task_suite
+    from actionnav.envs.gym_env import ActionNavEnv
+    from actionnav.envs.tasks import make_task_suite
 
     task = make_task_suite("wheeled", "val")[0]
     env = ActionNavEnv(task, suite="wheeled/all", episode_length=40, image_size=16)

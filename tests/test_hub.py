@@ -12,7 +12,7 @@ from lerobot.configs.default import DatasetConfig
 from lerobot.configs.train import TrainPipelineConfig
 
 import lerobot.policies.pretrained as pretrained
-from lerobot_flowdit import schema
+from actionnav import schema
 from lerobot_flowdit.modeling_flowdit import FlowDiTPolicy
 from tests.helpers import tiny_config
 

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from lerobot_flowdit.envs.report import load_records
-from lerobot_flowdit.nav_replay.__main__ import save_replay_checkpoint
+from actionnav.envs.report import load_records
+from actionnav.nav_replay.__main__ import save_replay_checkpoint
 
 LEROBOT_EVAL = Path(sys.executable).with_name("lerobot-eval")
 

@@ -67,7 +67,7 @@ def test_run_checks_the_policy_before_imagining(checkpoint, tmp_path, capsys):
 def test_run_on_a_sim_task_executes_and_records(checkpoint, tmp_path):
     from rerun.experimental import RrdReader
 
-    from lerobot_flowdit.envs.tasks import make_task_suite
+    from actionnav.envs.tasks import make_task_suite
 
     task = make_task_suite("g1", "val", category=None)[0]
     out = tmp_path / "sim_run"

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 from lerobot.datasets import LeRobotDataset
 
-from lerobot_flowdit import schema
-from lerobot_flowdit.datasets.build_sim import BuildConfig, build, parts_dir_for, plan_episodes
-from lerobot_flowdit.datasets.sim_episodes import align_progress
+from actionnav import schema
+from actionnav.datasets.build_sim import BuildConfig, build, parts_dir_for, plan_episodes
+from actionnav.datasets.sim_episodes import align_progress
 
 REPO = "local/actionnav_g1_sim"
 
@@ -55,7 +55,7 @@ def test_align_progress_is_monotone_nearest():
 
 def test_resume_after_kill(tmp_path):
     out = tmp_path / "ds"
-    cmd = [sys.executable, "-m", "lerobot_flowdit.datasets.build_sim", "--out", str(out), "--episodes", "3",
+    cmd = [sys.executable, "-m", "actionnav.datasets.build_sim", "--out", str(out), "--episodes", "3",
            "--part-size", "1", "--workers", "0", "--perturb-fraction", "0"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     first_done = parts_dir_for(out) / "part_0000" / "done.json"
@@ -77,7 +77,7 @@ def test_resume_after_kill(tmp_path):
 def test_a_part_with_a_short_video_is_encoded_again(tmp_path, monkeypatch):
     import pytest
 
-    import lerobot_flowdit.datasets.build_sim as build_sim
+    import actionnav.datasets.build_sim as build_sim
 
     real = build_sim._short_videos
     seen = []

@@ -14,7 +14,7 @@ import pytest
 from stage1_agent.cli import main
 from stage1_agent.synthetic import render_room
 
-HAS_SIM = importlib.util.find_spec("lerobot_flowdit.envs.rehearsal") is not None
+HAS_SIM = importlib.util.find_spec("actionnav.envs.rehearsal") is not None
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +80,7 @@ def test_bad_inputs_get_one_line_and_exit_2(tmp_path, photo_tasks, capsys):
 
 def test_suite_shards_resume_dataset_and_merge(tmp_path, photo_tasks):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
-    from lerobot_flowdit import schema
+    from actionnav import schema
 
     outs = []
     for i in range(2):
@@ -123,10 +123,10 @@ def test_experiment_writes_table_and_plot(tmp_path, photo_tasks):
     assert len(list((out / "agentic_memory" / "warmup" / "tasks").glob("*/report.json"))) == 4
 
 
-@pytest.mark.skipif(not HAS_SIM, reason="lerobot_flowdit.envs.rehearsal not available")
+@pytest.mark.skipif(not HAS_SIM, reason="actionnav.envs.rehearsal not available")
 def test_imagine_on_a_sim_task_with_ground_truth(tmp_path):
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from lerobot_flowdit.envs.tasks import make_task_suite
+    from actionnav.envs.tasks import make_task_suite
 
     task = make_task_suite("g1", "train")[0]
     out = tmp_path / "sim"
@@ -138,7 +138,7 @@ def test_imagine_on_a_sim_task_with_ground_truth(tmp_path):
     assert cmds.shape[1] == 3 and np.abs(cmds).max() <= 1.0
 
 
-@pytest.mark.skipif(not HAS_SIM, reason="lerobot_flowdit.envs.rehearsal not available")
+@pytest.mark.skipif(not HAS_SIM, reason="actionnav.envs.rehearsal not available")
 def test_sim_refinements_change_the_rehearsal():
     os.environ.setdefault("MUJOCO_GL", "egl")
     from stage1_agent.generators.sim import SimRehearsalGenerator

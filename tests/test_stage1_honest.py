@@ -8,10 +8,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 
-from lerobot_flowdit.envs.first_view import first_view_grid, first_view_points
-from lerobot_flowdit.envs.planning import box_distance
-from lerobot_flowdit.envs.scenes import Box
-from lerobot_flowdit.envs.tasks import NavTask, make_task_suite
+from actionnav.envs.first_view import first_view_grid, first_view_points
+from actionnav.envs.planning import box_distance
+from actionnav.envs.scenes import Box
+from actionnav.envs.tasks import NavTask, make_task_suite
 from stage1_agent.evaluators.metric import MetricEvaluator
 from stage1_agent.generators.sim import UNGROUNDED, OracleGoalRehearsalGenerator, SimRehearsalGenerator
 from stage1_agent.loop import ImaginationLoop
@@ -46,7 +46,7 @@ def g1_task() -> NavTask:
 
 
 def test_first_view_points_lie_on_real_surfaces_in_view(g1_task):
-    from lerobot_flowdit.envs.first_view import SHADOW_M
+    from actionnav.envs.first_view import SHADOW_M
 
     points = first_view_points(g1_task)
     shadows = int(round(SHADOW_M / 0.1))
@@ -60,8 +60,8 @@ def test_first_view_points_lie_on_real_surfaces_in_view(g1_task):
 
 
 def test_an_unseen_obstacle_does_not_change_the_plan(g1_task):
-    from lerobot_flowdit.envs.embodiments import get_embodiment
-    from lerobot_flowdit.envs.expert import ExpertParams, plan_task_route
+    from actionnav.envs.embodiments import get_embodiment
+    from actionnav.envs.expert import ExpertParams, plan_task_route
 
     changed = SceneWithBox(**{**g1_task.__dict__, "extra": _beside(g1_task)})
     assert box_distance(changed.scene(), np.array(changed.extra.center[:2])) == 0.0  # really in the world

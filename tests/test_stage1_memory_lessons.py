@@ -187,7 +187,7 @@ def test_a_state_earlier_tasks_were_not_rescued_from_ends_the_loop_early_and_res
 
 
 def test_experiment_warm_up_tasks_are_in_no_split_of_the_suite() -> None:
-    from lerobot_flowdit.envs.tasks import SPLITS, make_task_suite
+    from actionnav.envs.tasks import SPLITS, make_task_suite
 
     from stage1_agent.experiment import warmup_tasks
 

@@ -50,7 +50,7 @@ class EgoMotionGenerator:
     name = "egomotion"
 
     def __init__(self, fps: int | None = None, max_side: int = 256) -> None:
-        from lerobot_flowdit.schema import FPS
+        from actionnav.schema import FPS
 
         self.fps = fps or FPS
         self.max_side = max_side

@@ -32,7 +32,7 @@ UNGROUNDED = "ungrounded_plan"
 
 def _rehearsal_module() -> Any | None:
     try:
-        return importlib.import_module("lerobot_flowdit.envs.rehearsal")
+        return importlib.import_module("actionnav.envs.rehearsal")
     except ImportError:
         return None
 
@@ -45,7 +45,7 @@ class SimRehearsalGenerator:
     name = "sim"
 
     def __init__(self, fps: int | None = None, hold_s: float = 1.0, world: str = "first_view", goal: str = "plan") -> None:
-        from lerobot_flowdit.schema import FPS
+        from actionnav.schema import FPS
 
         if world not in WORLDS or goal not in GOALS:
             raise ValueError(f"world must be one of {WORLDS} and goal one of {GOALS}, got {world!r}, {goal!r}")
@@ -64,7 +64,7 @@ class SimRehearsalGenerator:
         """inflate -> the grid the route is planned on; None: the planner's own (the whole true scene)."""
         if self.world == "oracle":
             return None
-        from lerobot_flowdit.envs.first_view import first_view_grid, first_view_points
+        from actionnav.envs.first_view import first_view_grid, first_view_points
 
         key = str(nav_task.task_id)
         if key not in self._seen:
@@ -107,7 +107,7 @@ class SimRehearsalGenerator:
     def generate(self, task: Task, prompt: Prompt, *, seed: int) -> Video:
         rehearsal = _rehearsal_module()
         if rehearsal is None or task.sim_task is None:
-            raise RuntimeError("the sim generator needs lerobot_flowdit.envs.rehearsal and a sim task")
+            raise RuntimeError("the sim generator needs actionnav.envs.rehearsal and a sim task")
         kwargs = self.planner_kwargs(prompt, seed)
         known_map = self.known_map(task.sim_task)
         planned = self.planned_task(task.sim_task, prompt, known_map)
@@ -156,8 +156,8 @@ def _reachable(nav_task: Any, start: tuple[float, float], goal: tuple[float, flo
     drive straight at it, so the rehearsal stops at the nearest free point on the way instead. Only the
     obstacles the planner knows count (`known_map`; default: the true scene).
     """
-    from lerobot_flowdit.envs.embodiments import get_embodiment
-    from lerobot_flowdit.envs.planning import build_grid
+    from actionnav.envs.embodiments import get_embodiment
+    from actionnav.envs.planning import build_grid
 
     inflate = get_embodiment(nav_task.embodiment).radius + 0.05
     grid = known_map(inflate) if known_map is not None else build_grid(nav_task.scene(), inflate)

@@ -1,0 +1,315 @@
+"""Build a simulated expert-demonstration LeRobotDataset (v3) from the MuJoCo task suites.
+
+    python -m actionnav.datasets.build_sim --out outputs/datasets/g1_sim --recipe g1_sim
+
+Crash safety: episodes are written into small part datasets next to the output
+(`<out>.parts/part_XXXX`), each finalized and then marked done; a killed build (even SIGKILL) loses
+at most the part in progress, which is rebuilt on the next run. When every part is done they are merged
+with LeRobot's `aggregate_datasets` into `<out>` and the side-car JSON (split, per-episode metadata)
+is written. The episode plan is fixed by the arguments, so a resumed build makes identical data.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import logging
+import math
+import multiprocessing
+import shutil
+import signal
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from actionnav import schema
+from actionnav.datasets.sim_episodes import EpisodePlan, EpisodeData, simulate_episode
+from actionnav.envs.tasks import SUITES, make_task_suite, make_task_variants
+
+logger = logging.getLogger(__name__)
+
+VIDEO_BACKEND = "pyav"  # explicit: torchcodec needs FFmpeg shared libraries that may be missing here
+DONE_MARKER = "done.json"
+BUILD_VERSION = 2  # 2: textured surfaces and an absolute near plane (the rendered world changed)
+
+
+ENCODE_ATTEMPTS = 3
+
+
+@dataclass(frozen=True)
+class Recipe:
+    embodiment: str
+    train_episodes: int
+    val_episodes: int
+    perturb_fraction: float = 0.3
+
+
+RECIPES: dict[str, Recipe] = {
+    "g1_sim": Recipe("g1", 162, 41),  # the paper's G1 sim split: 203 episodes, 41 for validation
+    # Stage II at scale: 1000 training scenes (each task variant its own seed), mostly perturbed so closed
+    # loop sees corrections, and the whole 50-task val suite.
+    "g1_sim_large": Recipe("g1", 1000, 50, perturb_fraction=0.8),
+    "wheeled_sim": Recipe("wheeled", 48, 12),
+    "drone_sim": Recipe("drone", 52, 13),
+}
+
+
+@dataclass(frozen=True)
+class BuildConfig:
+    out: Path
+    recipe: str = "g1_sim"
+    episodes: int | None = None  # total; split train/val in the recipe's proportion
+    embodiment: str | None = None
+    perturb_fraction: float | None = None
+    seed: int = 0
+    part_size: int = 8
+    workers: int = 2
+    repo_id: str | None = None
+    vcodec: str = "libsvtav1"
+
+    def resolved(self) -> tuple[str, int, int, float]:
+        r = RECIPES[self.recipe]
+        emb = self.embodiment or r.embodiment
+        n_train, n_val = r.train_episodes, r.val_episodes
+        if self.episodes is not None:
+            n_val = int(round(self.episodes * r.val_episodes / (r.train_episodes + r.val_episodes)))
+            n_val = min(max(n_val, 1 if self.episodes > 1 else 0), self.episodes)
+            n_train = self.episodes - n_val
+        frac = r.perturb_fraction if self.perturb_fraction is None else self.perturb_fraction
+        return emb, n_train, n_val, frac
+
+
+def plan_episodes(cfg: BuildConfig) -> list[EpisodePlan]:
+    """Deterministic list of episodes: train variants (some perturbed), then held-out val tasks."""
+    emb, n_train, n_val, frac = cfg.resolved()
+    train = make_task_variants(emb, n_train, split="train", start=cfg.seed * 100_000) if n_train else []
+    val = _stratified(make_task_suite(emb, "val"), n_val, emb)
+    if n_val > len(val):
+        val += make_task_variants(emb, n_val - len(val), split="val", start=cfg.seed * 100_000)
+    n_perturb = int(round(frac * len(train)))
+    plans = [EpisodePlan(i, t, "train", i < n_perturb, cfg.seed) for i, t in enumerate(train)]
+    plans += [EpisodePlan(len(train) + i, t, "val", False, cfg.seed) for i, t in enumerate(val)]
+    return plans
+
+
+def _stratified(tasks: list, n: int, emb: str) -> list:
+    """`n` of the suite's tasks keeping its category mix (largest remainder)."""
+    n = min(n, len(tasks))
+    layout = SUITES[emb]
+    total = sum(layout.values())
+    raw = {c: n * k / total for c, k in layout.items()}
+    alloc = {c: int(math.floor(v)) for c, v in raw.items()}
+    for c in sorted(raw, key=lambda c: raw[c] - alloc[c], reverse=True)[: n - sum(alloc.values())]:
+        alloc[c] += 1
+    out = []
+    for c, k in alloc.items():
+        out += [t for t in tasks if t.category == c][:k]
+    return out
+
+
+def _plan_digest(cfg: BuildConfig, plans: list[EpisodePlan]) -> str:
+    payload = json.dumps({"v": BUILD_VERSION, "vcodec": cfg.vcodec, "part": cfg.part_size,
+                          "plans": [[p.task.task_id, p.task.scene_seed, p.split, p.perturb, p.seed] for p in plans]})
+    return hashlib.sha256(payload.encode()).hexdigest()[:16]
+
+
+def parts_dir_for(out: Path) -> Path:
+    return out.parent / f"{out.name}.parts"
+
+
+def _simulate(plan: EpisodePlan) -> tuple[EpisodePlan, EpisodeData]:
+    return plan, simulate_episode(plan)
+
+
+def _episodes(plans: list[EpisodePlan], workers: int) -> Iterator[tuple[EpisodePlan, EpisodeData]]:
+    """Simulate in `workers` processes (in order) while the main process encodes videos."""
+    if workers <= 1:
+        for p in plans:
+            yield _simulate(p)
+        return
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["actionnav.datasets.sim_episodes"])
+    with ctx.Pool(workers, initializer=_ignore_sigint) as pool:
+        yield from pool.imap(_simulate, plans, chunksize=1)
+
+
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides how to stop
+
+
+def _write_part(cfg: BuildConfig, part_root: Path, items: list[tuple[EpisodePlan, EpisodeData]],
+                robot_type: str, streaming: bool = True) -> list[dict[str, Any]]:
+    from lerobot.configs.video import RGBEncoderConfig
+    from lerobot.datasets import LeRobotDataset
+
+    ds = LeRobotDataset.create(
+        repo_id=cfg.repo_id or f"local/actionnav_{cfg.recipe}", fps=schema.FPS, features=schema.dataset_features(),
+        root=part_root, robot_type=robot_type, use_videos=True, video_backend=VIDEO_BACKEND,
+        rgb_encoder=RGBEncoderConfig(vcodec=cfg.vcodec),
+        # Encode while frames arrive: no temporary PNGs and no encoder process pool per episode.
+        streaming_encoding=streaming,
+    )
+    records: list[dict[str, Any]] = []
+    try:
+        for plan, data in items:
+            for t in range(data.length):
+                ds.add_frame({
+                    schema.LIVE_IMAGE: data.live[t],
+                    schema.REFERENCE_IMAGE: data.reference[t],
+                    schema.STATE: data.state[t],
+                    schema.ACTION: data.action[t],
+                    schema.TASK: plan.task.instruction,
+                })
+            ds.save_episode()
+            records.append({
+                "episode_index": plan.index, "split": plan.split, "embodiment": plan.task.embodiment,
+                "scene_seed": plan.task.scene_seed, "scene_kind": plan.task.scene_kind, "task_id": plan.task.task_id,
+                "category": plan.task.category, "instruction": plan.task.instruction, "perturbed": data.perturbed,
+                "expert_success": data.success, "length": data.length,
+            })
+    finally:
+        ds.finalize()  # an unfinalized v3 dataset has unreadable parquet files
+    return records
+
+
+def build(cfg: BuildConfig) -> dict[str, Any]:
+    """Build (or resume) the dataset at `cfg.out`; returns a summary."""
+    out = Path(cfg.out)
+    if (out / schema.SIDECAR_FILE).exists() and json.loads((out / schema.SIDECAR_FILE).read_text()).get("complete"):
+        logger.info("%s is already complete", out)
+        return json.loads((out / schema.SIDECAR_FILE).read_text())["summary"]
+    t_start = time.time()
+    plans = plan_episodes(cfg)
+    emb = plans[0].task.embodiment if plans else (cfg.embodiment or RECIPES[cfg.recipe].embodiment)
+    digest = _plan_digest(cfg, plans)
+    parts = parts_dir_for(out)
+    parts.mkdir(parents=True, exist_ok=True)
+    plan_file = parts / "plan.json"
+    if plan_file.exists() and json.loads(plan_file.read_text())["digest"] != digest:
+        raise SystemExit(f"{parts} holds a build with different settings; remove it or choose another --out")
+    plan_file.write_text(json.dumps({"digest": digest, "episodes": len(plans)}))
+
+    chunks = [plans[i:i + cfg.part_size] for i in range(0, len(plans), cfg.part_size)]
+    todo = [k for k in range(len(chunks)) if not (parts / f"part_{k:04d}" / DONE_MARKER).exists()]
+    for k in todo:  # a part without its marker was interrupted: rebuild it from scratch
+        shutil.rmtree(parts / f"part_{k:04d}", ignore_errors=True)
+    sim_frames_t0 = time.time()
+    bar = tqdm(total=len(plans), initial=len(plans) - sum(len(chunks[k]) for k in todo), desc=f"build_sim {cfg.recipe}", unit="ep")
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)  # SIGTERM: finalize like Ctrl-C
+    episodes = _episodes([p for k in todo for p in chunks[k]], cfg.workers)
+    try:
+        for k in todo:
+            root = parts / f"part_{k:04d}"
+            items = []
+            for _ in chunks[k]:
+                items.append(next(episodes))
+                bar.update(1)
+            for attempt in range(1, ENCODE_ATTEMPTS + 1):
+                # the streaming encoder is fast but can lose a file's last frame; retries encode per episode
+                records = _write_part(cfg, root, items, emb, streaming=attempt == 1)
+                short = _short_videos(root)
+                if not short:
+                    break
+                logger.warning("%s: videos with missing frames (%s); encoding the part again (%d/%d)",
+                               root.name, ", ".join(short), attempt, ENCODE_ATTEMPTS)
+                shutil.rmtree(root)
+            else:
+                raise RuntimeError(f"{root}: the video encoder kept losing frames ({', '.join(short)}); "
+                                   "try another --vcodec (e.g. libx264)")
+            (root / DONE_MARKER).write_text(json.dumps({"episodes": records}))
+    finally:
+        bar.close()
+        episodes.close()
+        signal.signal(signal.SIGTERM, previous)
+    build_s = time.time() - sim_frames_t0
+    summary = _merge(cfg, out, parts, len(chunks), digest)
+    built = sum(len(chunks[k]) for k in todo)
+    frames = sum(r["length"] for k in todo for r in json.loads((parts / f"part_{k:04d}" / DONE_MARKER).read_text())["episodes"])
+    summary.update({"elapsed_s": round(time.time() - t_start, 1), "this_run_build_s": round(build_s, 1),
+                    "this_run_episodes": built, "this_run_frames_per_s": round(frames / max(build_s, 1e-9), 1),
+                    "workers": cfg.workers})
+    _write_sidecar(out, summary, parts, len(chunks), complete=True)
+    shutil.rmtree(parts, ignore_errors=True)
+    return summary
+
+
+def _short_videos(root: Path) -> list[str]:
+    """'episode N key' for every episode whose encoded video holds fewer frames than the episode has rows.
+
+    The streaming encoder has been seen to drop the last frame of a file now and then; a dataset with a
+    short video fails much later, inside training, so it is caught here.
+    """
+    from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
+
+    meta = LeRobotDatasetMetadata("local/part", root=root)
+    out = []
+    for ep in meta.episodes:
+        for key in meta.video_keys:
+            frames = round((float(ep[f"videos/{key}/to_timestamp"]) - float(ep[f"videos/{key}/from_timestamp"])) * meta.fps)
+            if frames < int(ep["length"]):
+                out.append(f"episode {ep['episode_index']} {key}")
+    return out
+
+
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def _merge(cfg: BuildConfig, out: Path, parts: Path, n_parts: int, digest: str) -> dict[str, Any]:
+    from lerobot.datasets.aggregate import aggregate_datasets
+
+    if out.exists():  # an earlier merge was interrupted
+        shutil.rmtree(out)
+    repo = cfg.repo_id or f"local/actionnav_{cfg.recipe}"
+    roots = [parts / f"part_{k:04d}" for k in range(n_parts)]
+    aggregate_datasets(repo_ids=[repo] * n_parts, aggr_repo_id=repo, roots=roots, aggr_root=out)
+    records = [r for root in roots for r in json.loads((root / DONE_MARKER).read_text())["episodes"]]
+    return {"recipe": cfg.recipe, "repo_id": repo, "episodes": len(records),
+            "frames": sum(r["length"] for r in records), "plan_digest": digest}
+
+
+def _write_sidecar(out: Path, summary: dict[str, Any], parts: Path, n_parts: int, complete: bool) -> None:
+    records = [r for k in range(n_parts) for r in json.loads((parts / f"part_{k:04d}" / DONE_MARKER).read_text())["episodes"]]
+    sidecar = {
+        "source": "actionnav.datasets.build_sim",
+        "fps": schema.FPS,
+        "splits": {s: [r["episode_index"] for r in records if r["split"] == s] for s in ("train", "val")},
+        "episodes": records,
+        "summary": summary,
+        "complete": complete,
+    }
+    path = out / schema.SIDECAR_FILE
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(sidecar, indent=1))
+    tmp.replace(path)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", type=Path, required=True, help="dataset root to create")
+    ap.add_argument("--recipe", default="g1_sim", choices=sorted(RECIPES))
+    ap.add_argument("--episodes", type=int, default=None, help="total episodes (default: the recipe's)")
+    ap.add_argument("--embodiment", default=None, choices=sorted({r.embodiment for r in RECIPES.values()}))
+    ap.add_argument("--perturb-fraction", type=float, default=None, help="share of training episodes with drift")
+    ap.add_argument("--seed", type=int, default=0, help="selects the training task variants and perturbations")
+    ap.add_argument("--part-size", type=int, default=8, help="episodes per crash-safe part")
+    ap.add_argument("--workers", type=int, default=2, help="simulation processes (0/1: in-process)")
+    ap.add_argument("--repo-id", default=None)
+    ap.add_argument("--vcodec", default="libsvtav1")
+    a = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s")
+    cfg = BuildConfig(out=a.out, recipe=a.recipe, episodes=a.episodes, embodiment=a.embodiment,
+                      perturb_fraction=a.perturb_fraction, seed=a.seed, part_size=a.part_size, workers=a.workers,
+                      repo_id=a.repo_id, vcodec=a.vcodec)
+    summary = build(cfg)
+    print(json.dumps(summary, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,71 @@
+"""What the first frame shows of the world: an occupancy grid from I_0's depth alone.
+
+A real video generator sees one image and a prompt. The `sim` rehearsal therefore plans its route on this
+grid, not on the scene: the first view's depth (standing in for monocular depth on a photo) is lifted into
+3-D points, and those at obstacle height become occupied cells, each with a short shadow behind it (a
+seen face is taken to belong to an object up to `SHADOW_M` deep, the one prior about unseen space).
+Everything else the first frame does not show (outside the field of view, farther behind) is free.
+Unseen obstacles are then met by the physics when the route is driven, which is what a judge must catch.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from actionnav.envs.embodiments import get_embodiment
+from actionnav.envs.planning import RESOLUTION, OccupancyGrid
+from actionnav.envs.scenes import WALL_HEIGHT
+from actionnav.envs.sim import NavSim
+from actionnav.envs.tasks import NavTask
+
+MAX_RANGE_M = 15.0  # depth beyond this (or the far plane) says nothing reliable
+FLOOR_M, CEILING_MARGIN_M = 0.08, 0.15  # points this close to the floor or the ceiling are not obstacles
+HALF_EXTENT_M = 14.0  # the grid covers this far around the start in x and y
+SHADOW_M = 1.2  # how deep an object is assumed to be behind its visible face (a pallet is ~1.1 m)
+DEPTH_SIZE = 160  # depth image side (px): finer than a 0.1 m cell at the useful ranges
+
+
+def first_view_points(task: NavTask, size: int = DEPTH_SIZE) -> np.ndarray:
+    """(N, 2) world x, y of the obstacle surfaces visible in the task's start view, with their shadows."""
+    sim = NavSim(task.scene(), get_embodiment(task.embodiment), task.start_pose, image_size=size)
+    try:
+        depth, pos, axes, fovy = sim.render_depth()
+    finally:
+        sim.close()
+    h, w = depth.shape
+    f = 0.5 * h / math.tan(math.radians(fovy) / 2.0)
+    u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+    # Camera frame: x right, y up, looking along -z; depth is the distance along the view axis.
+    cam = np.stack([(u - w / 2) / f * depth, -(v - h / 2) / f * depth, -depth], axis=-1)
+    world = pos + cam.reshape(-1, 3) @ axes.T
+    d = depth.reshape(-1)
+    keep = (d > 0) & (d < MAX_RANGE_M) & (world[:, 2] > FLOOR_M) & (world[:, 2] < WALL_HEIGHT - CEILING_MARGIN_M)
+    seen = world[keep, :2]
+    away = seen - pos[None, :2]
+    away /= np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-6)
+    steps = np.arange(0.1, SHADOW_M + 1e-9, 0.1)  # (S,) one grid cell apart
+    shadow = seen[:, None] + away[:, None] * steps[None, :, None]  # (N, S, 2)
+    return np.concatenate([seen, shadow.reshape(-1, 2)])
+
+
+def first_view_grid(task: NavTask, inflate: float, resolution: float = RESOLUTION,
+                    points: np.ndarray | None = None) -> OccupancyGrid:
+    """Occupancy grid around the start with only the obstacles the first view shows; `clearance` is each
+    cell's distance to the nearest seen obstacle point (unseen space is free)."""
+    pts = first_view_points(task) if points is None else points
+    x0, y0 = task.start_pose[0] - HALF_EXTENT_M, task.start_pose[1] - HALF_EXTENT_M
+    n = int(round(2 * HALF_EXTENT_M / resolution)) + 1
+    occupied = np.zeros((n, n), np.uint8)
+    if len(pts):
+        j = np.round((pts[:, 0] - x0) / resolution).astype(int)
+        i = np.round((pts[:, 1] - y0) / resolution).astype(int)
+        ok = (i >= 0) & (i < n) & (j >= 0) & (j < n)
+        occupied[i[ok], j[ok]] = 1
+    # Distance (in cells) from each cell to the nearest occupied one; a cell's own point is half a cell away.
+    free = np.where(occupied > 0, 0, 255).astype(np.uint8)
+    cells = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) if occupied.any() else np.full((n, n), 1e6)
+    clearance = np.maximum(cells.astype(np.float64) - 0.5, 0.0) * resolution
+    return OccupancyGrid((float(x0), float(y0)), resolution, clearance, float(inflate))
