@@ -22,6 +22,8 @@ ENV_REFERENCE_VIDEO = "reference_video"  # (T_ref, H, W, 3) uint8, padded with i
 ENV_REFERENCE_LENGTH = "reference_length"  # (1,) number of real frames in reference_video
 REFERENCE_VIDEO = "observation.reference_video"  # what the policy receives: (B, T_ref, H, W, 3) float 0..255
 REFERENCE_LENGTH = "observation.reference_length"  # (B, 1)
+ENV_EXPERT_ACTION = "expert_action"  # (3,) the expert's command for this step (with expose_expert_action only)
+EXPERT_ACTION = "observation.expert_action"  # what the nav_replay expert policy reads
 
 # Actions are normalised velocity commands in [-1, 1]: the fraction of the embodiment's own limit
 # (metres per second for x/y, radians per second for theta, see actionnav.envs.embodiments).

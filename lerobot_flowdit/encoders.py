@@ -46,6 +46,17 @@ def prepare_frames(frames: Tensor, size: int) -> Tensor:
     return ((x - mean) / std).reshape(*lead, 3, size, size)
 
 
+def load_by_name(model_cls, name: str, what: str, flag: str):
+    """`model_cls.from_pretrained(name)`; a failure names the command-line flag that chose `name`."""
+    try:
+        return model_cls.from_pretrained(name)
+    except OSError as err:
+        raise OSError(
+            f"Could not load the {what} {name!r} ({flag}): {err}. "
+            "Give a Hub name that is in your cache or a local directory saved with save_pretrained."
+        ) from err
+
+
 class FrozenEncoders:
     """DINOv2 (images) and CLIP (text), loaded by name with `from_pretrained` and never trained.
 
@@ -55,20 +66,9 @@ class FrozenEncoders:
     """
 
     def __init__(self, vision_name: str, text_name: str, batch_size: int = 32) -> None:
-        try:
-            self.vision = AutoModel.from_pretrained(vision_name)
-        except OSError as err:
-            raise OSError(
-                f"Could not load the vision backbone {vision_name!r} (--policy.vision_backbone): {err}. "
-                "Give a Hub name that is in your cache or a local directory saved with save_pretrained."
-            ) from err
-        try:
-            self.text = CLIPTextModelWithProjection.from_pretrained(text_name)
-        except OSError as err:
-            raise OSError(
-                f"Could not load the CLIP text encoder {text_name!r} (--policy.text_encoder): {err}. "
-                "Give a Hub name that is in your cache or a local directory saved with save_pretrained."
-            ) from err
+        self.vision = load_by_name(AutoModel, vision_name, "vision backbone", "--policy.vision_backbone")
+        self.text = load_by_name(CLIPTextModelWithProjection, text_name, "CLIP text encoder",
+                                 "--policy.text_encoder")
         for model in (self.vision, self.text):
             model.eval().requires_grad_(False)
         self.batch_size = batch_size

@@ -60,8 +60,21 @@ def model_identity(name: str) -> str:
     return f"{path.resolve()}:{_digest_files(files)[:16]}"
 
 
+class HashedKey:
+    """Mixin for a cache's frozen key dataclass: its entry folder, under the dataset's `folder`, is named by a
+    hash of every field."""
+
+    folder = CACHE_DIR
+
+    def digest(self) -> str:
+        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:20]
+
+    def entry(self, root: Path) -> Path:
+        return root / self.folder / self.digest()
+
+
 @dataclass(frozen=True)
-class CacheKey:
+class CacheKey(HashedKey):
     vision_backbone: str
     text_encoder: str
     image_size: int
@@ -73,9 +86,6 @@ class CacheKey:
         return cls(model_identity(vision_backbone), model_identity(text_encoder), image_size,
                    dataset_fingerprint(root))
 
-    def digest(self) -> str:
-        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:20]
-
 
 def episode_window(episode_from: Tensor, episode_to: Tensor, index: Tensor, episode: Tensor,
                    offsets: tuple[int, ...]) -> Tensor:
@@ -84,6 +94,19 @@ def episode_window(episode_from: Tensor, episode_to: Tensor, index: Tensor, epis
     hi = episode_to[episode][:, None] - 1
     idx = index[:, None] + torch.tensor(offsets, device=index.device)[None]
     return torch.maximum(torch.minimum(idx, hi), lo)
+
+
+def read_manifest(root: Path, key: HashedKey) -> tuple[Path, dict] | None:
+    """(entry, manifest) of `key`'s entry if it was built for `key` and completed, else None: nothing else
+    is trusted."""
+    entry = key.entry(root)
+    try:
+        manifest = json.loads((entry / "manifest.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    if manifest.get("key") != asdict(key) or not manifest.get("complete"):
+        return None
+    return entry, manifest
 
 
 def write_entry(final: Path, write: Callable[[Path], dict]) -> None:
@@ -122,19 +145,11 @@ class FeatureCache:
                             self.episode_from.to(device), self.episode_to.to(device))
 
 
-def cache_path(root: Path, key: CacheKey) -> Path:
-    return root / CACHE_DIR / key.digest()
-
-
 def load_cache(root: Path, key: CacheKey) -> FeatureCache | None:
     """The complete entry for `key`, or None. Entries without a matching manifest are ignored."""
-    entry = cache_path(root, key)
-    try:
-        manifest = json.loads((entry / "manifest.json").read_text())
-    except (OSError, json.JSONDecodeError):
+    if (found := read_manifest(root, key)) is None:
         return None
-    if manifest.get("key") != asdict(key) or not manifest.get("complete"):
-        return None
+    entry, manifest = found
     try:
         tensors = load_file(entry / "features.safetensors")
         cache = FeatureCache(
@@ -212,11 +227,11 @@ def build_cache(
     if problem:  # the encoders gave NaN/inf: the frames themselves are at fault, caching them would train on it
         raise ValueError(f"the frozen encoders give non-finite features for {root} ({problem}); "
                          "check those frames of the dataset")
-    write_entry(cache_path(root, key), write)
-    log.info("feature cache written to %s", cache_path(root, key))
+    write_entry(key.entry(root), write)
+    log.info("feature cache written to %s", key.entry(root))
     cache = load_cache(root, key)
     if cache is None:
-        raise OSError(f"the feature cache just written to {cache_path(root, key)} cannot be read back; "
+        raise OSError(f"the feature cache just written to {key.entry(root)} cannot be read back; "
                       "check the disk, delete that folder and run again")
     return cache
 

@@ -17,8 +17,6 @@ when complete (`feature_cache.write_entry`), so a crash never leaves an entry th
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
 import logging
 from collections import defaultdict
 from dataclasses import asdict, dataclass
@@ -32,7 +30,9 @@ from tqdm import tqdm
 
 from actionnav import schema
 from lerobot_flowdit.encoders import IMAGENET_MEAN, IMAGENET_STD
-from lerobot_flowdit.feature_cache import CAMERAS, dataset_fingerprint, episode_window, write_entry
+from lerobot_flowdit.feature_cache import (
+    CAMERAS, HashedKey, dataset_fingerprint, episode_window, read_manifest, write_entry,
+)
 
 CACHE_DIR = "frame_cache"
 CACHE_FORMAT = 1  # bump when the resizing or the file layout changes
@@ -40,7 +40,8 @@ log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
-class FrameCacheKey:
+class FrameCacheKey(HashedKey):
+    folder = CACHE_DIR
     size: int  # the flow CNN's input size (f)
     image_size: int  # the backbone size frames are brought to first, as at inference
     dataset: str
@@ -49,9 +50,6 @@ class FrameCacheKey:
     @classmethod
     def for_dataset(cls, root: Path, size: int, image_size: int = schema.IMAGE_SIZE) -> FrameCacheKey:
         return cls(size, image_size, dataset_fingerprint(root))
-
-    def digest(self) -> str:
-        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:20]
 
 
 def small_frames(frames: Tensor, size: int, image_size: int = schema.IMAGE_SIZE) -> Tensor:
@@ -92,19 +90,11 @@ class FrameCache:
         return ((x - mean) / std).reshape(*idx.shape, *x.shape[1:])
 
 
-def cache_path(root: Path, key: FrameCacheKey) -> Path:
-    return root / CACHE_DIR / key.digest()
-
-
 def load_frame_cache(root: Path, key: FrameCacheKey) -> FrameCache | None:
     """The complete entry for `key`, or None. Entries without a matching manifest are ignored."""
-    entry = cache_path(root, key)
-    try:
-        manifest = json.loads((entry / "manifest.json").read_text())
-    except (OSError, json.JSONDecodeError):
+    if (found := read_manifest(root, key)) is None:
         return None
-    if manifest.get("key") != asdict(key) or not manifest.get("complete"):
-        return None
+    entry, manifest = found
     try:
         frames = {cam: np.load(entry / f"{cam}.npy", mmap_mode="r") for cam in manifest["cameras"]}
         bounds = np.load(entry / "episodes.npy")
@@ -172,8 +162,8 @@ def build_frame_cache(root: Path, repo_id: str, size: int, image_size: int = sch
         np.save(tmp / "episodes.npy", bounds.astype(np.int64))
         return {"key": asdict(key), "cameras": cameras, "frames": total}
 
-    write_entry(cache_path(root, key), write)
-    log.info("frame cache written to %s", cache_path(root, key))
+    write_entry(key.entry(root), write)
+    log.info("frame cache written to %s", key.entry(root))
     cache = load_frame_cache(root, key)
     assert cache is not None
     return cache

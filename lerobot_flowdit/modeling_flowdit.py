@@ -1,7 +1,7 @@
 """FlowDiT policy: a thin LeRobot policy over the model that holds conditioning, sampling and loss."""
 
-from __future__ import annotations
-
+# No `from __future__ import annotations`: LeRobot's tooling reads the `config` annotation of
+# `FlowDiTPolicy.__init__` as the config class itself, as its in-tree policies give it.
 import contextlib
 import copy
 import logging
@@ -21,7 +21,9 @@ from lerobot_flowdit import processor_flowdit  # noqa: F401  (registers the step
 from actionnav import schema
 from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
 from lerobot_flowdit.dit import ActionDiT
-from lerobot_flowdit.encoders import ConditionNorm, FlowEncoder, FrozenEncoders, prepare_frames, thumbnail_descriptor
+from lerobot_flowdit.encoders import (
+    ConditionNorm, FlowEncoder, FrozenEncoders, prepare_frames, thumbnail_descriptor,
+)
 from lerobot_flowdit.dataset_checks import check_actions
 from lerobot_flowdit.feature_cache import FeatureCache, build_cache
 from lerobot_flowdit.frame_cache import FrameCache, build_frame_cache
@@ -55,7 +57,7 @@ class ReferenceFeatures:
     thumbs: Tensor
     bands: Tensor
 
-    def rows(self, index: Tensor) -> ReferenceFeatures:
+    def rows(self, index: Tensor) -> "ReferenceFeatures":
         """The features of the batch rows `index` (repeats allowed)."""
         return ReferenceFeatures(
             vision=self.vision[index], pairs={g: p[index] for g, p in self.pairs.items()},

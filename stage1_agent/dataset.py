@@ -15,8 +15,9 @@ from typing import Any
 
 import numpy as np
 
+from actionnav import schema
+from actionnav.files import atomic_write_json
 from stage1_agent.generators.frames import fit_image
-from stage1_agent.memory import atomic_write_json
 from stage1_agent.video_io import read_mp4, resample
 
 SIDECAR_KIND = "stage1_goal_videos"
@@ -39,8 +40,6 @@ def build_goal_dataset(reports: list[tuple[Path, dict[str, Any]]], root: Path, r
                        include_failed: bool = True) -> int:
     """Write (replacing) a dataset at `root` from finished task folders; returns the episode count."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
-    from actionnav import schema
-
     if root.exists():
         shutil.rmtree(root)
     rows = [(f, r) for f, r in reports if r.get("video") and (include_failed or r["passed"])]
@@ -70,8 +69,6 @@ def build_goal_dataset(reports: list[tuple[Path, dict[str, Any]]], root: Path, r
 
 
 def write_sidecar(root: Path, episodes: list[dict[str, Any]]) -> None:
-    from actionnav import schema
-
     atomic_write_json(root / schema.SIDECAR_FILE, {
         "kind": SIDECAR_KIND,
         "fps": schema.FPS,
@@ -81,8 +78,6 @@ def write_sidecar(root: Path, episodes: list[dict[str, Any]]) -> None:
 
 
 def read_sidecar(root: Path) -> dict[str, Any]:
-    from actionnav import schema
-
     return json.loads((root / schema.SIDECAR_FILE).read_text())
 
 

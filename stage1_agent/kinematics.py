@@ -1,8 +1,8 @@
 """Embodiment limits and the motion-plan -> velocity-profile integration used by the geometric
 generators and the judge's kinematic checks.
 
-Limits come from the simulator's embodiment table when it is importable, so Stage I, the dataset
-actions and the envs agree on what a normalised command of 1.0 means; the fallback mirrors it.
+Limits come from the world's embodiment table, so Stage I, the dataset actions and the envs agree on
+what a normalised command of 1.0 means.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from actionnav.envs.embodiments import get_embodiment
 from stage1_agent.records import MotionPlan
 
 
@@ -27,22 +28,13 @@ class Limits:
     cruise: float  # fraction of vx_max a nominal clip walks/drives/flies at
 
 
-_FALLBACK = {
-    "g1": Limits("g1", 1.0, 0.5, 1.0, 1.5, "lateral", 1.2, 75.0, 0.6),
-    "wheeled": Limits("wheeled", 0.8, 0.0, 1.5, 0.8, "none", 0.4, 75.0, 0.6),
-    "drone": Limits("drone", 1.5, 0.6, 1.2, 2.0, "climb", 1.2, 85.0, 0.5),
-}
+CRUISE = {"g1": 0.6, "wheeled": 0.6, "drone": 0.5}  # fraction of vx_max a nominal clip moves at
 
 
 def limits_for(embodiment: str) -> Limits:
-    fallback = _FALLBACK[embodiment]
-    try:
-        from actionnav.envs.embodiments import get_embodiment
-    except ImportError:
-        return fallback
     e = get_embodiment(embodiment)
     return Limits(e.name, e.vx_max, e.vy_max, e.omega_max, e.accel_max, e.vy_mode, e.camera_height, e.fovy_deg,
-                  fallback.cruise)
+                  CRUISE[embodiment])
 
 
 @dataclass(frozen=True)

@@ -17,11 +17,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Paint colours of the sim's coloured landmarks (mirrors actionnav.envs.scenes.COLOURS).
-PAINT: dict[str, tuple[float, float, float]] = {
-    "red": (0.85, 0.12, 0.12), "green": (0.1, 0.7, 0.2), "blue": (0.12, 0.3, 0.9),
-    "yellow": (0.95, 0.85, 0.1), "orange": (0.95, 0.5, 0.1), "purple": (0.55, 0.2, 0.75),
-}
+from actionnav.envs.embodiments import get_embodiment
+from actionnav.envs.scenes import COLOURS
+
+# Paint colours of the sim's coloured landmarks (RGB, no alpha).
+PAINT: dict[str, tuple[float, float, float]] = {name: rgba[:3] for name, rgba in COLOURS.items()}
 HUE_TOL_DEG = 16.0  # max hue distance to the paint (and it must be the nearest paint hue)
 MIN_SATURATION = 0.6  # HSV saturation (max-min)/max: paints ~0.75-0.9, cardboard / wood browns ~0.45-0.55 when lit
 MIN_CHROMA = 50.0  # max-min in 0..255: drops dark, noisy pixels whose saturation means nothing
@@ -49,16 +49,10 @@ class Sighting:
 
 
 def camera_for(embodiment: str, height_m: float | None = None) -> Camera:
-    """The embodiment's camera from the sim's embodiment table (fallback: the documented rigs)."""
-    fallback = {"g1": (75.0, 1.2, -12.0), "wheeled": (75.0, 0.4, -3.0), "drone": (85.0, 1.2, -8.0)}[embodiment]
-    try:
-        from actionnav.envs.embodiments import get_embodiment
-
-        e = get_embodiment(embodiment)
-        fovy, h, pitch = e.fovy_deg, e.camera_height, e.camera_pitch_deg
-    except ImportError:
-        fovy, h, pitch = fallback
-    return Camera(float(fovy), float(height_m if height_m is not None else h), float(pitch))
+    """The embodiment's camera from the world's embodiment table."""
+    e = get_embodiment(embodiment)
+    h = height_m if height_m is not None else e.camera_height
+    return Camera(float(e.fovy_deg), float(h), float(e.camera_pitch_deg))
 
 
 def paint_of(phrase: str) -> str | None:

@@ -2,21 +2,14 @@
 
 from __future__ import annotations
 
-import importlib
 import json
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
+from actionnav.envs.rehearsal import render_route
+from actionnav.envs.tasks import NavTask, make_task_suite
 from stage1_agent.records import InputError, Task
-
-
-def _sim_tasks_module() -> Any:
-    try:
-        return importlib.import_module("actionnav.envs.tasks")
-    except ImportError as err:
-        raise RuntimeError("the sim task suite (actionnav.envs.tasks) is not available") from err
 
 
 def read_image(path: str | Path) -> np.ndarray:
@@ -32,41 +25,33 @@ def read_image(path: str | Path) -> np.ndarray:
     return np.ascontiguousarray(img[..., ::-1])
 
 
-def sim_first_frame(nav_task: Any) -> np.ndarray | None:
-    """The start observation of a sim task (rendered by the rehearsal module), if the API offers it."""
-    try:
-        rehearsal = importlib.import_module("actionnav.envs.rehearsal")
-    except ImportError:
-        return None
-    render = rehearsal.render_route(nav_task, np.zeros((0, 3), np.float32))  # frame 0 is the start view
+def sim_first_frame(nav_task: NavTask) -> np.ndarray:
+    """The start observation of a sim task: the first frame of an empty route."""
+    render = render_route(nav_task, np.zeros((0, 3), np.float32))
     return np.asarray(render.frames[0], dtype=np.uint8)
 
 
-def task_from_nav(nav_task: Any, *, with_image: bool = True) -> Task:
+def task_from_nav(nav_task: NavTask, *, with_image: bool = True) -> Task:
     return Task(
         task_id=str(nav_task.task_id),
         instruction=str(nav_task.instruction),
         embodiment=str(nav_task.embodiment),
         image=sim_first_frame(nav_task) if with_image else None,
         sim_task=nav_task,
-        category=str(getattr(nav_task, "category", "")),
+        category=str(nav_task.category),
     )
 
 
 def sim_suite(embodiment: str, split: str = "train", *, with_image: bool = False) -> list[Task]:
     """The sim suite; first frames are rendered only when asked (photo generators such as `egomotion` need them)."""
-    return [task_from_nav(t, with_image=with_image) for t in _sim_tasks_module().make_task_suite(embodiment, split)]
+    return [task_from_nav(t, with_image=with_image) for t in make_task_suite(embodiment, split)]
 
 
 def sim_task_by_id(task_id: str) -> Task:
-    mod = _sim_tasks_module()
-    getter = getattr(mod, "get_task", None)
-    if getter is not None:
-        return task_from_nav(getter(task_id))
     for emb in ("g1", "drone", "wheeled"):
         for split in ("train", "val", "test"):
             try:
-                suite = mod.make_task_suite(emb, split)
+                suite = make_task_suite(emb, split)
             except (ValueError, KeyError):
                 continue
             for t in suite:

@@ -80,7 +80,7 @@ def test_a_damaged_or_non_finite_cache_is_rebuilt(dataset_copy, tiny_backbones, 
     vision, text = (str(p) for p in tiny_backbones)
     key = fc.CacheKey.for_dataset(root, vision, text, 224)
     clean = fc.build_cache(root, repo_id, vision, text)
-    path = fc.cache_path(root, key) / "features.safetensors"
+    path = key.entry(root) / "features.safetensors"
     tensors = load_file(path)
     tensors["observation.images.front"][20] = float("nan")  # episode 1 (16 frames each), frame 4
     save_file(tensors, path)

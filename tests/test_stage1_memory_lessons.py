@@ -234,7 +234,7 @@ def test_memory_and_report_files_get_the_normal_permissions(tmp_path) -> None:
     """Atomic JSON writes give what open() would (0644 under umask 022), not the temp file's 0600."""
     import os
 
-    from stage1_agent.memory import atomic_write_json
+    from actionnav.files import atomic_write_json
 
     old = os.umask(0o022)
     try:

@@ -15,7 +15,6 @@ import argparse
 import hashlib
 import json
 import logging
-import math
 import multiprocessing
 import shutil
 import signal
@@ -28,8 +27,9 @@ from typing import Any
 from tqdm import tqdm
 
 from actionnav import schema
-from actionnav.datasets.sim_episodes import EpisodePlan, EpisodeData, simulate_episode
-from actionnav.envs.tasks import SUITES, make_task_suite, make_task_variants
+from actionnav.datasets.sim_episodes import EpisodeData, EpisodePlan, simulate_episode
+from actionnav.envs.tasks import SUITES, apportion, make_task_suite, make_task_variants
+from actionnav.files import atomic_write_json
 
 logger = logging.getLogger(__name__)
 
@@ -99,15 +99,8 @@ def plan_episodes(cfg: BuildConfig) -> list[EpisodePlan]:
 
 def _stratified(tasks: list, n: int, emb: str) -> list:
     """`n` of the suite's tasks keeping its category mix (largest remainder)."""
-    n = min(n, len(tasks))
-    layout = SUITES[emb]
-    total = sum(layout.values())
-    raw = {c: n * k / total for c, k in layout.items()}
-    alloc = {c: int(math.floor(v)) for c, v in raw.items()}
-    for c in sorted(raw, key=lambda c: raw[c] - alloc[c], reverse=True)[: n - sum(alloc.values())]:
-        alloc[c] += 1
     out = []
-    for c, k in alloc.items():
+    for c, k in apportion(SUITES[emb], min(n, len(tasks))).items():
         out += [t for t in tasks if t.category == c][:k]
     return out
 
@@ -283,11 +276,7 @@ def _write_sidecar(out: Path, summary: dict[str, Any], parts: Path, n_parts: int
         "summary": summary,
         "complete": complete,
     }
-    path = out / schema.SIDECAR_FILE
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(sidecar, indent=1))
-    tmp.replace(path)
+    atomic_write_json(out / schema.SIDECAR_FILE, sidecar, sort_keys=False)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from actionnav import schema
+from actionnav.geometry import wrap_angle
 
 ResizeMode = Literal["crop", "letterbox"]
 
@@ -87,10 +88,6 @@ class SourceError(ValueError):
 
 # ---------------------------------------------------------------------------------------------
 # Geometry and time
-
-
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def velocities_from_poses(xy: np.ndarray, yaw: np.ndarray, dt: float, lateral: bool) -> np.ndarray:
@@ -322,6 +319,13 @@ def convert_sources(writer: Any, jobs: list[Any], source_of: Callable[[Any], str
             bar.update(1)
             if result.error:
                 tqdm.write(f"SKIPPED {result.source}: {result.error}", file=sys.stderr)
+
+
+def print_summary(writer: Any) -> int:
+    """The closed writer's summary on stdout, and where its JSON lies; the command's exit status."""
+    print(writer.summary.render())
+    print(f"summary: {writer.summary_path}")
+    return 0
 
 
 # ---------------------------------------------------------------------------------------------

@@ -22,17 +22,10 @@ import numpy as np
 from tqdm import tqdm
 
 from actionnav.datasets.convert_common import (
-    convert_sources,
-    ResampleSpec,
-    SourceError,
-    SourceResult,
-    VelocityLimits,
-    add_common_args,
-    build_episode,
-    segments,
-    split_points,
-    wrap_angle,
+    ResampleSpec, SourceError, SourceResult, VelocityLimits, add_common_args, build_episode,
+    convert_sources, print_summary, segments, split_points,
 )
+from actionnav.geometry import wrap_angle
 
 # Unitree G1 velocity-command ranges as commonly used for its Isaac Lab locomotion policies
 # (forward 1.0 m/s, lateral 0.5 m/s, yaw 1.0 rad/s); the hardware walks faster, the policies don't.
@@ -367,9 +360,7 @@ def main(argv: list[str] | None = None) -> int:
             tqdm.write(f"SKIPPED {b.source}: {b.error}", file=sys.stderr)
         convert_sources(writer, jobs, lambda j: j.source, convert_humanoid_source, args.workers, "humanoid",
                         "episode")
-    print(writer.summary.render())
-    print(f"summary: {writer.summary_path}")
-    return 0
+    return print_summary(writer)
 
 
 if __name__ == "__main__":

@@ -19,16 +19,8 @@ import h5py
 import numpy as np
 
 from actionnav.datasets.convert_common import (
-    convert_sources,
-    ResampleSpec,
-    SourceError,
-    SourceResult,
-    VelocityLimits,
-    add_common_args,
-    build_episode,
-    decode_image_bytes,
-    segments,
-    split_points,
+    ResampleSpec, SourceError, SourceResult, VelocityLimits, add_common_args, build_episode,
+    convert_sources, decode_image_bytes, print_summary, segments, split_points,
 )
 
 IMAGES = "images/rgb_left"
@@ -212,9 +204,7 @@ def main(argv: list[str] | None = None) -> int:
             for p in files
         ]
         convert_sources(writer, jobs, lambda j: j.source, convert_recon_file, args.workers, "RECON", "file")
-    print(writer.summary.render())
-    print(f"summary: {writer.summary_path}")
-    return 0
+    return print_summary(writer)
 
 
 if __name__ == "__main__":

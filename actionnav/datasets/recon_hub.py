@@ -23,15 +23,16 @@ from pathlib import Path
 import numpy as np
 
 from actionnav.datasets.convert_common import (
-    convert_sources,
-    ResampleSpec,
-    SourceResult,
-    VelocityLimits,
-    add_common_args,
-    build_episode,
+    ResampleSpec, SourceResult, VelocityLimits, add_common_args, build_episode, convert_sources,
+    print_summary,
 )
 from actionnav.datasets.convert_recon import JACKAL_LIMITS
-from actionnav.datasets.writer import VIDEO_BACKEND, ConversionOptions, ResumableDatasetWriter, state_dir_for
+from actionnav.datasets.writer import (
+    VIDEO_BACKEND,
+    ConversionOptions,
+    ResumableDatasetWriter,
+    state_dir_for,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -69,7 +70,9 @@ def ensure_v30(src: Path, work: Path, repo_id: str) -> Path:
     done = copy / "meta" / "info.json"
     if done.exists() and json.loads(done.read_text()).get("codebase_version") == "v3.0":
         return copy
-    from lerobot.scripts.convert_dataset_v21_to_v30 import convert_dataset  # LeRobot's own converter
+    from lerobot.scripts.convert_dataset_v21_to_v30 import (
+        convert_dataset,  # LeRobot's own converter
+    )
 
     shutil.rmtree(copy, ignore_errors=True)
     shutil.rmtree(copy.parent / f"{copy.name}_old", ignore_errors=True)
@@ -225,9 +228,7 @@ def main(argv: list[str] | None = None) -> int:
         convert_sources(writer, episodes, lambda e: f"episode_{e:06d}",
                         lambda e: convert_episode(ds, e, layout, spec, limits, args.instruction), 0, "recon-hub",
                         "episode")
-    print(writer.summary.render())
-    print(f"summary: {writer.summary_path}")
-    return 0
+    return print_summary(writer)
 
 
 if __name__ == "__main__":

@@ -13,11 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from actionnav.envs.embodiments import get_embodiment
-from actionnav.envs.episode import wrap_angle
 from actionnav.envs.expert import ExpertParams, Perturbation, run_expert
 from actionnav.envs.rehearsal import render_route
 from actionnav.envs.sim import NavSim
 from actionnav.envs.tasks import NavTask
+from actionnav.geometry import wrap_angle
 
 HEADING_WEIGHT = 0.5  # metres of position error per radian of heading error when matching progress
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -32,6 +31,7 @@ from lerobot.datasets import LeRobotDataset
 
 from actionnav import schema
 from actionnav.datasets.convert_common import Episode, SourceResult, VelocityLimits
+from actionnav.files import atomic_write_json
 
 logger = logging.getLogger(__name__)
 
@@ -46,15 +46,6 @@ VIDEO_BACKEND = "pyav"  # chosen explicitly: torchcodec needs FFmpeg shared libr
 def state_dir_for(out: Path) -> Path:
     """Progress state lives next to the dataset, not inside it, so it is never uploaded with it."""
     return out.parent / f"{out.name}.convert"
-
-
-def _atomic_write_json(path: Path, payload: dict[str, Any]) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with open(tmp, "w") as f:
-        json.dump(payload, f, indent=2, sort_keys=True)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def _listed_files(root: Path) -> list[str]:
@@ -186,7 +177,7 @@ class ResumableDatasetWriter:
             else:
                 logger.error("interrupted inside a source: the next run rolls back to the last commit")
             self.summary.elapsed_s = round(time.monotonic() - self._t0, 3)
-            _atomic_write_json(self.state / "summary.json", self.summary.to_json())
+            atomic_write_json(self.state / "summary.json", self.summary.to_json(), indent=2)
 
     # -- public -----------------------------------------------------------------------------
 
@@ -285,7 +276,7 @@ class ResumableDatasetWriter:
             "episodes": [],
         }
         ledger = {"version": LEDGER_VERSION, "identity": self.options.identity(), "committed": self._committed}
-        _atomic_write_json(self.ledger_path, ledger)
+        atomic_write_json(self.ledger_path, ledger, indent=2)
 
     def _rollback_and_resume(self) -> None:
         committed = self._committed
@@ -327,7 +318,7 @@ class ResumableDatasetWriter:
         if self._dataset is None:
             return
         meta = self._dataset.meta
-        _atomic_write_json(self.out / schema.SIDECAR_FILE, self._sidecar)
+        atomic_write_json(self.out / schema.SIDECAR_FILE, self._sidecar, indent=2)
         sources = dict(self._committed["sources"]) if self._committed else {}
         sources.update(self._uncommitted_sources)
         seq = (self._committed["seq"] + 1) if self._committed else 1
@@ -346,10 +337,8 @@ class ResumableDatasetWriter:
             "total_frames": meta.total_frames,
             "files": _listed_files(self.out),
         }
-        _atomic_write_json(
-            self.ledger_path,
-            {"version": LEDGER_VERSION, "identity": self.options.identity(), "committed": committed},
-        )
+        ledger = {"version": LEDGER_VERSION, "identity": self.options.identity(), "committed": committed}
+        atomic_write_json(self.ledger_path, ledger, indent=2)
         for old in self.state.glob("checkpoint-*"):
             if old.name != name:
                 shutil.rmtree(old, ignore_errors=True)

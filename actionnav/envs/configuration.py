@@ -20,8 +20,8 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 
 from actionnav import schema
 from actionnav.envs.gym_env import ActionNavEnv
-from actionnav.envs.vector import LazySyncVectorEnv
 from actionnav.envs.tasks import EPISODE_CAP, NavTask, make_task_suite, suite_categories
+from actionnav.envs.vector import LazySyncVectorEnv
 
 
 @EnvConfig.register_subclass("actionnav")
@@ -52,7 +52,7 @@ class ActionNavEnvConfig(EnvConfig):
             f"pixels/{schema.ENV_REFERENCE_CAMERA}": schema.REFERENCE_IMAGE,
             schema.ENV_REFERENCE_VIDEO: schema.REFERENCE_VIDEO,
             schema.ENV_REFERENCE_LENGTH: schema.REFERENCE_LENGTH,
-            "expert_action": "observation.expert_action",
+            schema.ENV_EXPERT_ACTION: schema.EXPERT_ACTION,
         }
     )
 

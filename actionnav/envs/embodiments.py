@@ -77,72 +77,34 @@ class Embodiment:
 
 # Unitree G1: 1.32 m tall, ~0.45 m shoulder width, head camera ~1.2 m. Walking speed is limited to a
 # conservative 1.0 m/s forward, 0.5 m/s sideways and 1.0 rad/s yaw (the locomotion policy's range).
+# Each record lists: the action channels; velocity limits (m/s, m/s, rad/s); their accelerations; the body;
+# the camera rig; then the rig's visual motion (gait or banking).
 G1_EMBODIMENT = Embodiment(
-    name=G1,
-    vx_max=1.0,
-    vy_max=0.5,
-    omega_max=1.0,
-    accel_max=1.5,
-    vy_accel_max=1.0,
-    omega_accel_max=3.0,
-    vy_mode="lateral",
-    reverse_allowed=True,
-    radius=0.25,
-    body_height=1.32,
-    camera_height=1.2,
-    camera_pitch_deg=-12.0,
-    fovy_deg=75.0,
-    servo_tau=0.12,
-    mass=35.0,
-    step_length=0.45,
-    bob_amplitude=0.025,
-    sway_amplitude=0.03,
-    roll_sway_deg=1.5,
+    name=G1, vy_mode="lateral", reverse_allowed=True,
+    vx_max=1.0, vy_max=0.5, omega_max=1.0,
+    accel_max=1.5, vy_accel_max=1.0, omega_accel_max=3.0,
+    radius=0.25, body_height=1.32, mass=35.0, servo_tau=0.12,
+    camera_height=1.2, camera_pitch_deg=-12.0, fovy_deg=75.0,
+    step_length=0.45, bob_amplitude=0.025, sway_amplitude=0.03, roll_sway_deg=1.5,
 )
 
 # Small indoor differential-drive base (TurtleBot-class scaled up): no lateral motion, gentle accelerations.
 WHEELED_EMBODIMENT = Embodiment(
-    name=WHEELED,
-    vx_max=0.8,
-    vy_max=0.0,  # unused: vy is ignored for a differential drive
-    omega_max=1.5,
-    accel_max=0.8,
-    vy_accel_max=0.0,
-    omega_accel_max=3.0,
-    vy_mode="none",
-    reverse_allowed=True,
-    radius=0.25,
-    body_height=0.45,
-    camera_height=0.4,
-    camera_pitch_deg=-3.0,
-    fovy_deg=75.0,
-    servo_tau=0.15,
-    mass=20.0,
+    name=WHEELED, vy_mode="none", reverse_allowed=True,
+    vx_max=0.8, vy_max=0.0, omega_max=1.5,  # vy is ignored for a differential drive
+    accel_max=0.8, vy_accel_max=0.0, omega_accel_max=3.0,
+    radius=0.25, body_height=0.45, mass=20.0, servo_tau=0.15,
+    camera_height=0.4, camera_pitch_deg=-3.0, fovy_deg=75.0,
 )
 
 # Indoor quadrotor: forward + yaw in the plane, the second channel is the climb rate; banks into turns.
 DRONE_EMBODIMENT = Embodiment(
-    name=DRONE,
-    vx_max=1.5,
-    vy_max=0.6,  # m/s climb (+) / descent (-)
-    omega_max=1.2,
-    accel_max=2.0,
-    vy_accel_max=1.2,
-    omega_accel_max=4.0,
-    vy_mode="climb",
-    reverse_allowed=True,
-    radius=0.22,
-    body_height=0.12,
-    camera_height=1.2,
-    camera_pitch_deg=-8.0,
-    fovy_deg=85.0,
-    servo_tau=0.2,
-    mass=1.5,
-    bank_gain=0.35,
-    pitch_gain=0.06,
-    max_tilt_deg=25.0,
-    z_min=0.5,
-    z_max=2.4,
+    name=DRONE, vy_mode="climb", reverse_allowed=True,
+    vx_max=1.5, vy_max=0.6, omega_max=1.2,  # vy: m/s climb (+) / descent (-)
+    accel_max=2.0, vy_accel_max=1.2, omega_accel_max=4.0,
+    radius=0.22, body_height=0.12, mass=1.5, servo_tau=0.2,
+    camera_height=1.2, camera_pitch_deg=-8.0, fovy_deg=85.0,
+    bank_gain=0.35, pitch_gain=0.06, max_tilt_deg=25.0, z_min=0.5, z_max=2.4,
 )
 
 EMBODIMENTS: dict[str, Embodiment] = {e.name: e for e in (G1_EMBODIMENT, WHEELED_EMBODIMENT, DRONE_EMBODIMENT)}

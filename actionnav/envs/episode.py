@@ -12,14 +12,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from actionnav.envs.tasks import NavGoal
+from actionnav.geometry import wrap_angle
 
 STOP_SPEED = 0.05  # m/s, planar (and vertical) speed below which the robot counts as stopped
 STOP_OMEGA = 0.1  # rad/s
 STOP_STEPS = 3  # consecutive stopped steps inside the goal region
-
-
-def wrap_angle(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 def in_goal(goal: NavGoal, pose: np.ndarray) -> bool:

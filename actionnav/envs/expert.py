@@ -15,10 +15,20 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from actionnav.envs.embodiments import Embodiment, get_embodiment
-from actionnav.envs.episode import EpisodeMonitor, wrap_angle
-from actionnav.envs.planning import OccupancyGrid, build_grid, cell_cost, cost_to_go, descend, plan_path, resample, shortcut
+from actionnav.envs.episode import EpisodeMonitor
+from actionnav.envs.planning import (
+    OccupancyGrid,
+    build_grid,
+    cell_cost,
+    cost_to_go,
+    descend,
+    plan_path,
+    resample,
+    shortcut,
+)
 from actionnav.envs.sim import NavSim
 from actionnav.envs.tasks import PLANNER_CLEARANCE, NavTask
+from actionnav.geometry import wrap_angle
 
 KnownMap = Callable[[float], OccupancyGrid]  # inflate (m) -> the grid a planner may use
 CRUISE_FRACTION = 0.8  # expert cruises at this fraction of each limit (room for corrections)

@@ -21,14 +21,24 @@ from actionnav.envs.embodiments import get_embodiment
 from actionnav.envs.episode import EpisodeMonitor
 from actionnav.envs.expert import ExpertRollout, run_expert
 from actionnav.envs.metrics import episode_metrics, path_length
-from actionnav.envs.reference import episode_for_task, load_episode_frames, pad_video, resize_frames
+from actionnav.envs.reference import (
+    episode_for_task,
+    load_episode_frames,
+    pad_video,
+    resize_frames,
+)
 from actionnav.envs.rehearsal import render_route
 from actionnav.envs.sim import NavSim
 from actionnav.envs.tasks import NavTask
 
-EXPERT_ACTION = "expert_action"
 from actionnav.schema import (
-    ENV_LIVE_CAMERA, ENV_REFERENCE_CAMERA, ENV_REFERENCE_LENGTH, ENV_REFERENCE_VIDEO, FPS, IMAGE_SIZE,
+    ENV_EXPERT_ACTION,
+    ENV_LIVE_CAMERA,
+    ENV_REFERENCE_CAMERA,
+    ENV_REFERENCE_LENGTH,
+    ENV_REFERENCE_VIDEO,
+    FPS,
+    IMAGE_SIZE,
 )
 
 METRICS_FILE = "actionnav_episodes.jsonl"
@@ -68,7 +78,7 @@ class ActionNavEnv(gym.Env):
             "agent_pos": spaces.Box(-np.inf, np.inf, (4,), dtype=np.float32),
             ENV_REFERENCE_VIDEO: spaces.Box(0, 255, (self.reference_frames, *img), dtype=np.uint8),
             ENV_REFERENCE_LENGTH: spaces.Box(0, self.reference_frames, (1,), dtype=np.float32),
-            **({EXPERT_ACTION: spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)} if expose_expert_action else {}),
+            **({ENV_EXPERT_ACTION: spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)} if expose_expert_action else {}),
         })
         self.action_space = spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
         self._sim: NavSim | None = None
@@ -120,7 +130,7 @@ class ActionNavEnv(gym.Env):
         if self.expose_expert_action:  # the expert's command for this step (zero once its route is done)
             commands = self.expert.commands
             step = self._steps
-            obs[EXPERT_ACTION] = (commands[step] if step < len(commands) else np.zeros(3)).astype(np.float32)
+            obs[ENV_EXPERT_ACTION] = (commands[step] if step < len(commands) else np.zeros(3)).astype(np.float32)
         return obs
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

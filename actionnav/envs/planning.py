@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from actionnav.envs.scenes import SceneSpec
+from actionnav.geometry import wrap_angle
 
 RESOLUTION = 0.1  # m per cell
 _NEIGHBOURS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
@@ -221,14 +222,10 @@ def turn_angles(path: np.ndarray, min_turn_deg: float = 35.0, window: float = 1.
     turns: list[float] = []
     i = 0
     while i + 2 * k < len(heading):
-        d = _wrap(heading[i + 2 * k] - heading[i])
+        d = wrap_angle(heading[i + 2 * k] - heading[i])
         if abs(d) > math.radians(min_turn_deg):
             turns.append(float(d))
             i += 2 * k
         else:
             i += 1
     return turns
-
-
-def _wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))

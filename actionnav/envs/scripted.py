@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from lerobot.envs.utils import NEW_ROLLOUT_OPTION, close_envs
 
 from actionnav.envs.configuration import ActionNavEnvConfig

@@ -18,7 +18,13 @@ import numpy as np  # noqa: E402
 
 from actionnav.envs.embodiments import Embodiment  # noqa: E402
 from actionnav.envs.mjcf import (  # noqa: E402
-    CAMERA_NAME, GROUP_PROXY, GROUP_ROBOT, ROBOT_GEOM, TIMESTEP, camera_xyaxes, scene_model,
+    CAMERA_NAME,
+    GROUP_PROXY,
+    GROUP_ROBOT,
+    ROBOT_GEOM,
+    TIMESTEP,
+    camera_xyaxes,
+    scene_model,
 )
 from actionnav.envs.scenes import SceneSpec  # noqa: E402
 from actionnav.schema import FPS, IMAGE_SIZE  # noqa: E402

@@ -27,7 +27,13 @@ from actionnav.envs.planning import (
     shortcut,
     turn_angles,
 )
-from actionnav.envs.scenes import Landmark, SceneSpec, generate_scene, scene_kind_for_seed
+from actionnav.envs.scenes import (
+    Landmark,
+    SceneSpec,
+    generate_scene,
+    scene_kind_for_seed,
+)
+from actionnav.geometry import wrap_angle
 from actionnav.schema import FPS
 
 STRAIGHT, OBSTACLE, PATH, TURNING = "straight_line", "obstacle_avoidance", "path_following", "turning"
@@ -116,19 +122,24 @@ def make_task_suite(embodiment: str, split: str = "train", category: str | None 
     return tasks
 
 
+def apportion(layout: dict[str, int], count: int) -> dict[str, int]:
+    """`count` split over the categories in `layout`'s proportions (largest remainder), so a sample of any
+    size keeps the suite's category mix."""
+    total = sum(layout.values())
+    raw = {c: count * n / total for c, n in layout.items()}
+    alloc = {c: int(math.floor(v)) for c, v in raw.items()}
+    for c in sorted(raw, key=lambda c: raw[c] - alloc[c], reverse=True)[: count - sum(alloc.values())]:
+        alloc[c] += 1
+    return alloc
+
+
 def make_task_variants(embodiment: str, count: int, split: str = "train", start: int = 0) -> list[NavTask]:
     """`count` extra tasks on fresh seeds of `split`, categories in the suite's proportions.
 
     Used by the dataset builder for many training episodes; `start` offsets the seed stream so
     several calls can draw disjoint variants.
     """
-    layout = SUITES[embodiment]
-    total = sum(layout.values())
-    # Largest-remainder apportionment keeps the category mix of the suite.
-    raw = {c: count * n / total for c, n in layout.items()}
-    alloc = {c: int(math.floor(v)) for c, v in raw.items()}
-    for c in sorted(raw, key=lambda c: raw[c] - alloc[c], reverse=True)[: count - sum(alloc.values())]:
-        alloc[c] += 1
+    alloc = apportion(SUITES[embodiment], count)
     base = _SPLIT_BASE[split] + _EMB_OFFSET[embodiment] + _VARIANT_OFFSET + start
     tasks: list[NavTask] = []
     for c_idx, (cat, n) in enumerate(alloc.items()):
@@ -194,14 +205,10 @@ def generate_task(embodiment: str, category: str, scene_seed: int, split: str, t
 
 def _max_steps(emb: Embodiment, route: float, start: tuple[float, ...], goal: NavGoal) -> int:
     """Twice the time a careful robot needs (cruise at half the limit), plus slack, capped."""
-    turn = abs(_wrap(goal.yaw - start[3])) if goal.yaw is not None else 1.0
+    turn = abs(wrap_angle(goal.yaw - start[3])) if goal.yaw is not None else 1.0
     climb = abs(goal.altitude - start[2]) / emb.vy_max if goal.altitude is not None else 0.0
     seconds = route / (0.5 * emb.vx_max) + turn / (0.5 * emb.omega_max) + climb + 3.0
     return int(min(EPISODE_CAP, math.ceil(1.5 * seconds * FPS) + 20))
-
-
-def _wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 def _bearing(a: np.ndarray, b: np.ndarray) -> float:
@@ -399,7 +406,7 @@ def _turning(ctx: _Ctx):
         return None
     target = _bearing(s, np.asarray(lm.position))
     delta = float(ctx.rng.uniform(math.radians(60), math.radians(180))) * float(_pick(ctx, [-1.0, 1.0]))
-    start_yaw = _wrap(target - delta)
+    start_yaw = wrap_angle(target - delta)
     side = "left" if delta > 0 else "right"
     if abs(delta) > math.radians(150):
         options = [f"turn around to face {name}", f"turn around until {name} is in front of you", f"face {name} behind you"]

@@ -9,7 +9,9 @@ from lerobot.configs import FeatureType, PolicyFeature
 
 from actionnav.nav_replay.configuration_nav_replay import MODES, NavReplayConfig
 from actionnav.nav_replay.modeling_nav_replay import NavReplayPolicy
-from actionnav.nav_replay.processor_nav_replay import make_nav_replay_pre_post_processors
+from actionnav.nav_replay.processor_nav_replay import (
+    make_nav_replay_pre_post_processors,
+)
 
 
 def save_replay_checkpoint(out: Path, mode: str, seed: int = 0) -> Path:

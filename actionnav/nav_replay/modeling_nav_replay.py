@@ -1,14 +1,12 @@
 """Scripted nav policies: nothing to learn, the same LeRobot plumbing as a trained one."""
 
-from __future__ import annotations
-
 import torch
 from lerobot.policies.pretrained import PreTrainedPolicy
 from torch import Tensor
 
 from actionnav.nav_replay.configuration_nav_replay import NavReplayConfig
+from actionnav.schema import EXPERT_ACTION
 
-EXPERT_ACTION = "observation.expert_action"
 
 
 class NavReplayPolicy(PreTrainedPolicy):

@@ -11,6 +11,8 @@ from stage1_agent.replies import FAILURE_MODES, RUBRIC, parse_judge_reply
 
 
 class CosmosReason1Evaluator(LocalVLModel):
+    """Judges a clip from `frames` evenly sampled frames, at their real rate, against the rubric."""
+
     name = "cosmos-reason1"
     model_class = "Qwen2_5_VLForConditionalGeneration"
 

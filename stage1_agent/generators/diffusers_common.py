@@ -1,8 +1,14 @@
-"""Device / dtype selection and seeded torch generators shared by the diffusers backends."""
+"""What the local model backends share: device / dtype selection, seeded torch generators, the holder of a
+transformers vision-language model and the base of the diffusers video generators."""
 
 from __future__ import annotations
 
 from typing import Any
+
+import numpy as np
+
+from stage1_agent.generators.frames import to_uint8_frames
+from stage1_agent.records import Prompt, Video
 
 
 def pick_device(device: str | None) -> str:
@@ -65,3 +71,73 @@ class LocalVLModel:
 
         if self._model is not None:
             move_module(self._model, "cpu")
+
+
+class DiffusersVideoGenerator:
+    """What the diffusers image-to-video backends share: the pipeline loaded by name on first use (VAE tiled,
+    optionally offloaded), moved between device and host memory (`residency`), and the call arguments that
+    every such pipeline takes. Subclasses build the pipeline and add their own conditioning."""
+
+    name = "diffusers"
+
+    def __init__(self, model_id: str, *, num_frames: int, fps: int, height: int, width: int,
+                 num_inference_steps: int, guidance_scale: float, device: str | None, dtype: str | None,
+                 max_sequence_length: int, vae_tiling: bool = True, cpu_offload: bool = False) -> None:
+        self.model_id = model_id
+        self.num_frames, self.height, self.width, self.fps = num_frames, height, width, fps
+        self.steps, self.guidance = num_inference_steps, guidance_scale
+        self.device = pick_device(device)
+        self.dtype_name = dtype
+        self.max_sequence_length = max_sequence_length
+        self.vae_tiling, self.cpu_offload = vae_tiling, cpu_offload
+        self._pipe: Any = None
+
+    def load_pipeline(self) -> Any:
+        """The pipeline from `from_pretrained`, before tiling, placement and the progress bar are set."""
+        raise NotImplementedError
+
+    def pipeline(self) -> Any:
+        from stage1_agent.residency import move_module
+
+        if self._pipe is None:
+            pipe = self.load_pipeline()
+            if self.vae_tiling:
+                pipe.vae.enable_tiling()
+            if self.cpu_offload and self.device.startswith("cuda"):
+                pipe.enable_model_cpu_offload()
+            else:
+                pipe.to(self.device)
+            pipe.set_progress_bar_config(disable=True)
+            self._pipe = pipe
+        elif not self.cpu_offload:
+            move_module(self._pipe, self.device)
+        return self._pipe
+
+    def to_host(self) -> None:
+        """Weights to host memory while another model runs (see `residency`)."""
+        from stage1_agent.residency import move_module
+
+        if self._pipe is not None and not self.cpu_offload:
+            move_module(self._pipe, "cpu")
+
+    def call_args(self, prompt: Prompt, seed: int) -> dict[str, Any]:
+        """The text, size, sampling and seed arguments common to diffusers' video pipelines."""
+        return {
+            "prompt": prompt.full_text(),
+            "negative_prompt": prompt.negative or None,
+            "height": self.height,
+            "width": self.width,
+            "num_frames": self.num_frames,
+            "num_inference_steps": self.steps,
+            "guidance_scale": self.guidance,
+            "generator": seeded(self.device, seed),
+            "output_type": "np",
+            "max_sequence_length": self.max_sequence_length,
+        }
+
+    def video(self, frames: Any, conditioned_on: list[str], **info: Any) -> Video:
+        """The clip as uint8 frames, with what conditioned it and its shape in the report."""
+        frames = to_uint8_frames(frames)
+        return Video(frames=frames, fps=self.fps, generator=self.name,
+                     info={"kind": "diffusion", "model": self.model_id, **info, "conditioned_on": conditioned_on,
+                           "shape": list(np.shape(frames))})

@@ -14,6 +14,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from actionnav.schema import FPS
 from stage1_agent.kinematics import limits_for, plan_trajectory
 from stage1_agent.records import Prompt, Task, Video
 
@@ -50,8 +51,6 @@ class EgoMotionGenerator:
     name = "egomotion"
 
     def __init__(self, fps: int | None = None, max_side: int = 256) -> None:
-        from actionnav.schema import FPS
-
         self.fps = fps or FPS
         self.max_side = max_side
 

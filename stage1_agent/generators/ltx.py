@@ -11,69 +11,37 @@ from __future__ import annotations
 import logging
 from typing import Any
 
-import numpy as np
-
-from stage1_agent.generators.diffusers_common import pick_device, pick_dtype, seeded
-from stage1_agent.generators.frames import LTX, fit_image, normalise_frames, normalise_size, to_uint8_frames
+from stage1_agent.generators.diffusers_common import DiffusersVideoGenerator, pick_dtype
+from stage1_agent.generators.frames import LTX, fit_image, normalise_frames, normalise_size
 from stage1_agent.records import Prompt, Task, Video
-from stage1_agent.residency import move_module
 
 log = logging.getLogger(__name__)
 
 
-class LTXGenerator:
+class LTXGenerator(DiffusersVideoGenerator):
     name = "ltx"
 
-    def __init__(
-        self,
-        model_id: str = "Lightricks/LTX-Video-0.9.5",
-        num_frames: int = 121,
-        fps: int = 24,
-        height: int = 512,
-        width: int = 704,
-        num_inference_steps: int = 40,
-        guidance_scale: float = 3.0,
-        device: str | None = None,
-        dtype: str | None = None,
-        max_sequence_length: int = 256,
-        decode_timestep: float = 0.0,  # decode noise for timestep-conditioned VAEs (0.9.1+ cards use ~0.03-0.05)
-        image_cond_noise_scale: float = 0.15,  # noise on the conditioning frames (the pipeline's default)
-        vae_tiling: bool = True,  # decode in tiles: far less peak memory at 704x512x121
-    ) -> None:
-        self.model_id = model_id
-        self.num_frames = normalise_frames(num_frames, LTX)
-        self.height, self.width = normalise_size(height, width, LTX)
-        self.fps = fps
-        self.steps, self.guidance = num_inference_steps, guidance_scale
-        self.device = pick_device(device)
-        self.dtype_name = dtype
-        self.max_sequence_length = max_sequence_length
+    def __init__(self, model_id: str = "Lightricks/LTX-Video-0.9.5", num_frames: int = 121, fps: int = 24,
+                 height: int = 512, width: int = 704, num_inference_steps: int = 40, guidance_scale: float = 3.0,
+                 device: str | None = None, dtype: str | None = None, max_sequence_length: int = 256,
+                 decode_timestep: float = 0.0,  # decode noise for timestep-conditioned VAEs (0.9.1+ cards: 0.03-0.05)
+                 image_cond_noise_scale: float = 0.15,  # noise on the conditioning frames (the pipeline's default)
+                 vae_tiling: bool = True) -> None:  # decode in tiles: far less peak memory at 704x512x121
+        height, width = normalise_size(height, width, LTX)
+        super().__init__(model_id, num_frames=normalise_frames(num_frames, LTX), fps=fps, height=height, width=width,
+                         num_inference_steps=num_inference_steps, guidance_scale=guidance_scale, device=device,
+                         dtype=dtype, max_sequence_length=max_sequence_length, vae_tiling=vae_tiling)
         self.decode_timestep, self.image_cond_noise_scale = decode_timestep, image_cond_noise_scale
-        self.vae_tiling = vae_tiling
-        self._pipe: Any = None
 
     def supports(self, task: Task) -> bool:
         return task.image is not None
 
-    def pipeline(self) -> Any:
-        if self._pipe is None:
-            from diffusers import LTXConditionPipeline
+    def load_pipeline(self) -> Any:
+        from diffusers import LTXConditionPipeline
 
-            pipe = LTXConditionPipeline.from_pretrained(self.model_id, torch_dtype=pick_dtype(self.dtype_name, self.device))
-            pipe.scheduler = static_shift_scheduler(pipe.scheduler)
-            if self.vae_tiling:
-                pipe.vae.enable_tiling()
-            pipe.to(self.device)
-            pipe.set_progress_bar_config(disable=True)
-            self._pipe = pipe
-        elif not getattr(self, "cpu_offload", False):
-            move_module(self._pipe, self.device)
-        return self._pipe
-
-    def to_host(self) -> None:
-        """Weights to host memory while another model runs (see `residency`)."""
-        if self._pipe is not None and not getattr(self, "cpu_offload", False):
-            move_module(self._pipe, "cpu")
+        pipe = LTXConditionPipeline.from_pretrained(self.model_id, torch_dtype=pick_dtype(self.dtype_name, self.device))
+        pipe.scheduler = static_shift_scheduler(pipe.scheduler)
+        return pipe
 
     def generate(self, task: Task, prompt: Prompt, *, seed: int) -> Video:
         from diffusers.pipelines.ltx.pipeline_ltx_condition import LTXVideoCondition
@@ -86,27 +54,10 @@ class LTXGenerator:
         if task.goal_image is not None:
             goal = Image.fromarray(fit_image(task.goal_image, self.height, self.width))
             conditions.append(LTXVideoCondition(image=goal, frame_index=self.num_frames - 1))
-        out = pipe(
-            conditions=conditions,
-            prompt=prompt.full_text(),
-            negative_prompt=prompt.negative or None,
-            height=self.height,
-            width=self.width,
-            num_frames=self.num_frames,
-            frame_rate=self.fps,
-            num_inference_steps=self.steps,
-            guidance_scale=self.guidance,
-            generator=seeded(self.device, seed),
-            output_type="np",
-            max_sequence_length=self.max_sequence_length,
-            decode_timestep=self.decode_timestep,
-            image_cond_noise_scale=self.image_cond_noise_scale,
-        )
-        frames = to_uint8_frames(out.frames)
-        return Video(frames=frames, fps=self.fps, generator=self.name,
-                     info={"kind": "diffusion", "model": self.model_id, "keyframes": len(conditions),
-                           "conditioned_on": ["first_image", *(["goal_image"] if task.goal_image is not None else [])],
-                           "shape": list(np.shape(frames))})
+        out = pipe(conditions=conditions, frame_rate=self.fps, decode_timestep=self.decode_timestep,
+                   image_cond_noise_scale=self.image_cond_noise_scale, **self.call_args(prompt, seed))
+        conditioned = ["first_image", *(["goal_image"] if task.goal_image is not None else [])]
+        return self.video(out.frames, conditioned, keyframes=len(conditions))
 
 
 def static_shift_scheduler(scheduler: Any) -> Any:

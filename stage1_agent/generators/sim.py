@@ -16,13 +16,19 @@ reached), which judges read only where their mode says (docs/stage1.md).
 
 from __future__ import annotations
 
-import importlib
 import math
 from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
+from actionnav.envs.embodiments import get_embodiment
+from actionnav.envs.expert import KnownMap
+from actionnav.envs.first_view import first_view_grid, first_view_points
+from actionnav.envs.planning import build_grid
+from actionnav.envs.rehearsal import plan_route, render_route
+from actionnav.envs.tasks import NavTask
+from actionnav.schema import FPS
 from stage1_agent.records import GenerationFailed, Prompt, Task, Video
 
 WORLDS = ("first_view", "oracle")  # what the route is planned on: the first frame's obstacles, or the true map
@@ -30,23 +36,10 @@ GOALS = ("plan", "oracle")  # where it ends: the plan's goal estimate, or the ta
 UNGROUNDED = "ungrounded_plan"
 
 
-def _rehearsal_module() -> Any | None:
-    try:
-        return importlib.import_module("actionnav.envs.rehearsal")
-    except ImportError:
-        return None
-
-
-def sim_available() -> bool:
-    return _rehearsal_module() is not None
-
-
 class SimRehearsalGenerator:
     name = "sim"
 
     def __init__(self, fps: int | None = None, hold_s: float = 1.0, world: str = "first_view", goal: str = "plan") -> None:
-        from actionnav.schema import FPS
-
         if world not in WORLDS or goal not in GOALS:
             raise ValueError(f"world must be one of {WORLDS} and goal one of {GOALS}, got {world!r}, {goal!r}")
         if goal == "oracle" and world != "oracle":
@@ -60,19 +53,17 @@ class SimRehearsalGenerator:
     def oracle(self) -> bool:
         return self.world == "oracle" or self.goal == "oracle"
 
-    def known_map(self, nav_task: Any) -> Any | None:
+    def known_map(self, nav_task: NavTask) -> KnownMap | None:
         """inflate -> the grid the route is planned on; None: the planner's own (the whole true scene)."""
         if self.world == "oracle":
             return None
-        from actionnav.envs.first_view import first_view_grid, first_view_points
-
         key = str(nav_task.task_id)
         if key not in self._seen:
             self._seen = {key: first_view_points(nav_task)}
         points = self._seen[key]
         return lambda inflate: first_view_grid(nav_task, inflate, points=points)
 
-    def planned_task(self, nav_task: Any, prompt: Prompt, known_map: Any | None = None) -> Any:
+    def planned_task(self, nav_task: NavTask, prompt: Prompt, known_map: KnownMap | None = None) -> NavTask:
         """The sim task with its goal replaced by the plan's estimate (start frame -> world)."""
         plan = prompt.motion
         if self.goal == "oracle":
@@ -92,7 +83,7 @@ class SimRehearsalGenerator:
         return replace(nav_task, goal=replace(goal, position=(float(gx), float(gy)), yaw=yaw_goal))
 
     def supports(self, task: Task) -> bool:
-        return task.sim_task is not None and sim_available()
+        return task.sim_task is not None
 
     def planner_kwargs(self, prompt: Prompt, seed: int) -> dict[str, Any]:
         """Motion plan -> expert-planner parameters (None leaves the planner's own default)."""
@@ -105,16 +96,15 @@ class SimRehearsalGenerator:
         }
 
     def generate(self, task: Task, prompt: Prompt, *, seed: int) -> Video:
-        rehearsal = _rehearsal_module()
-        if rehearsal is None or task.sim_task is None:
-            raise RuntimeError("the sim generator needs actionnav.envs.rehearsal and a sim task")
+        if task.sim_task is None:
+            raise RuntimeError(f"the sim generator rehearses sim tasks only; {task.task_id} is a photo task")
         kwargs = self.planner_kwargs(prompt, seed)
         known_map = self.known_map(task.sim_task)
         planned = self.planned_task(task.sim_task, prompt, known_map)
-        commands = np.asarray(rehearsal.plan_route(planned, known_map=known_map, **kwargs), dtype=np.float32).reshape(-1, 3)
+        commands = np.asarray(plan_route(planned, known_map=known_map, **kwargs), dtype=np.float32).reshape(-1, 3)
         if prompt.motion.stop and self.hold_s > 0:
             commands = np.concatenate([commands, np.zeros((int(round(self.hold_s * self.fps)), 3), np.float32)])
-        render = rehearsal.render_route(task.sim_task, commands)
+        render = render_route(task.sim_task, commands)
         frames = np.asarray(render.frames, dtype=np.uint8)
         info = {
             "kind": "sim_rehearsal",
@@ -148,17 +138,14 @@ class OracleGoalRehearsalGenerator(SimRehearsalGenerator):
         super().__init__(fps=fps, hold_s=hold_s, world="oracle", goal="oracle")
 
 
-def _reachable(nav_task: Any, start: tuple[float, float], goal: tuple[float, float],
-               known_map: Any | None = None) -> tuple[float, float]:
+def _reachable(nav_task: NavTask, start: tuple[float, float], goal: tuple[float, float],
+               known_map: KnownMap | None = None) -> tuple[float, float]:
     """Pull an estimated goal that lies inside a known wall or obstacle back toward the start until free.
 
     A monocular estimate can land behind a shelf face; a planner asked to go there would give up and
     drive straight at it, so the rehearsal stops at the nearest free point on the way instead. Only the
     obstacles the planner knows count (`known_map`; default: the true scene).
     """
-    from actionnav.envs.embodiments import get_embodiment
-    from actionnav.envs.planning import build_grid
-
     inflate = get_embodiment(nav_task.embodiment).radius + 0.05
     grid = known_map(inflate) if known_map is not None else build_grid(nav_task.scene(), inflate)
     s, g = np.asarray(start, float), np.asarray(goal, float)

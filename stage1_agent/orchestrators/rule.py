@@ -13,15 +13,8 @@ from stage1_agent.refinements import apply_refinement, strategy_group
 class RuleOrchestrator:
     name = "rule"
 
-    def refine(
-        self,
-        task: Task,
-        prompt: Prompt,
-        bottleneck: str,
-        evaluation: Evaluation,
-        memory: MemoryView,
-        generators: tuple[str, ...],
-    ) -> tuple[Prompt, str] | None:
+    def refine(self, task: Task, prompt: Prompt, bottleneck: str, evaluation: Evaluation, memory: MemoryView,
+               generators: tuple[str, ...]) -> tuple[Prompt, str] | None:
         intent = parse_instruction(task.instruction)
         modes = set(evaluation.critique.failure_modes)
         kind = task.category or intent.kind

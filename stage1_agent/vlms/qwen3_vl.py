@@ -16,6 +16,8 @@ from stage1_agent.vlms.openai import prompt_request
 
 
 class Qwen3VLPrompter(LocalVLModel):
+    """Writes the generator prompt and motion plan from the instruction and I_0, retrying unparseable replies."""
+
     name = "qwen3-vl"
     model_class = "AutoModelForImageTextToText"
 
