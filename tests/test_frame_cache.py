@@ -49,7 +49,7 @@ def test_cached_frames_give_the_condition_of_decoded_windows(dataset_copy, tiny_
     with torch.no_grad():
         a = cached.model.window_parts(_batch(slim, both, meta, indices))
         b = reference.model.window_parts(_batch(windowed, plain, meta, indices))
-    for name, x, y in zip(("goal vision", "observation vision", "language"), a[::2] + a[3:], b[::2] + b[3:]):
+    for name, x, y in zip(("goal vision", "observation vision", "language"), a[::2] + a[3:], b[::2] + b[3:], strict=True):
         assert torch.allclose(x, y, atol=1e-4), name
     flow_error = (a[1] - b[1]).norm(dim=1) / b[1].norm(dim=1)
     assert flow_error.max() < 0.02, flow_error  # uint8 rounding of the small frames only

@@ -220,8 +220,8 @@ def _warehouse(seed: int, rng: np.random.Generator) -> SceneSpec:
         y0 = a * (aisle + depth)
         aisle_regions.append((cross, width_x - cross, y0, y0 + aisle))
     n_pallets = 0
-    for a, (x0, x1, y0, y1) in enumerate(aisle_regions):
-        for k in range(int(rng.integers(1, 3))):
+    for x0, x1, y0, y1 in aisle_regions:
+        for _ in range(int(rng.integers(1, 3))):
             if rng.random() < 0.25:
                 continue
             px = float(rng.uniform(x0 + 2.0, x1 - 2.0))
