@@ -36,17 +36,11 @@ def make_task(args: argparse.Namespace) -> Any:
 
 def imagine(args: argparse.Namespace, task: Any, out: Path) -> tuple[dict[str, Any], np.ndarray, int]:
     """Run the Stage I loop on `task`; returns (report, frames (T, H, W, 3), fps)."""
-    from stage1_agent.cli import _config
-    from stage1_agent.memory import LongTermMemory
-    from stage1_agent.runner import build_loop, write_result
+    from stage1_agent.config import Stage1Config
+    from stage1_agent.runner import imagine_task, loop_for
 
-    cfg = _config(args)
-    memory = Path(cfg.long_term_memory) if cfg.long_term_memory else out / "long_term_memory.json"
-    loop = build_loop(cfg, LongTermMemory(memory if cfg.use_long_term_memory else None))
-    start = time.perf_counter()
-    result = loop.run(task, flush=False)
-    report = write_result(out / "stage1", task, result, cfg, time.perf_counter() - start)
-    loop.flush()
+    cfg = Stage1Config.from_args(args)
+    result, report = imagine_task(loop_for(cfg, out), task, out / "stage1", cfg)
     if result.best_video is None:
         raise SystemExit(f"Stage I produced no video for {task.task_id} ({result.stopped or 'no clip came back'}); "
                          f"see {out / 'stage1'}")
@@ -162,7 +156,8 @@ def execute_in_sim(policy, pre, post, nav_task, frames: np.ndarray, out: Path, s
 
 
 def main(argv: list[str] | None = None) -> int:
-    from stage1_agent.cli import _backend_args, output_problem
+    from stage1_agent.cli import output_problem
+    from stage1_agent.config import add_backend_args
     from stage1_agent.records import InputError
 
     from actionnav import schema
@@ -179,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--closed-loop", action="store_true", help="condition on the live camera (sim tasks)")
     parser.add_argument("--max-steps", type=int, default=None, help="episode cap in sim (default: the task's)")
     parser.add_argument("--allow-unvalidated", action="store_true", help="use Stage I's best video even if it failed")
-    _backend_args(parser)
+    add_backend_args(parser)
     args = parser.parse_args(argv)
     if args.instruction is not None and not args.instruction.strip():
         parser.error("--instruction is empty or only whitespace: give the task in words")

@@ -7,26 +7,12 @@ import json
 import logging
 import os
 import sys
-from dataclasses import replace
 from pathlib import Path
 
-from stage1_agent.config import Stage1Config
+from stage1_agent.config import Stage1Config, add_backend_args
 from stage1_agent.records import EMBODIMENTS, InputError, Task
 
 log = logging.getLogger("stage1_agent.cli")
-
-
-def _backend_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", type=Path, help="Stage I YAML/JSON config (configs/stage1.yaml)")
-    p.add_argument("--generator", action="append", help="generator name(s) forming the pool (repeat or comma-separate)")
-    p.add_argument("--vlm")
-    p.add_argument("--evaluator")
-    p.add_argument("--orchestrator")
-    p.add_argument("--tau", type=float)
-    p.add_argument("--k-max", type=int)
-    p.add_argument("--seed", type=int)
-    p.add_argument("--memory", type=Path, help="long-term memory file (default <out>/long_term_memory.json)")
-    p.add_argument("--no-memory", action="store_true", help="start every task from an empty long-term memory")
 
 
 def output_problem(out: Path) -> str | None:
@@ -41,23 +27,6 @@ def output_problem(out: Path) -> str | None:
     if not os.access(probe, os.W_OK | os.X_OK):
         return f"--out {out}: no permission to write in {probe}; choose another folder"
     return None
-
-
-def _config(args: argparse.Namespace) -> Stage1Config:
-    cfg = Stage1Config.load(args.config) if args.config else Stage1Config()
-    changes: dict = {}
-    if args.generator:
-        changes["generators"] = [g.strip() for item in args.generator for g in item.split(",") if g.strip()]
-    for key in ("vlm", "evaluator", "orchestrator", "tau", "seed"):
-        if getattr(args, key) is not None:
-            changes[key] = getattr(args, key)
-    if args.k_max is not None:
-        changes["k_max"] = args.k_max
-    if args.memory is not None:
-        changes["long_term_memory"] = str(args.memory)
-    if args.no_memory:
-        changes["use_long_term_memory"] = False
-    return replace(cfg, **changes)
 
 
 def _suite_tasks(args: argparse.Namespace) -> list[Task]:
@@ -75,11 +44,10 @@ def _suite_tasks(args: argparse.Namespace) -> list[Task]:
 
 
 def cmd_imagine(args: argparse.Namespace) -> int:
-    from stage1_agent.runner import run_task, setup_logging, build_loop
-    from stage1_agent.memory import LongTermMemory
+    from stage1_agent.runner import loop_for, run_task, setup_logging
     from stage1_agent.tasks import read_image, sim_task_by_id
 
-    cfg = _config(args)
+    cfg = Stage1Config.from_args(args)
     if args.instruction is not None and not args.instruction.strip():
         raise InputError("--instruction is empty or only whitespace: give the task in words")
     if args.task:
@@ -93,9 +61,7 @@ def cmd_imagine(args: argparse.Namespace) -> int:
                     image=read_image(args.image), goal_image=read_image(args.goal_image) if args.goal_image else None)
     out: Path = args.out
     setup_logging(out)
-    ltm = Path(cfg.long_term_memory) if cfg.long_term_memory else out / "long_term_memory.json"
-    loop = build_loop(cfg, LongTermMemory(ltm if cfg.use_long_term_memory else None))
-    report = run_task(loop, task, out, cfg, resume=False)
+    report = run_task(loop_for(cfg, out), task, out, cfg, resume=False)
     print(json.dumps({k: report[k] for k in ("task_id", "passed", "iterations", "scores", "generator", "stopped")}))
     return 0 if report["passed"] else 2
 
@@ -105,7 +71,7 @@ def cmd_suite(args: argparse.Namespace) -> int:
     from stage1_agent.runner import run_suite, setup_logging, task_dir
     from stage1_agent.tasks import parse_shard, shard
 
-    cfg = _config(args)
+    cfg = Stage1Config.from_args(args)
     out: Path = args.out
     setup_logging(out)
     index, count = parse_shard(args.shard)
@@ -130,6 +96,7 @@ def cmd_suite(args: argparse.Namespace) -> int:
 def cmd_merge(args: argparse.Namespace) -> int:
     from stage1_agent.dataset import merge_goal_datasets
     from stage1_agent.memory import LongTermMemory
+    from stage1_agent.runner import MEMORY
 
     roots = [(p / "dataset") if (p / "dataset" / "meta").exists() else p for p in args.inputs]
     n = merge_goal_datasets(roots, args.out, repo_id=args.repo_id)
@@ -137,7 +104,7 @@ def cmd_merge(args: argparse.Namespace) -> int:
         from stage1_agent.dataset import push_goal_dataset
 
         push_goal_dataset(args.out, args.repo_id, private=args.private)
-    memories = [p / "long_term_memory.json" for p in args.inputs if (p / "long_term_memory.json").exists()]
+    memories = [p / MEMORY for p in args.inputs if (p / MEMORY).exists()]
     if memories:
         LongTermMemory.merge_files(memories, args.out.parent / f"{args.out.name}_long_term_memory.json")
     print(json.dumps({"episodes": n, "dataset": str(args.out), "memories_merged": len(memories)}))
@@ -148,7 +115,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     from stage1_agent.experiment import run_experiment
     from stage1_agent.runner import setup_logging
 
-    cfg = _config(args)
+    cfg = Stage1Config.from_args(args)
     setup_logging(args.out, "experiment.log")
     warmup: list[Task] = []
     if args.warmup_tasks:
@@ -180,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", help="sim task id instead of a photo")
     p.add_argument("--task-id")
     p.add_argument("--out", type=Path, required=True)
-    _backend_args(p)
+    add_backend_args(p)
     p.set_defaults(func=cmd_imagine)
     for name, func, helptext in (("suite", cmd_suite, "run a task suite, write a goal-video dataset"),
                                  ("experiment", cmd_experiment, "single-shot vs agentic vs agentic + memory")):
@@ -192,7 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--out", type=Path, required=True)
         p.add_argument("--no-resume", action="store_true")
         p.add_argument("--quiet", action="store_true")
-        _backend_args(p)
+        add_backend_args(p)
         if name == "experiment":
             p.add_argument("--warmup", type=int, default=-1, metavar="N",
                            help="memory condition: first learn on N sim tasks per --sim-suite embodiment from fresh "

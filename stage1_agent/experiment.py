@@ -16,9 +16,11 @@ from typing import Any
 
 import numpy as np
 
+from actionnav.envs.tasks import make_task_variants
 from stage1_agent.config import Stage1Config
 from stage1_agent.records import Task
-from stage1_agent.runner import run_suite, task_dir
+from stage1_agent.runner import MEMORY, run_suite, task_dir
+from stage1_agent.tasks import task_from_nav
 
 EMB_NAMES = {"g1": "Unitree G1 (humanoid)", "drone": "Drone", "wheeled": "Mobile robot (wheeled)"}
 
@@ -139,10 +141,6 @@ WARMUP_START = 5_000  # seed-stream offset of warm-up tasks: clear of the suites
 
 def warmup_tasks(embodiments: list[str], count: int) -> list[Task]:
     """`count` sim tasks per embodiment on fresh train-range scene seeds, none of them in any split's suite."""
-    from actionnav.envs.tasks import make_task_variants
-
-    from stage1_agent.tasks import task_from_nav
-
     return [task_from_nav(t, with_image=False) for emb in embodiments
             for t in make_task_variants(emb, count, split="train", start=WARMUP_START)]
 
@@ -150,7 +148,7 @@ def warmup_tasks(embodiments: list[str], count: int) -> list[Task]:
 def _memory_run(cfg: Stage1Config, tasks: list[Task], warmup: list[Task], out: Path, resume: bool,
                 progress: bool) -> list[dict[str, Any]]:
     """Warm-up tasks, then the suite, with one long-term memory file (in `out`); the suite's reports."""
-    mem_cfg = replace(cfg, use_long_term_memory=True, long_term_memory=str(out / "long_term_memory.json"))
+    mem_cfg = replace(cfg, use_long_term_memory=True, long_term_memory=str(out / MEMORY))
     if warmup:
         run_suite(mem_cfg, warmup, out / "warmup", resume=resume, progress=progress)
     return run_suite(mem_cfg, tasks, out, resume=resume, progress=progress).reports

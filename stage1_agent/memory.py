@@ -1,11 +1,10 @@
-"""The three memories of Algorithm 1: static rules, persistent long-term memory, per-task short-term memory."""
+"""The three memories of Algorithm 1: static rules, persistent long-term memory, per-task short-term one."""
 
 from __future__ import annotations
 
 import contextlib
+import copy
 import json
-import os
-import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from importlib import resources
@@ -14,13 +13,30 @@ from typing import Any
 
 import numpy as np
 
+from actionnav.files import atomic_write_json
+from stage1_agent.records import TaskOutcome
+
 try:  # POSIX advisory locks; on other platforms atomic replace alone still prevents corruption
     import fcntl
 except ImportError:  # pragma: no cover
     fcntl = None  # type: ignore[assignment]
 
-LTM_VERSION = 2
+LTM_VERSION = 2  # the format this code writes; a file of a newer one is refused, not misread
 READABLE_VERSIONS = (1, 2)  # v1 files lack the failure-mode tables; they start empty
+# The file's schema: {"version": int, "tasks": int, <section>: nested objects}, each section keyed as below.
+# Every leaf is a count or a sum of counts (shards merge by addition), except calibration's signed log sums.
+SECTIONS: dict[str, str] = {
+    "pairings": "embodiment / generator / {attempts, passes}",
+    "strategies": "'emb/kind/generator' / edit / {tries, wins}",
+    "negatives": "embodiment / negative-prompt phrase / count",
+    "fixes": "embodiment / failure mode / edit / {tries, wins}",
+    "incidence": "'emb' or 'emb/kind' / failure mode, or '_tasks' / count",
+    "primed": "embodiment / edit / {tries, wins}",
+    "first_attempts": "embodiment / {tries, wins}",
+    "calibration": "calibration scope / quantity / {sum_log, sum_sq, n, n_up, n_down}",
+    "outcomes": "'emb/kind' or 'emb' / leading failure mode / edit / {tries, wins}",
+    "recovery": "'emb[/kind[/method]]' / state / {tasks, rescued}",
+}
 
 
 def load_rules(path: str | Path | None = None) -> str:
@@ -31,13 +47,12 @@ def load_rules(path: str | Path | None = None) -> str:
 
 
 def _empty() -> dict[str, Any]:
-    return {"version": LTM_VERSION, "pairings": {}, "strategies": {}, "negatives": {}, "fixes": {}, "incidence": {},
-            "primed": {}, "first_attempts": {}, "calibration": {}, "outcomes": {}, "recovery": {},
-            "tasks": 0}
+    return {"version": LTM_VERSION, **{name: {} for name in SECTIONS}, "tasks": 0}
 
 
 def _add_counts(into: dict[str, Any], delta: dict[str, Any]) -> None:
-    """Sum nested count dicts in place: merging is addition, so shard order never matters."""
+    """Sum nested count dicts in place: merging is addition, so shard order never matters. `into` never
+    takes a reference to a dict of `delta`, so one delta may hold the same table twice."""
     for key, value in delta.items():
         if isinstance(value, dict):
             _add_counts(into.setdefault(key, {}), value)
@@ -52,15 +67,14 @@ SIGNED_LEAVES = ("sum_log",)  # calibration's log-ratio sums; every other number
 
 def _schema_problem(data: dict[str, Any]) -> str | None:
     """What is wrong with a memory file's sections and numbers (None when nothing is)."""
-    sections = _empty()
     for key, value in data.items():
         if key == "version":
             continue
-        if key not in sections:
-            return f"unknown section {key!r}"
         if key == "tasks":
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 return f"'tasks' must be a non-negative integer, not {value!r}"
+        elif key not in SECTIONS:
+            return f"unknown section {key!r}"
         elif not isinstance(value, dict):
             return f"section {key!r} must be an object, not {type(value).__name__}"
         else:
@@ -92,38 +106,20 @@ def _read_json(path: Path) -> dict[str, Any]:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise ValueError(f"long-term memory {path} is not valid JSON: {err}") from err
-    if not isinstance(data, dict) or data.get("version") not in READABLE_VERSIONS:
+    version = data.get("version") if isinstance(data, dict) else None
+    if isinstance(version, int) and not isinstance(version, bool) and version > LTM_VERSION:
+        raise ValueError(f"long-term memory {path} has format version {version}, newer than this code reads "
+                         f"(up to {LTM_VERSION}): update stage1_agent, or give another memory file")
+    if version not in READABLE_VERSIONS:
         raise ValueError(f"long-term memory {path} has an unknown format")
     problem = _schema_problem(data)
     if problem:
-        raise ValueError(f"long-term memory {path}: {problem}; fix or move the file away (a new one starts empty)")
+        raise ValueError(f"long-term memory {path}: {problem}; fix or move the file away "
+                         "(a new one starts empty)")
     base = _empty()
     _add_counts(base, {k: v for k, v in data.items() if k != "version"})
     base["version"] = LTM_VERSION
     return base
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def atomic_write_json(path: Path, data: Any) -> None:
-    """Write through a temp file in the same folder and `os.replace`, so readers never see half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.fchmod(fd, 0o666 & ~_umask())  # what open() would give (mkstemp makes it 0600)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(data, fh, indent=1, sort_keys=True)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
 
 
 @contextlib.contextmanager
@@ -176,27 +172,35 @@ class LongTermMemory:
         self.path = None if path is None else Path(path)
         self._base = _read_json(self.path) if self.path is not None else _empty()
         self._delta: dict[str, Any] = {}
+        self._merged: dict[str, Any] | None = None  # base + delta, built on the first read after a write
 
     # -- reading -------------------------------------------------------------------------------
+    def _view(self) -> dict[str, Any]:
+        """Base + delta, shared by the readers below (none of which changes it): priming reads memory
+        many times per task, so it is merged once per write, not once per read."""
+        if self._merged is None:
+            self._merged = copy.deepcopy(self._base)
+            _add_counts(self._merged, self._delta)
+        return self._merged
+
     def snapshot(self) -> dict[str, Any]:
-        merged = json.loads(json.dumps(self._base))
-        _add_counts(merged, self._delta)
-        return merged
+        """Everything memory holds, as the file would (a copy: the caller may change it)."""
+        return copy.deepcopy(self._view())
 
     def generator_stats(self, embodiment: str) -> dict[str, tuple[int, int]]:
         """generator -> (passes, attempts) for this embodiment."""
-        pairs = self.snapshot()["pairings"].get(embodiment, {})
+        pairs = self._view()["pairings"].get(embodiment, {})
         return {g: (int(v.get("passes", 0)), int(v.get("attempts", 0))) for g, v in pairs.items()}
 
     def strategies(self, embodiment: str, kind: str, generator: str) -> list[tuple[str, int, int]]:
-        """Recovery strategies for (embodiment, kind, generator): (refinement key, wins, tries), best first."""
-        table = self.snapshot()["strategies"].get(f"{embodiment}/{kind}/{generator}", {})
+        """Recovery strategies for (embodiment, kind, generator): (refinement, wins, tries), best first."""
+        table = self._view()["strategies"].get(f"{embodiment}/{kind}/{generator}", {})
         rows = [(k, int(v.get("wins", 0)), int(v.get("tries", 0))) for k, v in table.items()]
         return sorted(rows, key=lambda r: (-r[1] / max(r[2], 1), -r[1], r[0]))
 
     def fixes(self, embodiment: str | None, mode: str) -> dict[str, tuple[int, int]]:
         """edit -> (wins, tries) at removing `mode`; embodiment None pools every embodiment."""
-        table = self.snapshot()["fixes"]
+        table = self._view()["fixes"]
         out: dict[str, tuple[int, int]] = {}
         for emb, modes in table.items():
             if embodiment is not None and emb != embodiment:
@@ -208,52 +212,53 @@ class LongTermMemory:
 
     def incidence(self, scope: str) -> tuple[dict[str, int], int]:
         """(failure mode -> first attempts showing it, first attempts seen) for 'emb' or 'emb/kind'."""
-        table = dict(self.snapshot()["incidence"].get(scope, {}))
+        table = dict(self._view()["incidence"].get(scope, {}))
         n = int(table.pop("_tasks", 0))
         return {k: int(v) for k, v in table.items()}, n
 
     def primed_record(self, embodiment: str, edit: str) -> tuple[int, int]:
         """(first attempts accepted, first attempts primed) with this edit on this embodiment."""
-        v = self.snapshot()["primed"].get(embodiment, {}).get(edit, {})
+        v = self._view()["primed"].get(embodiment, {}).get(edit, {})
         return int(v.get("wins", 0)), int(v.get("tries", 0))
 
     def first_attempt_record(self, embodiment: str) -> tuple[int, int]:
         """(accepted, tried) first attempts on this embodiment that memory did not prime."""
-        v = self.snapshot().get("first_attempts", {}).get(embodiment, {})
+        v = self._view().get("first_attempts", {}).get(embodiment, {})
         return int(v.get("wins", 0)), int(v.get("tries", 0))
 
     def outcome(self, scope: str, mode: str, edit: str) -> tuple[int, int]:
         """(times it helped, times tried): refinement `edit` applied to a clip whose leading failure mode
         was `mode`, in scope 'emb/kind' or 'emb'; helped = it raised the bottleneck score."""
-        v = self.snapshot().get("outcomes", {}).get(scope, {}).get(mode, {}).get(edit, {})
+        v = self._view().get("outcomes", {}).get(scope, {}).get(mode, {}).get(edit, {})
         return int(v.get("wins", 0)), int(v.get("tries", 0))
 
     def mode_outcome(self, scope: str, mode: str) -> tuple[int, int]:
         """(times any refinement helped, times any was tried) on clips led by `mode`, in `scope`."""
-        table = self.snapshot().get("outcomes", {}).get(scope, {}).get(mode, {})
-        return sum(int(v.get("wins", 0)) for v in table.values()), sum(int(v.get("tries", 0)) for v in table.values())
+        table = self._view().get("outcomes", {}).get(scope, {}).get(mode, {})
+        wins = sum(int(v.get("wins", 0)) for v in table.values())
+        return wins, sum(int(v.get("tries", 0)) for v in table.values())
 
     def recovery(self, scope: str, state: str) -> tuple[int, int]:
-        """(tasks accepted in the end, tasks that were ever in `state`) for scope 'emb[/kind[/method]]'; states
-        (`priming.task_states`) are where a task stood after a rejected refinement."""
-        v = self.snapshot().get("recovery", {}).get(scope, {}).get(state, {})
+        """(tasks accepted in the end, tasks that were ever in `state`) for scope 'emb[/kind[/method]]';
+        states (`priming.task_states`) are where a task stood after a rejected refinement."""
+        v = self._view().get("recovery", {}).get(scope, {}).get(state, {})
         return int(v.get("rescued", 0)), int(v.get("tasks", 0))
 
     def negatives(self, embodiment: str) -> list[str]:
         """Negative-prompt phrases seen in accepted prompts, most used first."""
-        table = self.snapshot()["negatives"].get(embodiment, {})
+        table = self._view()["negatives"].get(embodiment, {})
         return [k for k, _ in sorted(table.items(), key=lambda kv: (-kv[1], kv[0]))]
 
     def calibration(self, scope: str, quantity: str) -> tuple[float, int]:
         """(geometric-mean factor, samples) by which accepted routes differed from first estimates,
-        e.g. scope 'g1/straight_line/range:shelf', quantity 'distance': ranges that ran 20 % short give 1.2."""
+        e.g. scope 'g1/straight_line/range:shelf', quantity 'distance': ranges 20 % short give 1.2."""
         factor, n, _ = self.calibration_stats(scope, quantity)
         return factor, n
 
     def calibration_stats(self, scope: str, quantity: str) -> tuple[float, int, float]:
         """(geometric-mean factor, samples, spread): spread is the standard deviation of log(ratio), so a
         factor pooled from estimates that disagree (some 40 % short, some 40 % long) says so."""
-        v = self.snapshot().get("calibration", {}).get(scope, {}).get(quantity, {})
+        v = self._view().get("calibration", {}).get(scope, {}).get(quantity, {})
         n = int(v.get("n", 0))
         if not n:
             return 1.0, 0, float("inf")
@@ -267,7 +272,7 @@ class LongTermMemory:
         """Share of the scope's samples that needed a correction the way the pooled one goes (a task accepted
         at its estimate needed none). A mean pulled by one outlier while most tasks needed nothing (or the
         other way) is not a systematic bias. None when the counts were not kept (older files)."""
-        v = self.snapshot().get("calibration", {}).get(scope, {}).get(quantity, {})
+        v = self._view().get("calibration", {}).get(scope, {}).get(quantity, {})
         n = int(v.get("n", 0))
         if not n or "n_up" not in v:
             return None
@@ -282,57 +287,46 @@ class LongTermMemory:
             entry = {"sum_log": log_r, "sum_sq": log_r * log_r, "n": 1,
                      # which way this task needed its estimate corrected, if at all (for the majority check)
                      "n_up": int(log_r > CALIBRATION_SIGN_EPS), "n_down": int(log_r < -CALIBRATION_SIGN_EPS)}
-            _add_counts(self._delta, {"calibration": {scope: {quantity: entry}}})
+            self._add({"calibration": {scope: {quantity: entry}}})
 
-    def record_task(
-        self,
-        *,
-        embodiment: str,
-        kind: str,
-        generator: str,
-        passed: bool,
-        accepted_edits: tuple[str, ...],
-        tried_edits: tuple[str, ...],
-        negative: str,
-        first_modes: tuple[str, ...] = (),
-        fix_outcomes: tuple[tuple[str, str, bool], ...] = (),
-        primed_edits: tuple[str, ...] = (),
-        first_accepted: bool = False,
-        edit_outcomes: tuple[tuple[str, str, bool], ...] = (),
-        states: tuple[str, ...] = (),
-        state_scopes: tuple[str, ...] = (),
-    ) -> None:
+    def record_task(self, outcome: TaskOutcome) -> None:
         """Record one finished task: the pairing outcome, which edits were tried and which won, the
         failure modes of its first attempt, (edit, mode, removed?) per refinement, priming outcome, and the
         states it went through after a rejected refinement (under every scope in `state_scopes`)."""
-        delta: dict[str, Any] = {"tasks": 1, "pairings": {embodiment: {generator: {"attempts": 1, "passes": int(passed)}}}}
+        o, emb = outcome, outcome.embodiment
+        pairing = {"attempts": 1, "passes": int(o.passed)}
+        delta: dict[str, Any] = {"tasks": 1, "pairings": {emb: {o.generator: pairing}}}
         strat: dict[str, Any] = {}
-        for edit in tried_edits:
+        for edit in o.tried_edits:
             strat.setdefault(edit, {"tries": 0, "wins": 0})["tries"] += 1
-        if passed:
-            for edit in accepted_edits:
+        if o.passed:
+            for edit in o.accepted_edits:
                 strat.setdefault(edit, {"tries": 0, "wins": 0})["wins"] += 1
-            phrases = [p.strip() for p in negative.split(",") if p.strip()]
+            phrases = [p.strip() for p in o.negative.split(",") if p.strip()]
             if phrases:
-                delta["negatives"] = {embodiment: {p: 1 for p in phrases}}
+                delta["negatives"] = {emb: {p: 1 for p in phrases}}
         if strat:
-            delta["strategies"] = {f"{embodiment}/{kind}/{generator}": strat}
-        fixes = _tally((mode, edit, removed) for edit, mode, removed in fix_outcomes)
+            delta["strategies"] = {f"{emb}/{o.kind}/{o.generator}": strat}
+        fixes = _tally((mode, edit, removed) for edit, mode, removed in o.fix_outcomes)
         if fixes:
-            delta["fixes"] = {embodiment: fixes}
-        seen = {m: 1 for m in first_modes}
-        delta["incidence"] = {embodiment: {"_tasks": 1, **seen}, f"{embodiment}/{kind}": {"_tasks": 1, **seen}}
-        outcomes = _tally(edit_outcomes)
+            delta["fixes"] = {emb: fixes}
+        seen = {m: 1 for m in o.first_modes}
+        delta["incidence"] = {emb: {"_tasks": 1, **seen}, f"{emb}/{o.kind}": {"_tasks": 1, **seen}}
+        outcomes = _tally(o.edit_outcomes)
         if outcomes:
-            delta["outcomes"] = {f"{embodiment}/{kind}": outcomes, embodiment: json.loads(json.dumps(outcomes))}
-        if states:
-            cells = {st: {"tasks": 1, "rescued": int(passed)} for st in set(states)}
-            delta["recovery"] = {scope: json.loads(json.dumps(cells)) for scope in state_scopes}
-        if primed_edits:
-            delta["primed"] = {embodiment: {e: {"tries": 1, "wins": int(first_accepted)} for e in primed_edits}}
+            delta["outcomes"] = {f"{emb}/{o.kind}": outcomes, emb: outcomes}
+        if o.states:
+            cells = {st: {"tasks": 1, "rescued": int(o.passed)} for st in set(o.states)}
+            delta["recovery"] = {scope: cells for scope in o.state_scopes}
+        if o.primed_edits:
+            delta["primed"] = {emb: {e: {"tries": 1, "wins": int(o.first_accepted)} for e in o.primed_edits}}
         else:  # the base rate a priming has to beat
-            delta["first_attempts"] = {embodiment: {"tries": 1, "wins": int(first_accepted)}}
+            delta["first_attempts"] = {emb: {"tries": 1, "wins": int(o.first_accepted)}}
+        self._add(delta)
+
+    def _add(self, delta: dict[str, Any]) -> None:
         _add_counts(self._delta, delta)
+        self._merged = None
 
     def flush(self) -> None:
         """Merge this process's delta into the file (lock, re-read, add, atomic replace)."""
@@ -342,7 +336,7 @@ class LongTermMemory:
             merged = _read_json(self.path)
             _add_counts(merged, self._delta)
             atomic_write_json(self.path, merged)
-        self._base, self._delta = merged, {}
+        self._base, self._delta, self._merged = merged, {}, None
 
     @staticmethod
     def merge_files(paths: list[Path], out: Path) -> None:
@@ -402,7 +396,8 @@ class ShortTermMemory:
 
     def edit_outcomes(self) -> tuple[tuple[str, str, bool], ...]:
         """(leading failure mode, refinement, helped?) for every judged refinement."""
-        return tuple((e.lead_mode, e.refinement, not e.failed) for e in self.entries if e.score_after is not None and e.lead_mode)
+        return tuple((e.lead_mode, e.refinement, not e.failed) for e in self.entries
+                     if e.score_after is not None and e.lead_mode)
 
     def to_list(self) -> list[dict[str, Any]]:
         return [e.__dict__ | {"failed": e.failed} for e in self.entries]

@@ -7,6 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from actionnav.envs.tasks import NavTask
+
 EMBODIMENTS = ("g1", "drone", "wheeled")
 SCORE_KEYS = ("PA", "PP", "VQ")
 
@@ -16,7 +18,7 @@ class InputError(ValueError):
 
 
 class GenerationFailed(RuntimeError):
-    """A generator could not make this attempt's clip; `mode` is the failure mode the task is recorded with."""
+    """A generator could not make this attempt's clip; `mode`: the failure mode the task is recorded with."""
 
     def __init__(self, mode: str, message: str) -> None:
         super().__init__(f"{mode}: {message}")
@@ -113,7 +115,7 @@ class Task:
     embodiment: str
     image: np.ndarray | None = None  # (H, W, 3) uint8 first observation I_0
     goal_image: np.ndarray | None = None  # (H, W, 3) uint8 I_g for keyframe interpolation
-    sim_task: Any = None  # actionnav.envs.tasks.NavTask when the task lives in the sim
+    sim_task: NavTask | None = None  # the world's task when the task lives in the sim
     category: str = ""  # straight | obstacle | path | turning | ... (for memory keys and reports)
 
     def __post_init__(self) -> None:
@@ -133,7 +135,8 @@ class Video:
 
     def __post_init__(self) -> None:
         if self.frames.ndim != 4 or self.frames.shape[-1] != 3 or self.frames.dtype != np.uint8:
-            raise ValueError(f"frames must be (T, H, W, 3) uint8, got {self.frames.shape} {self.frames.dtype}")
+            raise ValueError(f"frames must be (T, H, W, 3) uint8, got {self.frames.shape} "
+                             f"{self.frames.dtype}")
 
 
 @dataclass(frozen=True)
@@ -162,12 +165,13 @@ class Critique:
     failure_modes: list[str] = field(default_factory=list)
     notes: str = ""
     measurements: dict[str, Any] = field(default_factory=dict)
-    # Failure modes that veto acceptance whatever the mean (a rehearsal that collided): named, never averaged away.
+    # Failure modes that veto acceptance whatever the mean (a rehearsal that collided): named, never
+    # averaged away.
     blocking: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"failure_modes": list(self.failure_modes), "notes": self.notes, "measurements": self.measurements,
-                "blocking": list(self.blocking)}
+        return {"failure_modes": list(self.failure_modes), "notes": self.notes,
+                "measurements": self.measurements, "blocking": list(self.blocking)}
 
 
 @dataclass
@@ -183,16 +187,18 @@ class Evaluation:
 
 @dataclass
 class IterationRecord:
+    """One attempt of the loop; the loop fills in bottleneck, refinement, time and verdict as it goes."""
+
     iteration: int
     prompt: Prompt
     generator: str
     scores: Scores | None
     critique: Critique
-    bottleneck: str | None
-    refinement: str | None
-    seconds: float
-    accepted: bool
-    facts: dict[str, Any] = field(default_factory=dict)  # generator ground truth (sim: collided, reached_goal)
+    bottleneck: str | None = None
+    refinement: str | None = None  # the step taken from this attempt to the next
+    seconds: float = 0.0
+    accepted: bool = False
+    facts: dict[str, Any] = field(default_factory=dict)  # generator truth (sim: collided, reached_goal)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -208,6 +214,26 @@ class IterationRecord:
             "accepted": self.accepted,
             "facts": self.facts,
         }
+
+
+@dataclass(frozen=True)
+class TaskOutcome:
+    """What one finished task teaches long-term memory (`LongTermMemory.record_task`)."""
+
+    embodiment: str
+    kind: str
+    generator: str  # the generator of the best (else the last) prompt
+    passed: bool
+    accepted_edits: tuple[str, ...]  # this task's own refinements in that prompt
+    tried_edits: tuple[str, ...]
+    negative: str  # that prompt's negative prompt
+    first_modes: tuple[str, ...] = ()  # failure modes of a rejected first attempt
+    fix_outcomes: tuple[tuple[str, str, bool], ...] = ()  # (edit, mode it addressed, removed?)
+    primed_edits: tuple[str, ...] = ()  # memory's edits on the first attempt
+    first_accepted: bool = False
+    edit_outcomes: tuple[tuple[str, str, bool], ...] = ()  # (leading mode, edit, raised the bottleneck?)
+    states: tuple[str, ...] = ()  # where the task stood after rejected refinements (`priming.task_states`)
+    state_scopes: tuple[str, ...] = ()  # the scopes those states are counted under
 
 
 @dataclass

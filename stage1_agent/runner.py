@@ -12,10 +12,11 @@ from typing import Any
 
 import numpy as np
 
+from actionnav.files import atomic_write_json
 from stage1_agent import registry
 from stage1_agent.config import Stage1Config
 from stage1_agent.loop import ImaginationLoop
-from stage1_agent.memory import LongTermMemory, atomic_write_json, load_rules
+from stage1_agent.memory import LongTermMemory, load_rules
 from stage1_agent.records import InputError, LoopResult, Task
 from stage1_agent.residency import memory_plan
 from stage1_agent.video_io import write_mp4
@@ -25,15 +26,18 @@ REPORT = "report.json"
 ERROR = "error.json"  # a task whose backend failed: why, until a resumed run finishes it
 VIDEO = "video.mp4"
 COMMANDS = "commands.npy"
+MEMORY = "long_term_memory.json"  # a run's long-term memory file, unless the config names one
 
 
 def build_loop(cfg: Stage1Config, long_term: LongTermMemory) -> ImaginationLoop:
-    generators = {name: registry.build("generator", name, cfg.options_for(name, "generator")) for name in cfg.generators}
+    generators = {name: registry.build("generator", name, cfg.options_for(name, "generator"))
+                  for name in cfg.generators}
     loop = ImaginationLoop(
         generators=generators,
         vlm=registry.build("vlm", cfg.vlm, cfg.options_for(cfg.vlm, "vlm")),
         evaluator=registry.build("evaluator", cfg.evaluator, cfg.options_for(cfg.evaluator, "evaluator")),
-        orchestrator=registry.build("orchestrator", cfg.orchestrator, cfg.options_for(cfg.orchestrator, "orchestrator")),
+        orchestrator=registry.build("orchestrator", cfg.orchestrator,
+                                    cfg.options_for(cfg.orchestrator, "orchestrator")),
         long_term=long_term,
         rules=load_rules(cfg.rules),
         config=cfg.loop_config(),
@@ -41,6 +45,19 @@ def build_loop(cfg: Stage1Config, long_term: LongTermMemory) -> ImaginationLoop:
     if any(hasattr(c, "to_host") for c in loop.components):
         log.info("%s", memory_plan(loop.components))
     return loop
+
+
+def memory_file(cfg: Stage1Config, out: Path) -> Path | None:
+    """The long-term memory file a run writing into `out` learns into; None for the no-memory ablation."""
+    if not cfg.use_long_term_memory:
+        return None
+    return Path(cfg.long_term_memory) if cfg.long_term_memory else out / MEMORY
+
+
+def loop_for(cfg: Stage1Config, out: Path) -> ImaginationLoop:
+    """The loop every command runs (imagine, suite, experiment, `action-agent run`): the configured
+    backends, learning into the memory file of a run whose outputs go to `out`."""
+    return build_loop(cfg, LongTermMemory(memory_file(cfg, out)))
 
 
 def safe_name(task_id: str) -> str:
@@ -56,7 +73,8 @@ def is_done(out: Path, task: Task) -> bool:
     return (task_dir(out, task) / REPORT).exists()
 
 
-def write_result(out: Path, task: Task, result: LoopResult, cfg: Stage1Config, seconds: float) -> dict[str, Any]:
+def write_result(out: Path, task: Task, result: LoopResult, cfg: Stage1Config,
+                 seconds: float) -> dict[str, Any]:
     folder = task_dir(out, task)
     folder.mkdir(parents=True, exist_ok=True)
     (folder / ERROR).unlink(missing_ok=True)  # an earlier failure of this task is over
@@ -81,7 +99,8 @@ def write_result(out: Path, task: Task, result: LoopResult, cfg: Stage1Config, s
         "video": VIDEO if video is not None else None,
         "fps": None if video is None else video.fps,
         "facts": {} if best is None else best.facts,
-        "backends": {"generators": cfg.generators, "vlm": cfg.vlm, "evaluator": cfg.evaluator, "orchestrator": cfg.orchestrator},
+        "backends": {"generators": cfg.generators, "vlm": cfg.vlm, "evaluator": cfg.evaluator,
+                     "orchestrator": cfg.orchestrator},
         "tau": cfg.tau,
         "k_max": cfg.k_max,
         "seconds": round(seconds, 3),
@@ -100,13 +119,22 @@ def _accelerator_peak() -> dict[str, float]:
     return {"cuda_peak_gb": round(torch.cuda.max_memory_allocated() / 2**30, 2)}
 
 
-def run_task(loop: ImaginationLoop, task: Task, out: Path, cfg: Stage1Config, *, resume: bool = True) -> dict[str, Any]:
-    if resume and is_done(out, task):
-        return json.loads((task_dir(out, task) / REPORT).read_text())
+def imagine_task(loop: ImaginationLoop, task: Task, out: Path,
+                 cfg: Stage1Config) -> tuple[LoopResult, dict[str, Any]]:
+    """Run the loop on `task` and write its folder under `out`, then the memory: a memory file that cannot
+    be written loses no finished task. The result (frames in memory) and the report."""
     start = time.perf_counter()
     result = loop.run(task, flush=False)
     report = write_result(out, task, result, cfg, time.perf_counter() - start)
-    loop.flush()  # after the result: a memory file that cannot be written loses no finished task
+    loop.flush()
+    return result, report
+
+
+def run_task(loop: ImaginationLoop, task: Task, out: Path, cfg: Stage1Config, *,
+             resume: bool = True) -> dict[str, Any]:
+    if resume and is_done(out, task):
+        return json.loads((task_dir(out, task) / REPORT).read_text())
+    result, report = imagine_task(loop, task, out, cfg)
     log.info("%s: %s after %d iteration(s), scores %s", task.task_id, "PASS" if result.passed else "FAIL",
              result.num_iterations, report["scores"])
     return report
@@ -128,12 +156,12 @@ class SuiteOutcome:
     skipped: int
 
 
-def run_suite(cfg: Stage1Config, tasks: list[Task], out: Path, *, resume: bool = True, progress: bool = True) -> SuiteOutcome:
+def run_suite(cfg: Stage1Config, tasks: list[Task], out: Path, *, resume: bool = True,
+              progress: bool = True) -> SuiteOutcome:
     """Run every task (skipping finished ones when resuming) with one shared long-term memory."""
     from tqdm import tqdm
 
-    ltm_path = Path(cfg.long_term_memory) if cfg.long_term_memory else out / "long_term_memory.json"
-    loop = build_loop(cfg, LongTermMemory(ltm_path if cfg.use_long_term_memory else None))
+    loop = loop_for(cfg, out)
     reports, skipped = [], 0
     bar = tqdm(tasks, desc="stage1", unit="task", disable=not progress)
     failed = 0
@@ -148,7 +176,8 @@ def run_suite(cfg: Stage1Config, tasks: list[Task], out: Path, *, resume: bool =
             raise
         except Exception as err:  # noqa: BLE001 - one task's backend failing must not end the suite
             failed += 1
-            log.exception("%s: the backend failed; recorded as failed, a resumed run retries it", task.task_id)
+            log.exception("%s: the backend failed; recorded as failed, a resumed run retries it",
+                          task.task_id)
             reports.append(record_failure(out, task, err))
         passed = sum(r["passed"] for r in reports)
         bar.set_postfix(passed=f"{passed}/{len(reports)}", failed=failed)
@@ -160,8 +189,8 @@ def record_failure(out: Path, task: Task, err: BaseException) -> dict[str, Any]:
     why = f"{type(err).__name__}: {err}"[:1000]
     report = {"task_id": task.task_id, "instruction": task.instruction, "embodiment": task.embodiment,
               "category": task.category, "passed": False, "iterations": 0, "best_iteration": None,
-              "stopped": f"backend_failed: {why}", "scores": None, "mean": None, "generator": None, "video": None,
-              "fps": None, "facts": {}, "history": [], "error": why}
+              "stopped": f"backend_failed: {why}", "scores": None, "mean": None, "generator": None,
+              "video": None, "fps": None, "facts": {}, "history": [], "error": why}
     folder = task_dir(out, task)
     folder.mkdir(parents=True, exist_ok=True)
     atomic_write_json(folder / ERROR, report)

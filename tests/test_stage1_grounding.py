@@ -11,7 +11,7 @@ from stage1_agent.intent import parse_instruction
 from stage1_agent.memory import LongTermMemory
 from stage1_agent.perception import Camera, sight
 from stage1_agent.priming import PrimingPolicy, calibrate_from_memory, calibration_scope
-from stage1_agent.records import MotionPlan, Prompt, Task
+from stage1_agent.records import MotionPlan, Prompt, Task, TaskOutcome
 from stage1_agent.refinements import apply_refinement
 
 CAM = Camera(fovy_deg=75.0, height_m=1.2, pitch_deg=-12.0)
@@ -129,9 +129,9 @@ def test_route_size_edits_are_never_primed() -> None:
 
     memory = LongTermMemory(None)
     for _ in range(4):
-        memory.record_task(embodiment="g1", kind="straight_line", generator="sim", passed=True,
+        memory.record_task(TaskOutcome(embodiment="g1", kind="straight_line", generator="sim", passed=True,
                            accepted_edits=("shorter_path",), tried_edits=("shorter_path",), negative="",
-                           first_modes=("scale_mismatch_long",), fix_outcomes=(("shorter_path", "scale_mismatch_long", True),))
+                           first_modes=("scale_mismatch_long",), fix_outcomes=(("shorter_path", "scale_mismatch_long", True),)))
     task = Task("t", "Walk to the red marker.", "g1", category="straight_line")
     prompt = Prompt("x", generator="sim", motion=MotionPlan(goal_forward_m=4.0, goal_left_m=0.0))
     primed, keys = prime_from_memory(prompt, task, memory, PrimingPolicy())

@@ -12,7 +12,7 @@ import pytest
 from stage1_agent.loop import ImaginationLoop, LoopConfig
 from stage1_agent.memory import LongTermMemory, MemoryView, ShortTermMemory, load_rules
 from stage1_agent.orchestrators.rule import RuleOrchestrator
-from stage1_agent.records import Critique, Evaluation, Prompt, Scores, Task, Video
+from stage1_agent.records import Critique, Evaluation, Prompt, Scores, Task, TaskOutcome, Video
 from stage1_agent.routing import route
 
 
@@ -147,16 +147,16 @@ def test_routing_by_embodiment_and_memory(tmp_path):
     assert route(Task("c", "go", "wheeled", image=img, goal_image=img), gens, None) == "ltx"
     ltm = LongTermMemory(None)
     for _ in range(4):
-        ltm.record_task(embodiment="g1", kind="straight", generator="ltx", passed=True, accepted_edits=(), tried_edits=(), negative="")
-        ltm.record_task(embodiment="g1", kind="straight", generator="wan2.2", passed=False, accepted_edits=(), tried_edits=(), negative="")
+        ltm.record_task(TaskOutcome(embodiment="g1", kind="straight", generator="ltx", passed=True, accepted_edits=(), tried_edits=(), negative=""))
+        ltm.record_task(TaskOutcome(embodiment="g1", kind="straight", generator="wan2.2", passed=False, accepted_edits=(), tried_edits=(), negative=""))
     assert route(Task("d", "go", "g1", image=img), gens, ltm) == "ltx"
 
 
 def _writer(path: str, n: int) -> None:
     ltm = LongTermMemory(path)
     for _ in range(n):
-        ltm.record_task(embodiment="g1", kind="obstacle", generator="sim", passed=True, accepted_edits=("clearance_up",),
-                        tried_edits=("clearance_up",), negative="flicker")
+        ltm.record_task(TaskOutcome(embodiment="g1", kind="obstacle", generator="sim", passed=True, accepted_edits=("clearance_up",),
+                        tried_edits=("clearance_up",), negative="flicker"))
         ltm.flush()
 
 
@@ -200,10 +200,10 @@ def test_failure_mode_memory_primes_later_first_attempts_of_other_kinds(tmp_path
     ltm = LongTermMemory(tmp_path / "ltm.json")
     common = dict(embodiment="g1", generator="sim", negative="", accepted_edits=(), tried_edits=())
     for _ in range(2):  # the fix worked on two earlier tasks: enough evidence to apply it up-front
-        ltm.record_task(kind="path_following", passed=True, first_modes=("near_collision",),
-                        fix_outcomes=(("clearance_up", "near_collision", True), ("reseed", "near_collision", False)), **common)
+        ltm.record_task(TaskOutcome(kind="path_following", passed=True, first_modes=("near_collision",),
+                        fix_outcomes=(("clearance_up", "near_collision", True), ("reseed", "near_collision", False)), **common))
     for _ in range(2):
-        ltm.record_task(kind="obstacle_avoidance", passed=True, first_modes=("near_collision",), **common)
+        ltm.record_task(TaskOutcome(kind="obstacle_avoidance", passed=True, first_modes=("near_collision",), **common))
     ltm.flush()
     ltm = LongTermMemory(tmp_path / "ltm.json")  # re-read from disk: the file is the memory
     task = Task(task_id="x", instruction="Walk around the box and stop at the door", embodiment="g1", category="obstacle_avoidance")
@@ -213,7 +213,7 @@ def test_failure_mode_memory_primes_later_first_attempts_of_other_kinds(tmp_path
     assert prime_from_memory(Prompt("fly"), other, ltm, PrimingPolicy())[1] == ()  # no incidence on drones yet
 
     for _ in range(2):  # primed twice, first attempt rejected both times
-        ltm.record_task(kind="obstacle_avoidance", passed=True, primed_edits=("clearance_up",), first_accepted=False, **common)
+        ltm.record_task(TaskOutcome(kind="obstacle_avoidance", passed=True, primed_edits=("clearance_up",), first_accepted=False, **common))
     assert prime_from_memory(Prompt("walk"), task, ltm, PrimingPolicy())[1] == ()
 
 
@@ -227,7 +227,7 @@ def test_v1_long_term_memory_files_still_load(tmp_path):
                                 "negatives": {}, "tasks": 2}))
     ltm = LongTermMemory(path)
     assert ltm.generator_stats("g1") == {"sim": (1, 2)} and ltm.incidence("g1") == ({}, 0)
-    ltm.record_task(embodiment="g1", kind="turning", generator="sim", passed=True, accepted_edits=(), tried_edits=(), negative="")
+    ltm.record_task(TaskOutcome(embodiment="g1", kind="turning", generator="sim", passed=True, accepted_edits=(), tried_edits=(), negative=""))
     ltm.flush()
     assert json.loads(path.read_text())["version"] == LTM_VERSION
 
@@ -286,8 +286,8 @@ def test_long_term_memory_rules_out_edits_that_never_helped():
 
     ltm = LongTermMemory(None)
     for _ in range(FUTILE_AFTER):
-        ltm.record_task(embodiment="g1", kind="straight", generator="scripted", passed=False, accepted_edits=(),
-                        tried_edits=("add_stop",), negative="", edit_outcomes=(("no_stop", "add_stop", False),))
+        ltm.record_task(TaskOutcome(embodiment="g1", kind="straight", generator="scripted", passed=False, accepted_edits=(),
+                        tried_edits=("add_stop",), negative="", edit_outcomes=(("no_stop", "add_stop", False),)))
     task = _task()
     intent = parse_instruction(task.instruction)
     with_memory = MemoryView(load_rules(), ltm, ShortTermMemory())

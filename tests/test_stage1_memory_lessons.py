@@ -9,7 +9,7 @@ from stage1_agent.loop import DROP_MEMORY, ImaginationLoop, LoopConfig
 from stage1_agent.memory import LongTermMemory, MemoryView, load_rules
 from stage1_agent.orchestrators.rule import RuleOrchestrator
 from stage1_agent.priming import PrimingPolicy, calibrate_from_memory, calibration_scope, is_guess
-from stage1_agent.records import Critique, Evaluation, MotionPlan, Prompt, Scores, Task, Video
+from stage1_agent.records import Critique, Evaluation, MotionPlan, Prompt, Scores, Task, TaskOutcome, Video
 
 
 def test_guessed_turns_take_the_typical_accepted_turn_but_sightings_need_agreement() -> None:
@@ -71,9 +71,9 @@ def _primed_memory() -> LongTermMemory:
     memory = LongTermMemory(None)
     common = dict(embodiment="g1", generator="sim", negative="", accepted_edits=(), tried_edits=(), passed=True)
     for _ in range(2):
-        memory.record_task(kind="obstacle_avoidance", first_modes=("near_collision",),
-                           fix_outcomes=(("clearance_up", "near_collision", True),), **common)
-    memory.record_task(kind="obstacle_avoidance", first_modes=("near_collision",), **common)
+        memory.record_task(TaskOutcome(kind="obstacle_avoidance", first_modes=("near_collision",),
+                           fix_outcomes=(("clearance_up", "near_collision", True),), **common))
+    memory.record_task(TaskOutcome(kind="obstacle_avoidance", first_modes=("near_collision",), **common))
     return memory
 
 
@@ -121,7 +121,7 @@ def test_a_failure_mode_nothing_ever_helped_stops_edits_already_tried_on_it_but_
                   tried_edits=(), passed=False)
     edits = ("reseed", "add_stop", "turn_more")
     for k in range(HOPELESS_AFTER):
-        memory.record_task(edit_outcomes=(("target_not_seen", edits[k % len(edits)], False),), **common)
+        memory.record_task(TaskOutcome(edit_outcomes=(("target_not_seen", edits[k % len(edits)], False),), **common))
     view = MemoryView(load_rules(), memory, ShortTermMemory())
     task = Task("t", "Go ahead, turn left, and stop at the red marker.", "g1", category="path_following")
     intent = parse_instruction(task.instruction)
@@ -129,7 +129,7 @@ def test_a_failure_mode_nothing_ever_helped_stops_edits_already_tried_on_it_but_
     assert not futile(view, task, intent, "target_not_seen", "longer_path")  # never tried on it: still allowed
     assert not futile(view, task, intent, "scale_mismatch_short", "reseed")  # another mode: no evidence
     # One edit that helped once makes the mode fixable: only the per-edit rule applies again.
-    memory.record_task(edit_outcomes=(("target_not_seen", "longer_path", True),), **common)
+    memory.record_task(TaskOutcome(edit_outcomes=(("target_not_seen", "longer_path", True),), **common))
     assert not futile(view, task, intent, "target_not_seen", "reseed")
 
 
@@ -138,12 +138,12 @@ def test_one_rescue_is_not_enough_evidence_to_prime() -> None:
 
     memory = LongTermMemory(None)
     common = dict(embodiment="g1", generator="sim", negative="", accepted_edits=(), tried_edits=(), passed=True)
-    memory.record_task(kind="obstacle_avoidance", first_modes=("collision",), fix_outcomes=(("clearance_up", "collision", True),), **common)
+    memory.record_task(TaskOutcome(kind="obstacle_avoidance", first_modes=("collision",), fix_outcomes=(("clearance_up", "collision", True),), **common))
     for _ in range(2):
-        memory.record_task(kind="obstacle_avoidance", first_modes=("collision",), **common)
+        memory.record_task(TaskOutcome(kind="obstacle_avoidance", first_modes=("collision",), **common))
     task = Task("t", "Walk around the pallet and stop on the other side.", "g1", category="obstacle_avoidance")
     assert prime_from_memory(Prompt("walk", generator="sim"), task, memory, PrimingPolicy())[1] == ()
-    memory.record_task(kind="obstacle_avoidance", first_modes=("collision",), fix_outcomes=(("clearance_up", "collision", True),), **common)
+    memory.record_task(TaskOutcome(kind="obstacle_avoidance", first_modes=("collision",), fix_outcomes=(("clearance_up", "collision", True),), **common))
     assert prime_from_memory(Prompt("walk", generator="sim"), task, memory, PrimingPolicy())[1] == ("clearance_up",)
 
 
@@ -172,12 +172,12 @@ def test_a_state_earlier_tasks_were_not_rescued_from_ends_the_loop_early_and_res
     # Tasks accepted in the end after being in those states make them worth pursuing again ...
     rescued = dict(embodiment="g1", kind="path_following", generator="sim", passed=True, accepted_edits=(), tried_edits=(),
                    negative="", states=("after:2", "mode:wrong_turn"), state_scopes=scopes)
-    memory.record_task(**rescued)
+    memory.record_task(TaskOutcome(**rescued))
     assert dead_end(memory, "g1", "path_following", "", "mode:wrong_turn", policy) is None
     assert dead_end(memory, "g1", "path_following", "", "after:2", policy) is None
     # ... unless they are too rare a share of those that were in them.
     for _ in range(10):
-        memory.record_task(**(rescued | {"passed": False}))
+        memory.record_task(TaskOutcome(**(rescued | {"passed": False})))
     assert dead_end(memory, "g1", "path_following", "", "after:2", policy)
     assert dead_end(memory, "g1", "path_following", "", "mode:target_not_seen", policy) is None  # no evidence
     # Without long-term memory (the ablation) the loop never stops on memory's word.
@@ -208,10 +208,10 @@ def test_a_priming_must_beat_unprimed_first_attempts_and_never_credits_itself_as
     common = dict(embodiment="g1", kind="obstacle_avoidance", generator="sim", negative="", accepted_edits=(), tried_edits=(),
                   passed=True)
     for _ in range(10):  # unprimed first attempts: 10 of 13 accepted (the helper's 3 were not)
-        memory.record_task(first_accepted=True, **common)
+        memory.record_task(TaskOutcome(first_accepted=True, **common))
     assert memory.first_attempt_record("g1") == (10, 13)
     for accepted in (True, True, True, False, False):  # primed ones: 3 of 5, above one half, below 10 / 13
-        memory.record_task(primed_edits=("clearance_up",), first_accepted=accepted, **common)
+        memory.record_task(TaskOutcome(primed_edits=("clearance_up",), first_accepted=accepted, **common))
     assert prime_from_memory(Prompt("walk"), task, memory, PrimingPolicy())[1] == ()
     # A primed edit kept by the accepted first attempt is not counted as a recovery strategy of the task.
     fresh = _primed_memory()
@@ -263,3 +263,63 @@ def test_a_memory_file_with_a_bad_schema_is_refused_naming_the_entry(tmp_path) -
         path.write_text(json.dumps({**good, **bad}))
         with pytest.raises(ValueError, match=message):
             LongTermMemory(path)
+
+
+# A version-2 file as the code before `TaskOutcome` wrote it (two turning tasks and one calibration).
+V2_FILE = {
+    "version": 2, "tasks": 2,
+    "calibration": {"g1/turning/turn_instruction": {"turn": {"n": 1, "n_down": 0, "n_up": 1,
+                                                              "sum_log": 0.4054651081081644,
+                                                              "sum_sq": 0.16440195389316542}}},
+    "first_attempts": {"g1": {"tries": 1, "wins": 0}},
+    "fixes": {"g1": {"wrong_turn": {"turn_more": {"tries": 1, "wins": 1}}}},
+    "incidence": {"g1": {"_tasks": 2, "wrong_turn": 1}, "g1/turning": {"_tasks": 2, "wrong_turn": 1}},
+    "negatives": {"g1": {"blur": 1, "flicker": 1}},
+    "outcomes": {"g1": {"wrong_turn": {"turn_more": {"tries": 1, "wins": 1}}},
+                 "g1/turning": {"wrong_turn": {"turn_more": {"tries": 1, "wins": 1}}}},
+    "pairings": {"g1": {"sim": {"attempts": 2, "passes": 1}}},
+    "primed": {"g1": {"turn_more": {"tries": 1, "wins": 0}}},
+    "recovery": {"g1": {"after:2": {"rescued": 1, "tasks": 1}},
+                 "g1/turning": {"after:2": {"rescued": 1, "tasks": 1}}},
+    "strategies": {"g1/turning/sim": {"turn_more": {"tries": 1, "wins": 1}}},
+}
+
+
+def test_task_outcomes_write_what_the_keyword_api_wrote_and_such_files_load(tmp_path) -> None:
+    import json
+
+    path = tmp_path / "ltm.json"
+    memory = LongTermMemory(path)
+    turning = dict(embodiment="g1", kind="turning", generator="sim")
+    memory.record_task(TaskOutcome(**turning, passed=True, accepted_edits=("turn_more",),
+                                   tried_edits=("turn_more",), negative="blur, flicker", first_modes=("wrong_turn",),
+                                   fix_outcomes=(("turn_more", "wrong_turn", True),),
+                                   edit_outcomes=(("wrong_turn", "turn_more", True),), states=("after:2",),
+                                   state_scopes=("g1", "g1/turning")))
+    memory.record_task(TaskOutcome(**turning, passed=False, accepted_edits=(), tried_edits=(), negative="",
+                                   primed_edits=("turn_more",)))
+    memory.record_calibration("g1/turning/turn_instruction", "turn", 1.5)
+    assert memory.generator_stats("g1") == {"sim": (1, 2)}  # reads see the unflushed delta
+    memory.flush()
+    assert json.loads(path.read_text()) == V2_FILE
+    path.write_text(json.dumps(V2_FILE))
+    again = LongTermMemory(path)
+    assert again.snapshot() == V2_FILE and again.recovery("g1/turning", "after:2") == (1, 1)
+    again.snapshot()["pairings"]["g1"]["sim"]["passes"] = 99  # a snapshot is the caller's copy
+    assert again.generator_stats("g1") == {"sim": (1, 2)}
+
+
+def test_a_memory_file_of_a_newer_format_is_refused_saying_so(tmp_path) -> None:
+    import json
+
+    import pytest
+
+    from stage1_agent.memory import LTM_VERSION
+
+    path = tmp_path / "ltm.json"
+    path.write_text(json.dumps({**V2_FILE, "version": LTM_VERSION + 1}))
+    with pytest.raises(ValueError, match=f"format version {LTM_VERSION + 1}, newer than this code reads"):
+        LongTermMemory(path)
+    path.write_text(json.dumps({**V2_FILE, "version": "2"}))
+    with pytest.raises(ValueError, match="unknown format"):
+        LongTermMemory(path)
