@@ -15,7 +15,6 @@ from dataclasses import dataclass, replace
 
 from stage1_agent.intent import Intent, parse_instruction
 from stage1_agent.memory import LongTermMemory
-from stage1_agent.orchestrators.candidates import applicable
 from stage1_agent.records import Prompt, Task
 from stage1_agent.refinements import BY_KEY, apply_refinement, scale_goal
 
@@ -80,7 +79,7 @@ def _best_fix(memory: LongTermMemory, task: Task, mode: str, prompt: Prompt, int
         for _, _, key in sorted(rows, key=lambda r: (-r[0], -r[1], r[2])):
             if not _pays_off(memory, task.embodiment, key):
                 continue  # primed before and did not pay off
-            if applicable(BY_KEY[key], prompt, task, intent):
+            if BY_KEY[key].applicable(prompt, task, intent):
                 return key
     return None
 

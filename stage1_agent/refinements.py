@@ -2,7 +2,8 @@
 camera dynamics, negative prompts, generator switch).
 
 Each edit is a pure function of (prompt, intent) with a stable key, so short-term memory can say
-"this already failed" and long-term memory can count how often it rescued a task.
+"this already failed" and long-term memory can count how often it rescued a task. An edit says itself
+which failure modes it targets (names from the failure-mode table) and when it would change anything.
 """
 
 from __future__ import annotations
@@ -12,8 +13,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from stage1_agent.failure_modes import BY_NAME
+from stage1_agent.grounding import route_side
 from stage1_agent.intent import Intent
-from stage1_agent.records import Prompt
+from stage1_agent.records import SCORE_KEYS, Prompt, Task
 
 SWITCH_PREFIX = "switch:"
 
@@ -184,44 +187,110 @@ def _reseed(p: Prompt, it: Intent) -> Prompt:
     return replace(p, motion=p.motion.with_(seed=p.motion.seed + 1))
 
 
+def _always(p: Prompt, task: Task, it: Intent) -> bool:
+    return True
+
+
+def _turns(p: Prompt, task: Task, it: Intent) -> bool:
+    return p.motion.turn_deg != 0.0
+
+
+def _turns_abruptly(p: Prompt, task: Task, it: Intent) -> bool:
+    return p.motion.turn_deg != 0.0 and p.motion.turn_phase != "throughout"
+
+
+def _turn_is_wrong(p: Prompt, task: Task, it: Intent) -> bool:
+    """A turn asked but missing or to the other side (or a goal on the other side of the route), or a
+    turn planned where none is asked."""
+    m = p.motion
+    if it.turn_sign == 0:
+        return m.turn_deg != 0.0
+    side = route_side(task.instruction)
+    wrong_side_goal = bool(side and m.goal_left_m and (m.goal_left_m > 0) != (side > 0))
+    return m.turn_deg == 0.0 or (m.turn_deg > 0) != (it.turn_sign > 0) or wrong_side_goal
+
+
+def _translation_is_wrong(p: Prompt, task: Task, it: Intent) -> bool:
+    return (p.motion.forward, p.motion.lateral) != (float(it.forward), float(it.lateral))
+
+
+def _has_goal(p: Prompt, task: Task, it: Intent) -> bool:
+    m = p.motion
+    known = m.goal_forward_m is not None and m.goal_left_m is not None
+    return known and bool(m.goal_forward_m or m.goal_left_m)
+
+
+def _has_route(p: Prompt, task: Task, it: Intent) -> bool:
+    """A turn in place has no route length to scale."""
+    m = p.motion
+    return bool(m.goal_forward_m or m.goal_left_m) if m.goal_forward_m is not None else m.distance_m > 0
+
+
+def _stop_asked(p: Prompt, task: Task, it: Intent) -> bool:
+    return it.stop
+
+
+def _wheeled_sideways(p: Prompt, task: Task, it: Intent) -> bool:
+    return task.embodiment == "wheeled" and p.motion.lateral != 0.0
+
+
 @dataclass(frozen=True)
 class Refinement:
     key: str
     targets: tuple[str, ...]  # scores it is meant to raise
-    modes: tuple[str, ...]  # failure modes it addresses
+    modes: tuple[str, ...]  # failure modes it addresses (names from the failure-mode table)
     apply: Callable[[Prompt, Intent], Prompt]
     repeatable: bool = False  # may be applied again after it helped once
     primable: bool = True  # may be applied up-front from long-term memory
     # The same edit sized by the judge's measurement (e.g. the re-located goal) when one is available.
     measured: Callable[[Prompt, dict], Prompt | None] | None = None
+    # Whether the edit would change anything for this prompt, task and instruction.
+    applicable: Callable[[Prompt, Task, Intent], bool] = _always
+
+    def __post_init__(self) -> None:
+        unknown = [m for m in self.modes if m not in BY_NAME]
+        unknown += [t for t in self.targets if t not in SCORE_KEYS]
+        if unknown:
+            raise ValueError(f"refinement {self.key!r} targets unknown failure modes or scores: {unknown}")
 
 
 CATALOGUE: tuple[Refinement, ...] = (
-    Refinement("fix_turn_direction", ("PA",), ("wrong_turn", "missing_turn", "unwanted_turn"), _fix_turn),
-    Refinement("fix_translation", ("PA",), ("wrong_direction", "missing_translation", "unwanted_translation"), _fix_translation),
+    Refinement("fix_turn_direction", ("PA",), ("wrong_turn", "missing_turn", "unwanted_turn"), _fix_turn,
+               applicable=_turn_is_wrong),
+    Refinement("fix_translation", ("PA",), ("wrong_direction", "missing_translation", "unwanted_translation"),
+               _fix_translation, applicable=_translation_is_wrong),
     # Route-size edits correct one task's geometry (sized by the judge's measurement); what is systematic
     # about them is learned as a calibration (priming.py), so they are never primed as such.
-    Refinement("turn_more", ("PA",), ("under_turn",), _scale_turn(1.3), repeatable=True, primable=False, measured=_measured_turn),
-    Refinement("turn_less", ("PA",), ("over_turn",), _scale_turn(0.75), repeatable=True, primable=False, measured=_measured_turn),
-    Refinement("add_stop", ("PA",), ("no_stop",), _add_stop),
-    Refinement("longer_path", ("PA",), ("scale_mismatch_short", "insufficient_motion", "target_not_seen"), _scale_distance(1.35),
-               repeatable=True, primable=False, measured=_measured_goal),
-    Refinement("shorter_path", ("PA",), ("scale_mismatch_long", "overshoot"), _scale_distance(0.75), repeatable=True,
-               primable=False, measured=_measured_goal),
-    Refinement("shift_goal_left", ("PA",), ("route_stalled",), _shift_goal(1.0), primable=False),
-    Refinement("shift_goal_right", ("PA",), ("route_stalled",), _shift_goal(-1.0), primable=False),
+    Refinement("turn_more", ("PA",), ("under_turn",), _scale_turn(1.3), repeatable=True, primable=False,
+               measured=_measured_turn, applicable=_turns),
+    Refinement("turn_less", ("PA",), ("over_turn",), _scale_turn(0.75), repeatable=True, primable=False,
+               measured=_measured_turn, applicable=_turns),
+    Refinement("add_stop", ("PA",), ("no_stop",), _add_stop, applicable=_stop_asked),
+    Refinement("longer_path", ("PA",), ("scale_mismatch_short", "target_not_seen"), _scale_distance(1.35),
+               repeatable=True, primable=False, measured=_measured_goal, applicable=_has_route),
+    Refinement("shorter_path", ("PA",), ("scale_mismatch_long", "overshoot"), _scale_distance(0.75),
+               repeatable=True, primable=False, measured=_measured_goal, applicable=_has_route),
+    Refinement("shift_goal_left", ("PA",), ("route_stalled",), _shift_goal(1.0), primable=False,
+               applicable=_has_goal),
+    Refinement("shift_goal_right", ("PA",), ("route_stalled",), _shift_goal(-1.0), primable=False,
+               applicable=_has_goal),
     Refinement("emphasise_motion", ("PA", "PP"), ("static_video", "zoom_no_parallax"), _emphasise_motion),
-    Refinement("clearance_up", ("PP",), ("collision", "near_collision", "obstacle_fixation"), _clearance_up, repeatable=True),
+    Refinement("clearance_up", ("PP",), ("collision", "near_collision", "obstacle_fixation"), _clearance_up,
+               repeatable=True),
     # Also for a collision: a route that runs into the wall its goal is set against stops short of it.
-    Refinement("stop_earlier", ("PP", "PA"), ("looming_without_stopping", "obstacle_fixation", "overshoot", "collision"),
-               _stop_earlier, repeatable=True),
-    Refinement("slow_down", ("PP", "VQ"), ("kinematic_limit", "motion_blur", "looming_without_stopping"), _slow_down, repeatable=True),
-    Refinement("spread_turn", ("PP",), ("kinematic_limit", "yaw_rate_limit"), _spread_turn),
-    Refinement("no_lateral", ("PP",), ("nonholonomic_violation",), _no_lateral),
+    Refinement("stop_earlier", ("PP", "PA"),
+               ("looming_without_stopping", "obstacle_fixation", "overshoot", "collision"), _stop_earlier,
+               repeatable=True),
+    Refinement("slow_down", ("PP", "VQ"), ("kinematic_limit", "motion_blur", "looming_without_stopping"),
+               _slow_down, repeatable=True),
+    Refinement("spread_turn", ("PP",), ("kinematic_limit",), _spread_turn, applicable=_turns_abruptly),
+    Refinement("no_lateral", ("PP",), ("nonholonomic_violation",), _no_lateral, applicable=_wheeled_sideways),
     Refinement("negative_physics", ("PP",), ("collision", "implausible_motion"), _negative_physics),
     Refinement("camera_steady", ("VQ",), ("flicker", "jitter", "temporal_incoherence"), _camera_steady),
-    Refinement("negative_artifacts", ("VQ",), ("flicker", "motion_blur", "artifacts", "low_sharpness"), _negative_artifacts),
-    Refinement("reseed", ("VQ", "PA", "PP"), ("artifacts", "temporal_incoherence"), _reseed, repeatable=True, primable=False),
+    Refinement("negative_artifacts", ("VQ",), ("flicker", "motion_blur", "artifacts", "low_sharpness"),
+               _negative_artifacts),
+    Refinement("reseed", ("VQ", "PA", "PP"), ("artifacts", "temporal_incoherence"), _reseed, repeatable=True,
+               primable=False),
 )
 BY_KEY = {r.key: r for r in CATALOGUE}
 # Mirror-image edits: which side works is this scene's geometry, not a lesson for other tasks, so memory

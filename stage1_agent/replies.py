@@ -10,15 +10,10 @@ import json
 import re
 from typing import Any
 
+from stage1_agent.failure_modes import JUDGED
 from stage1_agent.records import SCORE_KEYS, Critique, Evaluation, MotionPlan, Scores
 
-FAILURE_MODES = (
-    "wrong_turn", "missing_turn", "under_turn", "over_turn", "unwanted_turn", "wrong_direction", "missing_translation",
-    "unwanted_translation", "no_stop", "static_video", "scale_mismatch_short", "scale_mismatch_long", "overshoot",
-    "collision", "near_collision", "obstacle_fixation", "looming_without_stopping", "kinematic_limit",
-    "nonholonomic_violation", "zoom_no_parallax", "implausible_motion", "flicker", "jitter", "motion_blur",
-    "temporal_incoherence", "artifacts", "low_sharpness", "route_stalled", "target_not_seen",
-)
+FAILURE_MODES = JUDGED  # the modes a VLM judge is offered, and the only ones kept from its reply
 
 RUBRIC = """You are a strict judge of first-person robot navigation videos.
 Instruction given to the robot: "{instruction}" (embodiment: {embodiment}).

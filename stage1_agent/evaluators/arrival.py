@@ -5,8 +5,9 @@ clip) its floor range is far more accurate than the first-image estimate the pla
 each sighting, placed with the rehearsal's own imagined camera path, re-locates the landmark; the
 clip is then judged by where it stops relative to that. The verdicts are the paper's failure modes:
 `scale_mismatch_short` (stopped early), `scale_mismatch_long` (passed it), `target_not_seen`, and for
-turns `under_turn` / `over_turn` from where the landmark sits in the last frame. Each comes with a
-measured correction (a new goal offset / turn angle in the start frame) the orchestrator may use.
+turns `under_turn` / `over_turn` from where the landmark sits in the last frame; a miss on a route
+that stopped well short of its own plan is `route_stalled`. Each comes with a measured correction (a
+new goal offset / turn angle in the start frame) the orchestrator may use.
 The task's true goal is never read here.
 """
 
@@ -18,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from stage1_agent.failure_modes import PENALTY, Graded
 from stage1_agent.grounding import BEYOND_M, OBSTACLE_DEPTH_M, instruction_target, on_route_side, resolve_target, route_side
 from stage1_agent.intent import Intent
 from stage1_agent.perception import camera_for, sight, sight_all
@@ -26,6 +28,9 @@ from stage1_agent.records import Prompt, Task, Video
 ARRIVE_TOL_M = 0.6  # stop within this of the re-located goal point
 FACING_TOL_DEG = 14.0  # a turn ends facing the landmark when it sits this close to the image centre
 MIN_RANGE_M = 0.8  # closer floor contacts are cut off by the image border; not trusted
+# A clip ending in the wrong place is charged enough that it cannot be accepted on the other scores.
+MISSED_GOAL = Graded(base=62.0, slope=10.0, cap=80.0)  # per metre past ARRIVE_TOL_M
+MISSED_FACING = Graded(base=62.0, slope=0.5, cap=80.0)  # per degree past FACING_TOL_DEG
 
 
 @dataclass
@@ -45,11 +50,6 @@ def _start_frame(poses: np.ndarray) -> np.ndarray:
     out[:, 1] = s * d[:, 0] + c * d[:, 1]
     out[:, 3] = np.unwrap(poses[:, 3] - yaw0)
     return out
-
-
-def _penalty(excess: float, per_unit: float) -> float:
-    """Large enough that a clip ending in the wrong place cannot be accepted on the other scores."""
-    return float(min(80.0, 62.0 + per_unit * max(0.0, excess)))
 
 
 def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stride: int = 2) -> ArrivalVerdict:
@@ -97,7 +97,7 @@ def _judge_approach(poses: np.ndarray, sightings: list, last: int, target) -> Ar
     v = ArrivalVerdict()
     ranged = [(k, s) for k, s in sightings if s.range_m is not None and s.range_m >= MIN_RANGE_M]
     if not sightings:
-        v.modes["target_not_seen"] = 65.0
+        v.modes["target_not_seen"] = PENALTY["target_not_seen"]
         v.note = f"{target.label} never in view"
         return v
     if not ranged:
@@ -124,7 +124,7 @@ def _charge_miss(v: ArrivalVerdict, goal: np.ndarray, final_xy: np.ndarray, forw
                           goal_correction=[round(float(goal[0]), 3), round(float(goal[1]), 3)], relocated_from_frame=int(k))
     if miss > ARRIVE_TOL_M:
         mode = "scale_mismatch_short" if ahead > 0 else "scale_mismatch_long"
-        v.modes[mode] = _penalty(miss - ARRIVE_TOL_M, 10.0)
+        v.modes[mode] = MISSED_GOAL(miss - ARRIVE_TOL_M)
         v.note = f"{mode}: stops {miss:.2f} m from {where}"
     return v
 
@@ -143,7 +143,7 @@ def _judge_beyond(poses: np.ndarray, per_frame: list, last: int, target) -> Arri
     check the clip stops past it, BEYOND_M beyond its far face along the way in."""
     v = ArrivalVerdict()
     if not any(found for _, found in per_frame):
-        v.modes["target_not_seen"] = 65.0
+        v.modes["target_not_seen"] = PENALTY["target_not_seen"]
         v.note = f"{target.label} never in view"
         return v
     anchor = None
@@ -203,7 +203,7 @@ def _judge_turn(poses: np.ndarray, sightings: list, last: int, prompt: Prompt, l
     v.measurements.update(turned_deg=round(turned, 1), turn_correction_deg=round(desired, 1))
     if abs(residual) > FACING_TOL_DEG:
         mode = "under_turn" if abs(desired) > abs(turned) else "over_turn"
-        v.modes[mode] = _penalty(abs(residual) - FACING_TOL_DEG, 0.5)
+        v.modes[mode] = MISSED_FACING(abs(residual) - FACING_TOL_DEG)
         v.note = f"{mode}: {label} {'not in view' if not final else f'at {final[0].bearing_deg:+.0f} deg'} at the end"
     return v
 
@@ -227,3 +227,13 @@ def plan_shortfall(video: Video, prompt: Prompt, intent: Intent) -> float | None
     if float(d @ goal) <= 0.0:  # at or past the planned goal
         return 0.0
     return max(0.0, float(np.linalg.norm(d)) - float(m.stop_distance_m or 0.0))
+
+
+def name_stall(modes: dict[str, float], shortfall: float | None) -> None:
+    """Rename a miss of the landmark to `route_stalled` when the clip also stopped well short of its own
+    plan (`plan_shortfall` > STALL_M): it did not fail on scale, its route was blocked on the way, so the
+    fix is the route, not the distance. Renames a miss already charged (its penalty kept); adds none."""
+    if shortfall is not None and shortfall > STALL_M:
+        missed = [k for k in ("scale_mismatch_short", "target_not_seen") if k in modes]
+        if missed:
+            modes["route_stalled"] = max(modes.pop(k) for k in missed)

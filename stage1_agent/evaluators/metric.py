@@ -15,11 +15,12 @@ from typing import Any
 
 import numpy as np
 
-from stage1_agent.evaluators.arrival import STALL_M, judge_arrival, plan_shortfall
-from stage1_agent.flow import measure_clip
+from stage1_agent.evaluators.arrival import judge_arrival, name_stall, plan_shortfall
+from stage1_agent.failure_modes import BY_NAME, PENALTY, Graded
+from stage1_agent.flow import ClipMotion, measure_clip
 from stage1_agent.intent import Intent, parse_instruction
-from stage1_agent.kinematics import limits_for
-from stage1_agent.records import Critique, Evaluation, Prompt, Scores, Task, Video
+from stage1_agent.kinematics import Limits, limits_for
+from stage1_agent.records import SCORE_KEYS, Critique, Evaluation, Prompt, Scores, Task, Video
 
 
 @dataclass(frozen=True)
@@ -36,11 +37,35 @@ class MetricThresholds:
     residual_ok: float = 4.0  # mean photometric error after flow warping (0..255)
     sharpness_ratio_ok: float = 0.3
     jitter_deg_ok: float = 0.5
-    min_translation_support: float = 0.5  # fraction of pairs with measurable expansion needed to judge translation
+    min_translation_support: float = 0.5  # fraction of pairs with measured expansion to judge translation
+    flicker_ok: float = 2.0  # mean alternating frame-to-frame brightness change (0..255)
+
+
+# Charges that grow with how far past its threshold a measurement is (fixed charges are the table's).
+TURN_SIZE = Graded(base=12.0, slope=50.0, cap=45.0)  # per log2(measured / asked turn) past turn_tolerance
+UNWANTED_TURN = Graded(base=15.0, slope=0.6, cap=45.0)  # per degree of turn past 25
+YAW_RATE = Graded(base=20.0, slope=20.0, cap=40.0)  # per fraction of yaw rate over margin * omega_max
+INCOHERENCE = Graded(base=10.0, slope=6.0, cap=45.0)  # per unit of warp residual past residual_ok
+FLICKER = Graded(base=10.0, slope=8.0, cap=40.0)  # per unit of flicker past flicker_ok
+JITTER = Graded(base=10.0, slope=25.0, cap=35.0)  # per degree of jitter past jitter_deg_ok
+BLUR = Graded(base=8.0, slope=100.0, cap=35.0)  # per unit of sharpness ratio under sharpness_ratio_ok
+# Fixed charges of a mode's other cases than its plain one.
+STAY_MOVED = 60.0  # asked not to move: a clear turn or move fails adherence on its own
+UNDER_TURN_ANY = 35.0  # either direction will do, but under 60 % of the asked size
+OVER_TURN_UNSIZED = 30.0  # no size asked, but past 200 degrees
+LATERAL_MISS = 50.0  # sideways motion to the wrong side, or too little of it
+SIM_NEAR_MISS = 25.0  # the rehearsal passed within 12 cm of an obstacle
+OVERSPEED = 25.0  # the rehearsal ran faster than the embodiment can
+ZOOM_PA = 15.0  # a zoom also fakes the forward motion asked for: charged on PA besides its PP penalty
 
 
 def _clip01(x: float) -> float:
     return float(np.clip(x, 0.0, 100.0))
+
+
+def _charge_max(modes: dict[str, float], mode: str, penalty: float) -> None:
+    """Charge `mode` the larger of the penalty it already has and `penalty` (two checks, one mode)."""
+    modes[mode] = max(modes.get(mode, 0.0), penalty)
 
 
 def turn_penalties(intent: Intent, turn: float, tolerance: float) -> dict[str, float]:
@@ -48,22 +73,58 @@ def turn_penalties(intent: Intent, turn: float, tolerance: float) -> dict[str, f
     if intent.turn_sign:
         asked = intent.turn_deg or 90.0
         if intent.turn_any:
-            return {"under_turn": 35.0} if abs(turn) < 0.6 * asked else {}
+            return {"under_turn": UNDER_TURN_ANY} if abs(turn) < 0.6 * asked else {}
         if np.sign(turn) != intent.turn_sign and abs(turn) > 10.0:
-            return {"wrong_turn": 65.0}
+            return {"wrong_turn": PENALTY["wrong_turn"]}
         if abs(turn) < (0.2 * asked if intent.turn_explicit else 15.0):
-            return {"missing_turn": 62.0}  # no turn where one is asked: fails adherence on its own
+            return {"missing_turn": PENALTY["missing_turn"]}
         if not intent.turn_explicit:
-            return {"over_turn": 30.0} if abs(turn) > 200.0 else {}
+            return {"over_turn": OVER_TURN_UNSIZED} if abs(turn) > 200.0 else {}
         ratio = np.log2(max(abs(turn), 1e-3) / asked)
         if abs(ratio) > tolerance:
-            return {"under_turn" if ratio < 0 else "over_turn": min(45.0, 50.0 * (abs(ratio) - tolerance) + 12.0)}
+            return {"under_turn" if ratio < 0 else "over_turn": TURN_SIZE(abs(ratio) - tolerance)}
         return {}
     if intent.stay:  # asked not to move: any clear turn fails adherence
-        return {"unwanted_turn": 60.0} if abs(turn) > 15.0 else {}
+        return {"unwanted_turn": STAY_MOVED} if abs(turn) > 15.0 else {}
     if abs(turn) > (70.0 if intent.avoid or intent.follow_path else 25.0):
-        return {"unwanted_turn": min(45.0, 0.6 * (abs(turn) - 25.0) + 15.0)}
+        return {"unwanted_turn": UNWANTED_TURN(abs(turn) - 25.0)}
     return {}
+
+
+def translation_penalties(intent: Intent, forward: float, forward_min: float) -> dict[str, float]:
+    """Failure modes (with penalties) of the summed expansion (+ = forward) against the instruction."""
+    if intent.forward == 1 and not intent.lateral:
+        if forward < -forward_min:
+            return {"wrong_direction": PENALTY["wrong_direction"]}
+        if forward < forward_min:
+            return {"missing_translation": PENALTY["missing_translation"]}
+    elif intent.forward == -1:
+        if forward > forward_min:
+            return {"wrong_direction": PENALTY["wrong_direction"]}
+        if forward > -forward_min:
+            return {"missing_translation": PENALTY["missing_translation"]}
+    elif intent.forward == 0 and not intent.lateral and abs(forward) > 2.5 * forward_min:
+        return {"unwanted_translation": STAY_MOVED if intent.stay else PENALTY["unwanted_translation"]}
+    return {}
+
+
+@dataclass(frozen=True)
+class _Clip:
+    """One clip as all three scores read it: the task, its prompt, and the ego-motion measured in it."""
+
+    task: Task
+    video: Video
+    prompt: Prompt
+    intent: Intent
+    lim: Limits
+    flow: ClipMotion
+    active: np.ndarray  # (P,) frame pairs whose flow counts as moving
+    turn: float  # total yaw, degrees (+ = left)
+    forward: float  # summed expansion (+ = forward)
+    lateral: float  # summed floor-vs-horizon parallax (+ = left)
+
+
+Judged = tuple[dict[str, float], dict[str, Any]]  # failure mode -> penalty, measurements
 
 
 class MetricEvaluator:
@@ -83,163 +144,163 @@ class MetricEvaluator:
     def evaluate(self, task: Task, video: Video, prompt: Prompt) -> Evaluation:
         if not self.use_sim_facts:  # pixels only: nothing the generator reported about its clip is read
             video = Video(video.frames, video.fps, video.generator)
-        th = self.th
-        intent = parse_instruction(task.instruction)
         lim = limits_for(task.embodiment)
-        clip = measure_clip(video.frames, video.fps, lim.fovy_deg)
-        yaw = clip.series("yaw")
-        exp = clip.series("expansion")
-        mag = clip.series("magnitude")
-        spread = clip.series("expansion_spread")
-        center = clip.series("center_expansion")
-        lat = clip.series("lateral_parallax")
-        reliable = clip.series("reliable").astype(bool)
-        dense = clip.series("dense").astype(bool)
-        active = mag > th.active_px
-        modes: dict[str, float] = {}  # failure mode -> penalty
-        pa = pp = vq = 100.0
+        flow = measure_clip(video.frames, video.fps, lim.fovy_deg)
+        yaw, exp, lat = (flow.series(k) for k in ("yaw", "expansion", "lateral_parallax"))
+        c = _Clip(task, video, prompt, parse_instruction(task.instruction), lim, flow,
+                  active=flow.series("magnitude") > self.th.active_px, turn=float(np.rad2deg(yaw.sum())),
+                  forward=float(exp.sum()), lateral=float(lat.sum()))
+        m: dict[str, Any] = {"turn_deg": round(c.turn, 2), "expansion_sum": round(c.forward, 4),
+                             "lateral": round(c.lateral, 2)}
+        pa, m_pa = self._adherence(c)
+        pp, m_pp = self._plausibility(c, no_stop="no_stop" in pa)
+        vq, m_vq = self._quality(c)
+        return _verdict({**pa, **pp, **vq}, {**m, **m_pa, **m_pp, **m_vq})
 
-        turn = float(np.rad2deg(yaw.sum()))
-        moved_fwd = float(exp.sum())
-        lateral = float(lat.sum())
-        m: dict[str, Any] = {"turn_deg": round(turn, 2), "expansion_sum": round(moved_fwd, 4), "lateral": round(lateral, 2)}
-
-        # --- prompt adherence -----------------------------------------------------------------
+    def _adherence(self, c: _Clip) -> Judged:
+        """PA: the measured turn, translation and stop against the instruction, then where the clip ends."""
+        th, intent = self.th, c.intent
+        modes: dict[str, float] = {}
         # Pairs too textureless to measure could hide up to omega_max of rotation each: a turn verdict
         # that some turn within that band would clear is abstained from, not charged.
-        unc = float(np.rad2deg(np.sum(~reliable) * lim.omega_max / max(video.fps, 1)))
-        m["turn_uncertainty_deg"] = round(unc, 1)
+        unreliable = ~c.flow.series("reliable").astype(bool)
+        unc = float(np.rad2deg(np.sum(unreliable) * c.lim.omega_max / max(c.video.fps, 1)))
+        m: dict[str, Any] = {"turn_uncertainty_deg": round(unc, 1)}
         abstained: list[str] = []
-        turn_modes = turn_penalties(intent, turn, th.turn_tolerance)
+        turn_modes = turn_penalties(intent, c.turn, th.turn_tolerance)
         if turn_modes and unc > 0.0:
-            if not all(turn_penalties(intent, t, th.turn_tolerance) for t in np.linspace(turn - unc, turn + unc, 21)):
+            band = np.linspace(c.turn - unc, c.turn + unc, 21)
+            if not all(turn_penalties(intent, t, th.turn_tolerance) for t in band):
                 abstained += list(turn_modes)
                 turn_modes = {}
         modes.update(turn_modes)
         # Translation is only judged when most frames had enough texture to measure expansion.
+        dense = c.flow.series("dense").astype(bool)
         support = float(dense.mean()) if dense.size else 0.0
         m["translation_support"] = round(support, 3)
-        translation_modes: dict[str, float] = {}
-        if intent.forward == 1 and not intent.lateral:
-            if moved_fwd < -th.forward_min:
-                translation_modes["wrong_direction"] = 60.0
-            elif moved_fwd < th.forward_min:
-                translation_modes["missing_translation"] = 45.0
-        elif intent.forward == -1:
-            if moved_fwd > th.forward_min:
-                translation_modes["wrong_direction"] = 60.0
-            elif moved_fwd > -th.forward_min:
-                translation_modes["missing_translation"] = 45.0
-        elif intent.forward == 0 and not intent.lateral and abs(moved_fwd) > 2.5 * th.forward_min:
-            translation_modes["unwanted_translation"] = 60.0 if intent.stay else 25.0
+        translation_modes = translation_penalties(intent, c.forward, th.forward_min)
         if translation_modes and support < th.min_translation_support:
             abstained += list(translation_modes)
         else:
             modes.update(translation_modes)
         m["abstained"] = abstained
-        if intent.stay and abs(lateral) >= th.lateral_px:
-            modes["unwanted_translation"] = 60.0
-        if intent.lateral:
-            if np.sign(lateral) != intent.lateral or abs(lateral) < th.lateral_px:
-                modes["wrong_direction" if abs(lateral) >= th.lateral_px else "missing_translation"] = 50.0
+        sideways = abs(c.lateral) >= th.lateral_px
+        if intent.stay and sideways:
+            modes["unwanted_translation"] = STAY_MOVED
+        if intent.lateral and (np.sign(c.lateral) != intent.lateral or not sideways):
+            modes["wrong_direction" if sideways else "missing_translation"] = LATERAL_MISS
+        mag = c.flow.series("magnitude")
         peak = float(mag.max()) if mag.size else 0.0
         tail = max(2, int(round(0.08 * len(mag))))
         end_motion = float(mag[-tail:].mean()) if mag.size else 0.0
         m["end_motion_ratio"] = round(end_motion / max(peak, 1e-6), 3)
         if intent.stop and peak > th.active_px and end_motion > th.stop_ratio * peak:
-            modes["no_stop"] = 25.0
-        if not active.any() and not intent.stay:
-            modes["static_video"] = 70.0
-        # Visual arrival: where the clip ends relative to the instruction's landmark, seen in its frames.
-        arrival = judge_arrival(task, video, prompt, intent)
-        for mode, pen in arrival.modes.items():
-            modes[mode] = max(modes.get(mode, 0.0), pen)
-        m.update(arrival.measurements)
-        if arrival.note:
-            m["arrival"] = arrival.note
-        # A clip that ends short of the landmark AND well short of its own plan did not fail on scale: its
-        # route stalled (blocked on the way), so the miss is named for what went wrong and the fix is the
-        # route, not the distance. It only renames a miss already charged; acceptance is unchanged.
-        shortfall = plan_shortfall(video, prompt, intent)
-        m["plan_shortfall_m"] = None if shortfall is None else round(shortfall, 3)
-        if shortfall is not None and shortfall > STALL_M:
-            missed = [k for k in ("scale_mismatch_short", "target_not_seen") if k in modes]
-            if missed:
-                modes["route_stalled"] = max(modes.pop(k) for k in missed)
+            modes["no_stop"] = PENALTY["no_stop"]
+        if not c.active.any() and not intent.stay:
+            modes["static_video"] = PENALTY["static_video"]
+        m.update(_arrival(c, modes))
+        return modes, m
 
-        # --- physical plausibility -------------------------------------------------------------
-        fwd_pairs = active & (exp > 0.003)
+    def _plausibility(self, c: _Clip, no_stop: bool) -> Judged:
+        """PP: real parallax (not a zoom), yaw rate, time-to-contact with what is ahead, sideways motion of a
+        differential drive, and the rehearsal's physics facts."""
+        th, fps = self.th, c.video.fps
+        modes: dict[str, float] = {}
+        m: dict[str, Any] = {}
+        exp, spread = c.flow.series("expansion"), c.flow.series("expansion_spread")
+        fwd_pairs = c.active & (exp > 0.003)
         zoomness = float(np.median(spread[fwd_pairs])) if fwd_pairs.sum() >= 3 else None
         m["expansion_spread"] = None if zoomness is None else round(zoomness, 3)
-        if zoomness is not None and moved_fwd > th.forward_min and zoomness < th.zoom_spread_max:
-            modes["zoom_no_parallax"] = 40.0
-        yaw_rate = np.abs(np.convolve(yaw, np.ones(3) / 3, mode="same")) * video.fps
+        if zoomness is not None and c.forward > th.forward_min and zoomness < th.zoom_spread_max:
+            modes["zoom_no_parallax"] = PENALTY["zoom_no_parallax"]
+        yaw_rate = np.abs(np.convolve(c.flow.series("yaw"), np.ones(3) / 3, mode="same")) * fps
         m["max_yaw_rate"] = round(float(yaw_rate.max()) if yaw_rate.size else 0.0, 3)
-        if yaw_rate.size and yaw_rate.max() > th.kinematic_margin * lim.omega_max:
-            modes["kinematic_limit"] = min(40.0, 20.0 + 20.0 * (yaw_rate.max() / (th.kinematic_margin * lim.omega_max) - 1.0))
-        moving_idx = np.flatnonzero(active)
+        yaw_limit = th.kinematic_margin * c.lim.omega_max
+        if yaw_rate.size and yaw_rate.max() > yaw_limit:
+            modes["kinematic_limit"] = YAW_RATE(yaw_rate.max() / yaw_limit - 1.0)
+        moving_idx = np.flatnonzero(c.active)
         if moving_idx.size:
-            ttc = 1.0 / np.maximum(center * video.fps, 1e-6)
-            min_ttc = float(ttc[active & (center > 0)].min()) if np.any(active & (center > 0)) else np.inf
-            last = moving_idx[-min(3, moving_idx.size):]
-            end_ttc = float(np.median(ttc[last]))
+            center = c.flow.series("center_expansion")
+            ttc = 1.0 / np.maximum(center * fps, 1e-6)
+            approaching = c.active & (center > 0)
+            min_ttc = float(ttc[approaching].min()) if np.any(approaching) else np.inf
+            end_ttc = float(np.median(ttc[moving_idx[-min(3, moving_idx.size):]]))
             m["min_ttc_s"], m["end_ttc_s"] = round(min(min_ttc, 99.0), 3), round(min(end_ttc, 99.0), 3)
             if min_ttc < th.ttc_collision_s:
-                modes["near_collision"] = 30.0
-            if end_ttc < th.ttc_loom_s and "no_stop" in modes:
-                modes["looming_without_stopping"] = 25.0
+                modes["near_collision"] = PENALTY["near_collision"]
+            if end_ttc < th.ttc_loom_s and no_stop:
+                modes["looming_without_stopping"] = PENALTY["looming_without_stopping"]
             elif end_ttc < th.ttc_loom_s:
-                modes["obstacle_fixation"] = 15.0
-        if task.embodiment == "wheeled" and abs(lateral) > th.lateral_px and not intent.lateral:
-            modes["nonholonomic_violation"] = 30.0
-        if self.use_sim_facts and "collided" in video.info:
-            if video.info.get("collided"):
-                modes["collision"] = 55.0
-            clearance = video.info.get("min_clearance")
-            if clearance is not None and np.isfinite(clearance) and clearance < 0.12 and not video.info.get("collided"):
-                modes["near_collision"] = max(modes.get("near_collision", 0.0), 25.0)
+                modes["obstacle_fixation"] = PENALTY["obstacle_fixation"]
+        if c.task.embodiment == "wheeled" and abs(c.lateral) > th.lateral_px and not c.intent.lateral:
+            modes["nonholonomic_violation"] = PENALTY["nonholonomic_violation"]
+        info = c.video.info
+        if self.use_sim_facts and "collided" in info:
+            if info.get("collided"):
+                modes["collision"] = PENALTY["collision"]
+            clearance = info.get("min_clearance")
+            near = clearance is not None and np.isfinite(clearance) and clearance < 0.12
+            if near and not info.get("collided"):
+                _charge_max(modes, "near_collision", SIM_NEAR_MISS)
             m["sim_min_clearance"] = None if clearance is None else round(float(clearance), 3)
-        speed_limit = video.info.get("max_speed_fraction")
+        speed_limit = info.get("max_speed_fraction")
         if speed_limit is not None and speed_limit > 1.05:
-            modes["kinematic_limit"] = max(modes.get("kinematic_limit", 0.0), 25.0)
+            _charge_max(modes, "kinematic_limit", OVERSPEED)
+        return modes, m
 
-        # --- visual quality --------------------------------------------------------------------
-        residual = float(clip.series("residual").mean()) if clip.pairs else 0.0
-        bright = clip.series("brightness")
-        # Flicker = brightness that alternates frame to frame; a steady drift (walking into shade) is not flicker.
-        d = np.diff(bright)
+    def _quality(self, c: _Clip) -> Judged:
+        """VQ: temporal coherence (flow-warp residual), flicker, jitter and sharpness."""
+        th, flow = self.th, c.flow
+        residual = float(flow.series("residual").mean()) if flow.pairs else 0.0
+        # Flicker = brightness alternating frame to frame; a steady drift (walking into shade) is not flicker.
+        d = np.diff(flow.series("brightness"))
         flicker = float(np.mean(np.sqrt(np.maximum(0.0, -d[:-1] * d[1:])))) if d.size > 2 else 0.0
-        sharp = clip.series("sharpness")
-        textured = clip.series("valid_fraction") > 0.05  # blank views (a close wall) say nothing about blur
+        sharp = flow.series("sharpness")
+        textured = flow.series("valid_fraction") > 0.05  # blank views (a close wall) say nothing about blur
         ref = sharp[textured] if np.any(textured) else sharp
-        sharp_ratio = float(ref.min() / max(np.median(ref[: max(1, len(ref) // 5)]), 1e-6)) if ref.size else 1.0
+        first = ref[: max(1, len(ref) // 5)]
+        sharp_ratio = float(ref.min() / max(np.median(first), 1e-6)) if ref.size else 1.0
+        yaw = flow.series("yaw")
         jitter = float(np.median(np.abs(np.diff(np.rad2deg(yaw), n=2)))) if yaw.size > 3 else 0.0
-        m.update(residual=round(residual, 3), flicker=round(flicker, 3), sharpness_ratio=round(sharp_ratio, 3), jitter_deg=round(jitter, 3))
+        m = {"residual": round(residual, 3), "flicker": round(flicker, 3),
+             "sharpness_ratio": round(sharp_ratio, 3), "jitter_deg": round(jitter, 3)}
+        modes: dict[str, float] = {}
         if residual > th.residual_ok:
-            modes["temporal_incoherence"] = min(45.0, 6.0 * (residual - th.residual_ok) + 10.0)
-        if flicker > 2.0:
-            modes["flicker"] = min(40.0, 8.0 * (flicker - 2.0) + 10.0)
+            modes["temporal_incoherence"] = INCOHERENCE(residual - th.residual_ok)
+        if flicker > th.flicker_ok:
+            modes["flicker"] = FLICKER(flicker - th.flicker_ok)
         if jitter > th.jitter_deg_ok:
-            modes["jitter"] = min(35.0, 25.0 * (jitter - th.jitter_deg_ok) + 10.0)
+            modes["jitter"] = JITTER(jitter - th.jitter_deg_ok)
         if sharp_ratio < th.sharpness_ratio_ok:
-            modes["low_sharpness"] = min(35.0, 100.0 * (th.sharpness_ratio_ok - sharp_ratio) + 8.0)
+            modes["low_sharpness"] = BLUR(th.sharpness_ratio_ok - sharp_ratio)
+        return modes, m
 
-        pa_modes = {"wrong_turn", "missing_turn", "under_turn", "over_turn", "unwanted_turn", "wrong_direction",
-                    "missing_translation", "unwanted_translation", "no_stop", "static_video",
-                    "scale_mismatch_short", "scale_mismatch_long", "target_not_seen", "route_stalled"}
-        vq_modes = {"temporal_incoherence", "flicker", "jitter", "low_sharpness"}
-        for mode, pen in modes.items():
-            if mode in pa_modes:
-                pa -= pen
-            elif mode in vq_modes:
-                vq -= pen
-            else:
-                pp -= pen
-        if "zoom_no_parallax" in modes:
-            pa -= 15.0
-        scores = Scores(_clip01(pa), _clip01(pp), _clip01(vq))
-        ordered = sorted(modes, key=lambda k: -modes[k])
-        notes = "; ".join(f"{k} (-{modes[k]:.0f})" for k in ordered) or "no failure mode detected"
-        if abstained:  # not enough texture to tell: no penalty, but said out loud
-            notes += "; abstained (flow unreliable): " + ", ".join(abstained)
-        return Evaluation(scores=scores, critique=Critique(ordered, notes, m), raw="")
+
+def _arrival(c: _Clip, modes: dict[str, float]) -> dict[str, Any]:
+    """Visual arrival: charge where the clip ends relative to the instruction's landmark, seen in its
+    frames, into `modes`; a miss on a route that stalled short of its own plan is renamed for that."""
+    arrival = judge_arrival(c.task, c.video, c.prompt, c.intent)
+    for mode, pen in arrival.modes.items():
+        _charge_max(modes, mode, pen)
+    m = dict(arrival.measurements)
+    if arrival.note:
+        m["arrival"] = arrival.note
+    shortfall = plan_shortfall(c.video, c.prompt, c.intent)
+    m["plan_shortfall_m"] = None if shortfall is None else round(shortfall, 3)
+    name_stall(modes, shortfall)
+    return m
+
+
+def _verdict(modes: dict[str, float], m: dict[str, Any]) -> Evaluation:
+    """Each penalty off the score its failure mode lowers; the critique names the modes, worst first."""
+    left = dict.fromkeys(SCORE_KEYS, 100.0)
+    for mode, pen in modes.items():
+        left[BY_NAME[mode].axis] -= pen
+    if "zoom_no_parallax" in modes:
+        left["PA"] -= ZOOM_PA
+    scores = Scores(**{k: _clip01(v) for k, v in left.items()})
+    ordered = sorted(modes, key=lambda k: -modes[k])
+    notes = "; ".join(f"{k} (-{modes[k]:.0f})" for k in ordered) or "no failure mode detected"
+    if m["abstained"]:  # not enough texture to tell: no penalty, but said out loud
+        notes += "; abstained (flow unreliable): " + ", ".join(m["abstained"])
+    return Evaluation(scores=scores, critique=Critique(ordered, notes, m), raw="")

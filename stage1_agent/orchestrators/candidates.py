@@ -4,35 +4,10 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from stage1_agent.grounding import route_side
 from stage1_agent.intent import Intent
 from stage1_agent.memory import MemoryView
 from stage1_agent.records import Evaluation, Prompt, Task
 from stage1_agent.refinements import BY_KEY, CATALOGUE, SWITCH_PREFIX, Refinement, same_strategy
-
-
-def applicable(ref: Refinement, prompt: Prompt, task: Task, intent: Intent) -> bool:
-    """Whether an edit would change anything for this prompt and embodiment."""
-    m = prompt.motion
-    if ref.key == "no_lateral":
-        return task.embodiment == "wheeled" and m.lateral != 0.0
-    if ref.key in ("turn_more", "turn_less", "spread_turn"):
-        return m.turn_deg != 0.0 and not (ref.key == "spread_turn" and m.turn_phase == "throughout")
-    if ref.key == "fix_turn_direction":
-        side = route_side(task.instruction)
-        wrong_side_goal = bool(side and m.goal_left_m and (m.goal_left_m > 0) != (side > 0))
-        return intent.turn_sign != 0 and (m.turn_deg == 0.0 or (m.turn_deg > 0) != (intent.turn_sign > 0) or wrong_side_goal) or (
-            intent.turn_sign == 0 and m.turn_deg != 0.0
-        )
-    if ref.key == "fix_translation":
-        return (m.forward, m.lateral) != (float(intent.forward), float(intent.lateral))
-    if ref.key in ("shift_goal_left", "shift_goal_right"):
-        return m.goal_forward_m is not None and m.goal_left_m is not None and bool(m.goal_forward_m or m.goal_left_m)
-    if ref.key in ("longer_path", "shorter_path"):  # a turn in place has no route length to scale
-        return bool(m.goal_forward_m or m.goal_left_m) if m.goal_forward_m is not None else m.distance_m > 0
-    if ref.key == "add_stop":
-        return intent.stop
-    return True
 
 
 FUTILE_AFTER = 3  # tries with no gain, across earlier tasks, after which long-term memory rules an edit out
@@ -74,7 +49,7 @@ def allowed(task: Task, prompt: Prompt, bottleneck: str, memory: MemoryView, int
             continue
         if sum(e.refinement == ref.key for e in memory.short_term.entries) >= 3:
             continue
-        if applicable(ref, prompt, task, intent):
+        if ref.applicable(prompt, task, intent):
             out.append(ref)
     return out
 
