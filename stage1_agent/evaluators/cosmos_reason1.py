@@ -17,9 +17,11 @@ class CosmosReason1Evaluator(LocalVLModel):
     model_class = "Qwen2_5_VLForConditionalGeneration"
 
     def __init__(self, model_id: str = "nvidia/Cosmos-Reason1-7B", device: str | None = None, dtype: str | None = None,
-                 frames: int = 16, max_new_tokens: int = 1024) -> None:
+                 frames: int = 16,  # sampled evenly from the clip; the processor is told their real rate
+                 max_new_tokens: int = 1024) -> None:  # room for the reasoning before the verdict
         super().__init__(model_id, device, dtype)
-        self.frames, self.max_new_tokens = frames, max_new_tokens
+        self.frames = frames
+        self.max_new_tokens = max_new_tokens
 
     def evaluate(self, task: Task, video: Video, prompt: Prompt) -> Evaluation:
         import numpy as np
