@@ -9,6 +9,7 @@ import os
 import sys
 from pathlib import Path
 
+from actionnav.envs.tasks import SUITES
 from stage1_agent.config import Stage1Config, add_backend_args
 from stage1_agent.records import EMBODIMENTS, InputError, Task
 
@@ -125,8 +126,6 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     embodiments = [e.strip() for e in (args.sim_suite or "").split(",") if e.strip()]
     if args.warmup and embodiments and not args.agentic_only:
         from stage1_agent.experiment import warmup_tasks
-
-        from actionnav.envs.tasks import SUITES
 
         for emb in embodiments:  # default: twice as many as the suite has of that embodiment
             warmup += warmup_tasks([emb], args.warmup if args.warmup > 0 else 2 * sum(SUITES[emb].values()))
