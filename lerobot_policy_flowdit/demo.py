@@ -61,7 +61,9 @@ def imagine_eval_tasks(out: Path, per_category: int) -> dict:
     outcome = run_suite(Stage1Config(), tasks, out)
     build_goal_dataset([(task_dir(out, t), r) for t, r in zip(tasks, outcome.reports, strict=True)], out / "dataset")
     reports = outcome.reports
-    return {"tasks": len(reports), "passed": sum(r["passed"] for r in reports),
+    # read after the loop has finished, to tell the policy's errors from the references' own
+    reached = sum(bool(r.get("facts", {}).get("success")) for r in reports)
+    return {"tasks": len(reports), "passed": sum(r["passed"] for r in reports), "reach_goal_in_sim": reached,
             "mean_iterations": sum(r["iterations"] for r in reports) / max(1, len(reports))}
 
 
@@ -158,7 +160,9 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
     print(f"\ntimings (s): { {k: round(v, 1) for k, v in results['timings_s'].items()} }")
     if "stage1" in results:
         print(f"Stage I: {results['stage1']['passed']}/{results['stage1']['tasks']} reference videos validated "
-              f"(mean iterations {results['stage1']['mean_iterations']:.2f})")
+              f"(mean iterations {results['stage1']['mean_iterations']:.2f}); "
+              f"{results['stage1']['reach_goal_in_sim']} of them reach the true goal when the simulator checks them "
+              "after the loop (what a policy that follows its references exactly would reach)")
     print(f"rerun recording: {results['rerun']}  (open it with: rerun {results['rerun']}; "
           f"what it shows, read back from the file: {results['rerun_frames']})")
     print(f"results: {out / 'results.json'}")
