@@ -108,6 +108,12 @@ class ActionNavEnv(gym.Env):
             frames = render_route(self.nav_task, self._expert.commands, sim=self._sim).frames
         self._reference = pad_video(frames, self.reference_frames)
 
+    def padded_reference(self) -> np.ndarray:
+        """(T_ref, H, W, 3) uint8: the reference video every observation of this env carries."""
+        self._ensure()
+        assert self._reference is not None
+        return self._reference[0]
+
     @property
     def expert(self) -> ExpertRollout:
         self._ensure()
