@@ -63,6 +63,30 @@ def test_short_rollout_through_create_envs(tmp_path, n_envs, use_async):
         env.close()
 
 
+def test_sync_vector_env_hands_out_the_reference_once(tmp_path):
+    """The batched reference is the sub-env's uint8 video as float32: one array for the whole episode."""
+    import torch
+
+    cfg = ActionNavEnvConfig(embodiment="g1", suite="turning", task_ids=[0], metrics_dir=str(tmp_path),
+                             episode_length=8, reference_frames=16)
+    env = cfg.create_envs(1)["turning"][0]
+    try:
+        obs, _ = env.reset(seed=[0], options={NEW_ROLLOUT_OPTION: True})
+        ref = obs[schema.ENV_REFERENCE_VIDEO]
+        assert ref.dtype == np.float32 and env.observation_space[schema.ENV_REFERENCE_VIDEO].contains(ref)
+        assert env.single_observation_space[schema.ENV_REFERENCE_VIDEO].dtype == np.float32
+        np.testing.assert_array_equal(ref[0], env.call("padded_reference")[0])
+        assert float(ref.max()) > 1.0  # 0..255, as lerobot-eval's float() of the uint8 video gave
+        assert schema.ENV_REFERENCE_VIDEO not in env._ensure().observation_space  # the sub-envs step without it
+        for _ in range(3):
+            obs, *_ = env.step(np.zeros((1, 3), np.float32))
+            assert obs[schema.ENV_REFERENCE_VIDEO] is ref
+        converted = preprocess_observation(obs)[schema.REFERENCE_VIDEO]
+        assert converted.data_ptr() == torch.from_numpy(ref).data_ptr()  # no copy, no conversion per step
+    finally:
+        env.close()
+
+
 def test_expert_replay_and_random_through_vector_envs(tmp_path):
     cfg = ActionNavEnvConfig(embodiment="wheeled", suite="all", task_ids=[0], metrics_dir=str(tmp_path))
     expert = evaluate(cfg, "expert")
