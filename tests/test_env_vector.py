@@ -67,9 +67,12 @@ def test_sync_vector_env_hands_out_the_reference_once(tmp_path):
     """The batched reference is the sub-env's uint8 video as float32: one array for the whole episode."""
     import torch
 
-    cfg = ActionNavEnvConfig(embodiment="g1", suite="turning", task_ids=[0], metrics_dir=str(tmp_path),
+    cfg = ActionNavEnvConfig(embodiment="g1", suite="turning", task_ids=[0, 1], metrics_dir=str(tmp_path),
                              episode_length=8, reference_frames=16)
-    env = cfg.create_envs(1)["turning"][0]
+    envs = cfg.create_envs(1)["turning"]
+    # one space for all of them: a Box holds full-size bound arrays, 240 MB per copy at T_ref = 200
+    assert envs[0].single_observation_space is envs[1].single_observation_space
+    env = envs[0]
     try:
         obs, _ = env.reset(seed=[0], options={NEW_ROLLOUT_OPTION: True})
         ref = obs[schema.ENV_REFERENCE_VIDEO]

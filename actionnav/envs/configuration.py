@@ -21,7 +21,7 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from actionnav import schema
 from actionnav.envs.gym_env import ActionNavEnv
 from actionnav.envs.tasks import EPISODE_CAP, NavTask, make_task_suite, suite_categories
-from actionnav.envs.vector import LazySyncVectorEnv
+from actionnav.envs.vector import LazySyncVectorEnv, vector_observation_space
 
 
 @EnvConfig.register_subclass("actionnav")
@@ -111,6 +111,7 @@ class ActionNavEnvConfig(EnvConfig):
                 else:
                     if spaces is None:
                         probe = fns[0]()
-                        spaces = (probe.observation_space, probe.action_space, dict(probe.metadata))
+                        spaces = (vector_observation_space(probe.observation_space), probe.action_space,
+                                  dict(probe.metadata))
                     envs[suite][idx] = LazySyncVectorEnv(fns, *spaces)
         return envs

@@ -41,6 +41,14 @@ def _float_box(box: spaces.Box, batch: int | None = None) -> spaces.Box:
     return spaces.Box(0.0, 255.0, shape, dtype=np.float32)
 
 
+def vector_observation_space(single: spaces.Dict) -> spaces.Dict:
+    """A sub-env's observation space as LazySyncVectorEnv hands it out: the reference video in float32.
+
+    Make it once and share it between vector envs: a Box keeps full-size bound arrays (240 MB here).
+    """
+    return spaces.Dict({**single, ENV_REFERENCE_VIDEO: _float_box(single[ENV_REFERENCE_VIDEO])})
+
+
 class LazySyncVectorEnv:
     """Same surface as the VectorEnv methods lerobot-eval uses: reset/step/call/get_attr/close."""
 
@@ -50,8 +58,7 @@ class LazySyncVectorEnv:
         self._env: gym.vector.SyncVectorEnv | None = None
         self._reference: np.ndarray | None = None  # (num_envs, T_ref, H, W, 3) float32, made at the first reset
         self.num_envs = len(env_fns)
-        self._reference_box = observation_space[ENV_REFERENCE_VIDEO]
-        self.single_observation_space = spaces.Dict({**observation_space, ENV_REFERENCE_VIDEO: _float_box(self._reference_box)})
+        self.single_observation_space = observation_space  # from `vector_observation_space`
         self.single_action_space = action_space
         self.metadata = metadata
 
@@ -72,7 +79,8 @@ class LazySyncVectorEnv:
     @property
     def observation_space(self) -> gym.Space:
         inner = self._ensure().observation_space
-        return spaces.Dict({**inner, ENV_REFERENCE_VIDEO: _float_box(self._reference_box, self.num_envs)})
+        box = _float_box(self.single_observation_space[ENV_REFERENCE_VIDEO], self.num_envs)
+        return spaces.Dict({**inner, ENV_REFERENCE_VIDEO: box})
 
     @property
     def action_space(self) -> gym.Space:
