@@ -161,8 +161,8 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
     if "stage1" in results:
         print(f"Stage I: {results['stage1']['passed']}/{results['stage1']['tasks']} reference videos validated "
               f"(mean iterations {results['stage1']['mean_iterations']:.2f}); "
-              f"{results['stage1']['reach_goal_in_sim']} of them reach the true goal when the simulator checks them "
-              "after the loop (what a policy that follows its references exactly would reach)")
+              f"the simulator, checking them after the loop, finds {results['stage1']['reach_goal_in_sim']} of "
+              f"{results['stage1']['tasks']} reaching the true goal (the SR of a policy that follows them exactly)")
     print(f"rerun recording: {results['rerun']}  (open it with: rerun {results['rerun']}; "
           f"what it shows, read back from the file: {results['rerun_frames']})")
     print(f"results: {out / 'results.json'}")
