@@ -37,6 +37,9 @@ from lerobot_policy_flowdit.subprocs import entry_point, run_logged, say
 
 SPLITS = ("val", "test")
 MODES = ("open", "closed")
+# issue targets drawn on the plot: {metric: {mode: value}}
+TARGETS = {"SR": {"closed": 70.0, "open": 60.0}, "DA": {"closed": 80.0, "open": 80.0},
+           "ATE_m": {"closed": 0.3, "open": 0.3}}
 ALL_TASKS = 16  # tasks per category to evaluate: more than any G1 category has, i.e. all of them
 
 
@@ -156,12 +159,15 @@ def plot_curve(results: dict[str, Any], path: Path) -> None:
                 if p["policy"] != "flowdit" and f"{split}/policy" in p["eval"]:
                     ax.scatter([p["samples"]], [p["eval"][f"{split}/policy"]["g1/all"][metric]], marker="x", s=60,
                                label=f"{p['policy']} ({p['dataset']})")
+            for mode, target in TARGETS[metric].items():
+                ax.axhline(target, color="grey", ls=styles[mode], lw=0.8, alpha=0.6)
             ax.set_xscale("log")
             ax.set_xlabel("training samples")
             ax.set_title(f"G1 {split}: {label}")
             if metric != "ATE_m":
                 ax.set_ylim(0, 100)
     axes[0][0].legend(fontsize=6, loc="best")
+    fig.suptitle("grey lines: targets (closed loop solid, open loop dashed)", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
