@@ -15,6 +15,7 @@ observation carries one float32 batch of the references, made at the first reset
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 import gymnasium as gym
@@ -25,15 +26,10 @@ from lerobot.envs.utils import freeze_after_episode_end
 from actionnav.schema import ENV_REFERENCE_VIDEO
 
 
-class _WithoutReferenceVideo(gym.ObservationWrapper):
+def _without_reference_video(env_fn: Callable[[], gym.Env]) -> gym.Env:
     """A sub-env as the vector env steps it: its observation without the (fixed) reference video."""
-
-    def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
-        self.observation_space = spaces.Dict({k: v for k, v in env.observation_space.items() if k != ENV_REFERENCE_VIDEO})
-
-    def observation(self, observation: dict[str, Any]) -> dict[str, Any]:
-        return {k: v for k, v in observation.items() if k != ENV_REFERENCE_VIDEO}
+    env = env_fn()
+    return gym.wrappers.FilterObservation(env, [k for k in env.observation_space.keys() if k != ENV_REFERENCE_VIDEO])
 
 
 def _float_box(box: spaces.Box, batch: int | None = None) -> spaces.Box:
@@ -65,7 +61,7 @@ class LazySyncVectorEnv:
     def _ensure(self) -> gym.vector.SyncVectorEnv:
         if self._env is None:
             self._env = gym.vector.SyncVectorEnv(
-                [freeze_after_episode_end(lambda fn=fn: _WithoutReferenceVideo(fn())) for fn in self._env_fns],
+                [freeze_after_episode_end(partial(_without_reference_video, fn)) for fn in self._env_fns],
                 autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP,
             )
         return self._env
