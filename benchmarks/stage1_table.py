@@ -1,12 +1,13 @@
-"""The README's Stage I table from `action-agent experiment` runs: one row per run, the world named.
+"""The README's Stage I table from `action-agent experiment` runs: one row per run, world and judge named.
 
     .venv/bin/action-agent experiment --sim-suite g1 --split val --agentic-only --out outputs/s1_val
     .venv/bin/action-agent experiment --sim-suite g1 --split val --agentic-only --generator sim-oracle,egomotion \\
-        --out outputs/s1_val_oracle
+        --evaluator metric-oracle --out outputs/s1_val_oracle
     .venv/bin/python benchmarks/stage1_table.py val=outputs/s1_val val=outputs/s1_val_oracle
 
 Each argument is SPLIT=DIR (the run's `--out`); the world (non-privileged, or the oracle generator it used)
-is read from the run's own results.json.
+and the judge (pixels only, or the oracle judge that reads a rehearsal's facts) are read from the run's own
+results.json.
 """
 
 from __future__ import annotations
@@ -26,10 +27,12 @@ def row(split: str, run: Path) -> str:
     gens = results["config"]["generators"]
     oracle = [g for g in gens if "oracle" in g]
     world = f"**oracle** ({', '.join(oracle)})" if oracle else "I_0 only (`sim`)"
+    evaluator = results["config"]["evaluator"]
+    judge = f"**oracle** ({evaluator})" if "oracle" in evaluator else f"`{evaluator}`"
     single, agentic = results["rows"]["single-shot"]["all"], results["rows"]["agentic"]["all"]
     memory = results["rows"].get("agentic + memory", {}).get("all")
     truth = agentic["sim_pass"]
-    cells = [split, world, f"{results['tasks']}", f"{single['pass']:.0f}%", f"{agentic['pass']:.0f}%",
+    cells = [split, world, judge, f"{results['tasks']}", f"{single['pass']:.0f}%", f"{agentic['pass']:.0f}%",
              f"{memory['pass']:.0f}%" if memory else "-", f"{agentic['iterations']:.2f}",
              "n/a" if truth != truth else f"{truth:.0f}%",  # NaN: no sim-rendered clip
              _agreement(results["judge_vs_sim_success_all_candidates"]),
@@ -41,9 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", metavar="SPLIT=DIR")
     args = parser.parse_args(argv)
-    print("| split | world | tasks | single-shot pass | agentic pass | + memory pass | agentic iters | "
+    print("| split | world | judge | tasks | single-shot pass | agentic pass | + memory pass | agentic iters | "
           "sim truth (agentic) | judge vs truth, every candidate | pixels-only judge vs truth, returned |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for item in args.runs:
         split, _, folder = item.partition("=")
         if not folder:

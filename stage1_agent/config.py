@@ -24,7 +24,7 @@ class Stage1Config:
     use_long_term_memory: bool = True
     long_term_memory: str | None = None  # path; default <out>/long_term_memory.json
     rules: str | None = None  # path to a rules.md replacing the shipped one
-    veto_clearance_m: float = 0.005  # rehearsal clearance (m) that, like a collision, blocks acceptance
+    veto_clearance_m: float = 0.005  # with metric-oracle: rehearsal clearance (m) that, like a collision, blocks acceptance
 
     def loop_config(self) -> LoopConfig:
         return LoopConfig(tau=self.tau, k_max=self.k_max, seed=self.seed,

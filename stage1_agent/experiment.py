@@ -84,7 +84,7 @@ def _video_only_verdicts(reports: list[dict[str, Any]], tasks: list[Task], out: 
     from stage1_agent.records import Prompt, Video
     from stage1_agent.video_io import read_mp4
 
-    judge = MetricEvaluator(use_sim_facts=False)
+    judge = MetricEvaluator()
     pairs = []
     for task, r in zip(tasks, reports, strict=True):
         if "success" not in r.get("facts", {}) or not r.get("video"):

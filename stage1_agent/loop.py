@@ -178,8 +178,8 @@ class ImaginationLoop:
             search.stopped = str(err)
             log.warning("%s: %s", task.task_id, err)
             return None
-        # The rehearsal's physics facts veto unsafe clips, unless the judge is held to pixels only.
-        facts_for_veto = video.info if getattr(self.evaluator, "use_sim_facts", True) else {}
+        # A rehearsal's physics facts veto unsafe clips only with the oracle judge: a real generator has none.
+        facts_for_veto = video.info if getattr(self.evaluator, "use_sim_facts", False) else {}
         ev = apply_veto(self._evaluate(task, video, prompt), facts_for_veto, cfg.veto_clearance_m)
         facts = {k: video.info[k] for k in FACT_KEYS if k in video.info}
         record = IterationRecord(iteration=iteration, prompt=prompt, generator=prompt.generator,

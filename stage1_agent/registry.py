@@ -31,6 +31,7 @@ EVALUATORS: Mapping[str, str] = MappingProxyType({
     "cosmos-reason1": "stage1_agent.evaluators.cosmos_reason1:CosmosReason1Evaluator",
     "openai": "stage1_agent.evaluators.openai:OpenAIEvaluator",
     "metric": "stage1_agent.evaluators.metric:MetricEvaluator",
+    "metric-oracle": "stage1_agent.evaluators.metric:OracleMetricEvaluator",
 })
 ORCHESTRATORS: Mapping[str, str] = MappingProxyType({
     "openai": "stage1_agent.orchestrators.openai:OpenAIOrchestrator",

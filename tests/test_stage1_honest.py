@@ -12,7 +12,7 @@ from actionnav.envs.first_view import first_view_grid, first_view_points
 from actionnav.envs.planning import box_distance
 from actionnav.envs.scenes import Box
 from actionnav.envs.tasks import NavTask, make_task_suite
-from stage1_agent.evaluators.metric import MetricEvaluator
+from stage1_agent.evaluators.metric import MetricEvaluator, OracleMetricEvaluator
 from stage1_agent.generators.sim import UNGROUNDED, OracleGoalRehearsalGenerator, SimRehearsalGenerator
 from stage1_agent.loop import ImaginationLoop
 from stage1_agent.memory import LongTermMemory, MemoryView, ShortTermMemory, load_rules
@@ -127,7 +127,7 @@ def test_a_pixels_only_judge_reads_no_sim_fact(g1_task):
     task = task_from_nav(g1_task)
     video = SimRehearsalGenerator().generate(task, _first_prompt(task, "sim"), seed=0)
     bare = Video(video.frames, video.fps, video.generator)
-    judge = MetricEvaluator(use_sim_facts=False)
+    judge = MetricEvaluator()  # the default judge: pixels only
     with_facts, without = judge.evaluate(task, video, Prompt("")), judge.evaluate(task, bare, Prompt(""))
     assert with_facts.scores == without.scores and with_facts.critique.failure_modes == without.critique.failure_modes
     # The same measurements (OpenCV's threaded optical flow may differ in the last rounded digit).
@@ -136,8 +136,8 @@ def test_a_pixels_only_judge_reads_no_sim_fact(g1_task):
     for key in a:
         same = a[key] == pytest.approx(b[key], rel=1e-3, abs=1e-3) if isinstance(a[key], float) else a[key] == b[key]
         assert same, (key, a[key], b[key])
-    # Lying facts change nothing either; the sim-facts judge does read them.
+    # Lying facts change nothing either; the oracle judge does read them.
     lying = replace(video, info={**video.info, "collided": True, "poses": [[0, 0, 1.2, 0]] * len(video.frames),
                                  "max_speed_fraction": 9.0})
     assert judge.evaluate(task, lying, Prompt("")).scores == without.scores
-    assert MetricEvaluator().evaluate(task, lying, Prompt("")).scores != without.scores
+    assert OracleMetricEvaluator().evaluate(task, lying, Prompt("")).scores != without.scores

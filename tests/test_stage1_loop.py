@@ -245,6 +245,7 @@ class CollidingGenerator(ScriptedGenerator):
 def test_collision_veto_blocks_acceptance_even_when_the_mean_clears_tau():
     # PA = VQ = 100 and PP = 45: mean 81.7 >= tau, yet the rehearsal collided.
     judge = ScriptedJudge({"PA": 100.0, "PP": 45.0, "VQ": 100.0}, {"clearance_up": ("PP", 55.0)}, {"PP": ["collision"]})
+    judge.use_sim_facts = True  # an oracle judge: the veto reads the rehearsal's facts with it
     gen = CollidingGenerator()
     result = _loop(judge, generators={"scripted": gen}).run(_task())
     first = result.iterations[0]
@@ -252,6 +253,10 @@ def test_collision_veto_blocks_acceptance_even_when_the_mean_clears_tau():
     assert "collision" in first.critique.blocking and first.critique.failure_modes[0] == "collision"
     assert first.refinement == "clearance_up"  # the veto's mode is what the loop then fixes
     assert result.passed and result.best_iteration == 2 and result.iterations[-1].accepted
+    # A judge held to pixels (every default) leaves the rehearsal's facts to the report: tau alone decides.
+    judge = ScriptedJudge({"PA": 100.0, "PP": 45.0, "VQ": 100.0}, {"clearance_up": ("PP", 55.0)}, {"PP": ["collision"]})
+    honest = _loop(judge, generators={"scripted": CollidingGenerator()}).run(_task())
+    assert honest.passed and honest.best_iteration == 1 and honest.iterations[0].facts["collided"]
 
 
 def test_clearance_below_the_margin_blocks_and_a_vetoed_clip_never_outranks_a_safe_one():
@@ -271,6 +276,8 @@ def test_clearance_below_the_margin_blocks_and_a_vetoed_clip_never_outranks_a_sa
     judge = ScriptedJudge({"PA": 100.0, "PP": 60.0, "VQ": 100.0}, {}, {"PP": ["near_collision"]})
 
     class Lower(ScriptedJudge):
+        use_sim_facts = True  # an oracle judge: the veto reads the rehearsal's facts with it
+
         def evaluate(self, task, video, prompt):
             ev = super().evaluate(task, video, prompt)
             return ev if not prompt.edits else Evaluation(Scores(60.0, 60.0, 60.0), Critique(["near_collision"]))

@@ -99,11 +99,11 @@ def test_plan_shortfall_measures_the_clip_against_its_own_plan() -> None:
 
 
 def test_stalled_route_is_named_and_only_sideways_shifts_address_it() -> None:
-    from stage1_agent.evaluators.metric import MetricEvaluator
+    from stage1_agent.evaluators.metric import OracleMetricEvaluator  # a stall is read from the camera path
 
     task = Task("t", "Walk to the red marker and stop.", "g1")
     prompt = Prompt("x", generator="sim", motion=MotionPlan(goal_forward_m=5.0, goal_left_m=0.0))
-    ev = MetricEvaluator().evaluate(task, _walk(2.0), prompt)
+    ev = OracleMetricEvaluator().evaluate(task, _walk(2.0), prompt)
     assert "route_stalled" in ev.critique.failure_modes
     assert "target_not_seen" not in ev.critique.failure_modes and "scale_mismatch_short" not in ev.critique.failure_modes
     memory = MemoryView(load_rules(), LongTermMemory(None), ShortTermMemory())
@@ -112,7 +112,7 @@ def test_stalled_route_is_named_and_only_sideways_shifts_address_it() -> None:
     left = apply_refinement(prompt, "shift_goal_left", parse_instruction(task.instruction))
     assert left.motion.goal_left_m > 0.0 and abs(math.hypot(left.motion.goal_forward_m, left.motion.goal_left_m) - 5.0) < 0.1
     # A clip that reached its plan but missed the landmark is a scale problem, not a stall.
-    reached = MetricEvaluator().evaluate(task, _walk(5.0), prompt)
+    reached = OracleMetricEvaluator().evaluate(task, _walk(5.0), prompt)
     assert "route_stalled" not in reached.critique.failure_modes
 
 

@@ -128,17 +128,17 @@ Judged = tuple[dict[str, float], dict[str, Any]]  # failure mode -> penalty, mea
 
 
 class MetricEvaluator:
-    """Deterministic PA/PP/VQ from flow measurements and (when present) the rehearsal's physics facts.
+    """Deterministic PA/PP/VQ from flow measurements of the clip's pixels (the offline default judge).
 
-    `use_sim_facts=False` judges from pixels alone, which is how its verdicts are checked against the
-    simulator's ground truth without the answer leaking in.
+    It reads what a real deployment has: the frames, the instruction and the prompt; `metric-oracle`
+    (`OracleMetricEvaluator`) also reads what a simulator rehearsal reports about its own clip.
     """
 
     name = "metric"
     rule_based = True  # reads the instruction with `parse_instruction`
+    use_sim_facts = False  # the loop's safety veto reads a rehearsal's facts only when this is set
 
-    def __init__(self, use_sim_facts: bool = True, thresholds: MetricThresholds | None = None) -> None:
-        self.use_sim_facts = use_sim_facts
+    def __init__(self, thresholds: MetricThresholds | None = None) -> None:
         self.th = thresholds or MetricThresholds()
 
     def evaluate(self, task: Task, video: Video, prompt: Prompt) -> Evaluation:
@@ -304,3 +304,12 @@ def _verdict(modes: dict[str, float], m: dict[str, Any]) -> Evaluation:
     if m["abstained"]:  # not enough texture to tell: no penalty, but said out loud
         notes += "; abstained (flow unreliable): " + ", ".join(m["abstained"])
     return Evaluation(scores=scores, critique=Critique(ordered, notes, m), raw="")
+
+
+class OracleMetricEvaluator(MetricEvaluator):
+    """`metric-oracle`: the metric judge that also reads a rehearsal's facts about its clip (collision and
+    clearance met in the true scene, the true camera path, the speed limit), and with which the loop's
+    safety veto reads them too. Privileged: every table made with it says `oracle`."""
+
+    name = "metric-oracle"
+    use_sim_facts = True

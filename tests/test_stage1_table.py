@@ -1,0 +1,31 @@
+"""benchmarks/stage1_table.py names the world and the judge of every row from the run's own results."""
+
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+import stage1_table  # noqa: E402
+
+
+def _run(tmp_path: Path, name: str, generators: list[str], evaluator: str) -> Path:
+    cell = {"pass": 50.0, "iterations": 2.5, "sim_pass": 30.0}
+    results = {"config": {"generators": generators, "evaluator": evaluator}, "tasks": 50,
+               "rows": {"single-shot": {"all": cell}, "agentic": {"all": cell}},
+               "judge_vs_sim_success_all_candidates": {"tp": 3, "fp": 1, "fn": 0, "tn": 6},
+               "video_only_judge_vs_sim_success_returned": {"tp": 1, "fp": 1, "fn": 0, "tn": 0}}
+    run = tmp_path / name
+    run.mkdir()
+    (run / "results.json").write_text(json.dumps(results))
+    return run
+
+
+def test_rows_name_an_oracle_world_or_judge_and_the_honest_default(tmp_path, capsys):
+    honest = _run(tmp_path, "honest", ["sim", "egomotion"], "metric")
+    oracle = _run(tmp_path, "oracle", ["sim-oracle", "egomotion"], "metric-oracle")
+    assert stage1_table.main([f"val={honest}", f"val={oracle}"]) == 0
+    header, _, first, second = capsys.readouterr().out.strip().splitlines()
+    assert header.count("|") == first.count("|") == second.count("|")
+    assert "| val | I_0 only (`sim`) | `metric` | 50 | 50% | 50% | - | 2.50 | 30% | 90% (n=10) | 50% (n=2) |" == first
+    assert "**oracle** (sim-oracle) | **oracle** (metric-oracle)" in second
