@@ -37,7 +37,9 @@ class FlowDiTConfig(PreTrainedConfig):
         horizon: actions predicted per call (H).
         n_action_steps: actions executed before re-planning; 1 is the paper's receding horizon.
         reference_offsets: frames of the reference video, relative to the current position along it,
-            that form the goal window; consecutive offsets form the flow CNN's frame pairs.
+            that form the goal window; consecutive offsets form the flow CNN's frame pairs. 0 (the
+            current frame) is one of them; a negative offset is a past frame (the first frame before
+            the start), whose pair shows how the robot moves now, which the command changes.
         vision_backbone / text_encoder: `from_pretrained` names or local paths of the frozen encoders.
         model_preset: DiT and flow-CNN size ("paper", "small", "tiny"); `n_layers`, `hidden_dim`,
             `n_heads` override it when set.
@@ -184,10 +186,11 @@ class FlowDiTConfig(PreTrainedConfig):
                 "lower n_action_steps or raise horizon."
             )
         offsets = tuple(self.reference_offsets)
-        if len(offsets) < 2 or list(offsets) != sorted(set(offsets)) or offsets[0] < 0:
+        if len(offsets) < 2 or list(offsets) != sorted(set(offsets)) or 0 not in offsets:
             raise ValueError(
-                f"reference_offsets={offsets} must be at least two distinct, increasing, non-negative "
-                "frame offsets (the flow CNN needs consecutive pairs), e.g. (0, 2, 4, 6, 8)."
+                f"reference_offsets={offsets} must be at least two distinct, increasing frame offsets that "
+                "include 0, the current frame (the flow CNN needs consecutive pairs), e.g. (0, 2, 4, 6, 8) or "
+                "(-2, 0, 2, 4, 6, 8) with a past frame."
             )
         self.reference_offsets = offsets
         if not 0 < self.beta_start < self.beta_end < 1:

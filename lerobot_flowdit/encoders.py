@@ -218,18 +218,18 @@ class FlowEncoder(nn.Module):
             raise ValueError("registration pair features must be given exactly when the encoder has a registration head")
         return out if registration is None else out + self.registration(registration)
 
-    def forward(self, frames: Tensor, live: Tensor | None = None) -> Tensor:
+    def forward(self, frames: Tensor, live: Tensor | None = None, now: int = 0) -> Tensor:
         """(B, K, 3, h, w) window [+ (B, 3, h, w) live frame] -> (B, out_dim) from its K-1 consecutive pairs.
 
-        Without a live frame the registration pair is the window's first frame with itself (open loop:
-        the robot is taken to be where the reference is).
+        The registration pair is the live frame with the window's current frame `now`; without a live
+        frame, that frame with itself (open loop: the robot is taken to be where the reference is).
         """
         b, k = frames.shape[:2]
         first = frames[:, :-1].reshape(b * (k - 1), *frames.shape[2:])
         second = frames[:, 1:].reshape(b * (k - 1), *frames.shape[2:])
         registration = None
         if self.registration is not None:
-            registration = self.pair_features(frames[:, 0] if live is None else live, frames[:, 0])
+            registration = self.pair_features(frames[:, now] if live is None else live, frames[:, now])
         return self.pool(self.pair_features(first, second).view(b, k - 1, -1), registration)
 
 

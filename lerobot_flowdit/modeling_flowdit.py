@@ -130,7 +130,9 @@ class FlowDiTModel(nn.Module):
         self.sample_scheduler.set_timesteps(config.num_inference_steps)
         self.cache: FeatureCache | None = None
         self.frames: FrameCache | None = None
-        gaps = {b - a for a, b in zip(config.reference_offsets[:-1], config.reference_offsets[1:], strict=True)}
+        # pairs that start at a past frame are made per window (their first frame may be clamped to the start)
+        gaps = {b - a for a, b in zip(config.reference_offsets[:-1], config.reference_offsets[1:], strict=True) if a >= 0}
+        self.now = config.reference_offsets.index(0)  # the window's current frame
         # gap 0 (each frame with itself) is the registration pair of open loop, computed once per episode
         self.pair_gaps = sorted(gaps | ({0} if config.live_flow else set()))
 
@@ -178,11 +180,10 @@ class FlowDiTModel(nn.Module):
             )
         return self.encoders.encode_text(batch[OBS_LANGUAGE_TOKENS], batch.get(OBS_LANGUAGE_ATTENTION_MASK))
 
-    @staticmethod
-    def live_frame(batch: dict[str, Tensor]) -> Tensor:
+    def live_frame(self, batch: dict[str, Tensor]) -> Tensor:
         """(B, 3, S, S) live camera frame of a batch."""
         live = batch[schema.LIVE_IMAGE]
-        return live[:, 0] if live.ndim == 5 else live  # a dataset window's live frame is its first
+        return live[:, self.now] if live.ndim == 5 else live  # a dataset window's live frame is its current one
 
     def encode_live(self, batch: dict[str, Tensor]) -> Tensor:
         return self.encoders.encode_images(self.live_frame(batch))  # (B, Dv)
@@ -212,19 +213,20 @@ class FlowDiTModel(nn.Module):
                                     cfg.reference_offsets)  # (B, K) global frame indices
             vision = self.cache.frames[schema.REFERENCE_IMAGE][idx]  # (B, K, Dv)
             language = self.cache.tasks[batch["task_index"].long()]
-            obs = self.cache.frames[schema.LIVE_IMAGE][idx[:, 0]] if cfg.closed_loop else vision[:, 0]
+            now = idx[:, self.now]
+            obs = self.cache.frames[schema.LIVE_IMAGE][now] if cfg.closed_loop else vision[:, self.now]
             if self.frames is not None:
                 small = self.frames.read(schema.REFERENCE_IMAGE, idx)  # (B, K, 3, f, f)
-                live = self.frames.read(schema.LIVE_IMAGE, idx[:, 0]) if cfg.closed_loop and cfg.live_flow else None
-                return vision.mean(dim=1), self.flow(small, live), obs, language
+                live = self.frames.read(schema.LIVE_IMAGE, now) if cfg.closed_loop and cfg.live_flow else None
+                return vision.mean(dim=1), self.flow(small, live, self.now), obs, language
             window = self._window(batch)
         else:
             window = self._window(batch)
             vision = self.encoders.encode_images(window)  # (B, K, Dv)
             language = self.encode_language(batch)
-            obs = self.encode_live(batch) if cfg.closed_loop else vision[:, 0]
+            obs = self.encode_live(batch) if cfg.closed_loop else vision[:, self.now]
         live = self._flow_frames(self.live_frame(batch)) if cfg.closed_loop and cfg.live_flow else None
-        flow = self.flow(self._flow_frames(window), live)  # (B, flow_dim)
+        flow = self.flow(self._flow_frames(window), live, self.now)  # (B, flow_dim)
         return vision.mean(dim=1), flow, obs, language
 
     def _window(self, batch: dict[str, Tensor]) -> Tensor:
@@ -265,19 +267,23 @@ class FlowDiTModel(nn.Module):
         loop); without them the reference's own frame at `position` stands in (open loop).
         """
         offsets = torch.tensor(self.config.reference_offsets, device=position.device)
-        idx = torch.minimum(position[:, None] + offsets[None], (ref.length - 1)[:, None])  # (B, K)
-        rows = torch.arange(idx.shape[0], device=idx.device)[:, None]
-        vision = ref.vision[rows, idx]  # (B, K, Dv)
-        pair_feats = torch.stack(
-            [ref.pairs[int(b - a)][rows[:, 0], idx[:, k]] for k, (a, b) in enumerate(
-                zip(self.config.reference_offsets[:-1], self.config.reference_offsets[1:], strict=True))],
-            dim=1,
-        )  # (B, K-1, Dp)
-        obs = vision[:, 0] if obs_vision is None else obs_vision
+        # clamped to the video like a dataset window to its episode
+        idx = (position[:, None] + offsets[None]).clamp(min=0).minimum((ref.length - 1)[:, None])  # (B, K)
+        rows = torch.arange(idx.shape[0], device=idx.device)
+        vision = ref.vision[rows[:, None], idx]  # (B, K, Dv)
+        pairs = []
+        for k, (a, b) in enumerate(zip(self.config.reference_offsets[:-1], self.config.reference_offsets[1:], strict=True)):
+            if a >= 0:  # precomputed once per episode: (frame i, frame min(i + gap, length - 1))
+                pairs.append(ref.pairs[b - a][rows, idx[:, k]])
+            else:
+                pairs.append(self.flow.pair_features(ref.small[rows, idx[:, k]], ref.small[rows, idx[:, k + 1]]))
+        pair_feats = torch.stack(pairs, dim=1)  # (B, K-1, Dp)
+        now = idx[:, self.now]
+        obs = vision[:, self.now] if obs_vision is None else obs_vision
         registration = None
         if self.flow.registration is not None:
-            registration = (ref.pairs[0][rows[:, 0], idx[:, 0]] if live_small is None
-                            else self.flow.pair_features(live_small, ref.small[rows[:, 0], idx[:, 0]]))
+            registration = (ref.pairs[0][rows, now] if live_small is None
+                            else self.flow.pair_features(live_small, ref.small[rows, now]))
         return self.assemble(vision.mean(dim=1), self.flow.pool(pair_feats, registration), obs, ref.language)
 
     # ---- diffusion -----------------------------------------------------------------------------

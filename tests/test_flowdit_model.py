@@ -38,6 +38,7 @@ def test_paper_defaults():
         ({"hidden_dim": 100, "n_heads": 8}, "hidden_dim"),
         ({"reference_offsets": (0,)}, "reference_offsets"),
         ({"reference_offsets": (4, 2)}, "reference_offsets"),
+        ({"reference_offsets": (2, 4, 6)}, "include 0"),
         ({"model_preset": "huge"}, "model_preset"),
         ({"num_inference_steps": 500}, "num_inference_steps"),
         ({"beta_start": 0.1, "beta_end": 0.01}, "beta_start"),
@@ -158,16 +159,19 @@ def _env_batch(policy, length: int = 20, padded: int = 24) -> dict[str, torch.Te
     }
 
 
-def test_reference_cache_matches_window_path(policy):
-    """The per-episode cache gives the condition a dataset window of the same frames gives."""
+@pytest.mark.parametrize("offsets", [(0, 2, 4, 6, 8), (-2, 0, 2, 4, 6, 8), (-3, -1, 0, 3)])
+def test_reference_cache_matches_window_path(tiny_backbones, offsets):
+    """The per-episode cache gives the condition a dataset window of the same frames gives, past frames
+    clamped to the first one as LeRobot pads a window at an episode's start."""
     from lerobot_flowdit.encoders import prepare_frames
 
+    torch.manual_seed(0)
+    policy = FlowDiTPolicy(tiny_config(tiny_backbones, reference_offsets=offsets)).eval()
     batch = _env_batch(policy)
-    policy.reset()
     ref = policy.model.encode_reference(batch[schema.REFERENCE_VIDEO], batch[schema.REFERENCE_LENGTH],
                                         policy.model.encode_language(batch))
-    for start in (0, 7, 17):
-        idx = [min(start + o, 19) for o in policy.config.reference_offsets]
+    for start in (0, 1, 7, 17):
+        idx = [min(max(start + o, 0), 19) for o in policy.config.reference_offsets]
         window = prepare_frames(batch[schema.REFERENCE_VIDEO][:, idx], 224)
         win_batch = {**batch, schema.REFERENCE_IMAGE: window}
         expected = policy.model.condition_from_window(win_batch)
@@ -323,12 +327,13 @@ def test_flow_auxiliary_loss_trains_the_flow_head(tiny_backbones):
     assert FlowDiTPolicy(tiny_config(tiny_backbones, flow_aux_weight=0.0)).model.flow_head is None
 
 
-def test_closed_loop_registration_pair_matches_window_path_and_sees_the_offset(tiny_backbones):
+@pytest.mark.parametrize("offsets", [(0, 2, 4, 6, 8), (-2, 0, 2, 4, 6, 8)])
+def test_closed_loop_registration_pair_matches_window_path_and_sees_the_offset(tiny_backbones, offsets):
     """The live registration pair gives the same condition on both paths, and a displaced live view moves it."""
     from lerobot_flowdit.encoders import prepare_frames
 
     torch.manual_seed(0)
-    policy = FlowDiTPolicy(tiny_config(tiny_backbones, closed_loop=True)).eval()
+    policy = FlowDiTPolicy(tiny_config(tiny_backbones, closed_loop=True, reference_offsets=offsets)).eval()
     batch = _env_batch(policy)
     video = batch[schema.REFERENCE_VIDEO]
     ref = policy.model.encode_reference(video, batch[schema.REFERENCE_LENGTH], policy.model.encode_language(batch))
