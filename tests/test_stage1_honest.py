@@ -129,8 +129,10 @@ def test_a_pixels_only_judge_reads_no_sim_fact(g1_task):
     bare = Video(video.frames, video.fps, video.generator)
     judge = MetricEvaluator()  # the default judge: pixels only
     with_facts, without = judge.evaluate(task, video, Prompt("")), judge.evaluate(task, bare, Prompt(""))
-    assert with_facts.scores == without.scores and with_facts.critique.failure_modes == without.critique.failure_modes
-    # The same measurements (OpenCV's threaded optical flow may differ in the last rounded digit).
+    # The same verdict (OpenCV's threaded optical flow may differ in the last digits, and a graded miss with it).
+    assert with_facts.scores.as_dict() == pytest.approx(without.scores.as_dict(), abs=1e-2)
+    assert with_facts.critique.failure_modes == without.critique.failure_modes
+    # The same measurements.
     a, b = with_facts.critique.measurements, without.critique.measurements
     assert a.keys() == b.keys()
     for key in a:
@@ -139,5 +141,38 @@ def test_a_pixels_only_judge_reads_no_sim_fact(g1_task):
     # Lying facts change nothing either; the oracle judge does read them.
     lying = replace(video, info={**video.info, "collided": True, "poses": [[0, 0, 1.2, 0]] * len(video.frames),
                                  "max_speed_fraction": 9.0})
-    assert judge.evaluate(task, lying, Prompt("")).scores == without.scores
-    assert OracleMetricEvaluator().evaluate(task, lying, Prompt("")).scores != without.scores
+    assert judge.evaluate(task, lying, Prompt("")).scores.as_dict() == pytest.approx(without.scores.as_dict(), abs=1e-2)
+    assert OracleMetricEvaluator().evaluate(task, lying, Prompt("")).scores.as_dict() != pytest.approx(without.scores.as_dict(), abs=1e-2)
+
+
+def test_the_pixels_only_judge_sees_a_clip_stop_short_of_its_landmark():
+    """With no camera path from the generator, arrival is judged on a path estimated from the clip's flow
+    and the prompt: a clip that covers half its planned way to the red marker stops short of it."""
+    task = task_from_nav(make_task_suite("g1", "val", "straight_line")[1])
+    assert "red marker" in task.instruction
+    prompt = _first_prompt(task, "sim")
+    m = prompt.motion
+    half = replace(prompt, motion=m.with_(goal_forward_m=m.goal_forward_m / 2, goal_left_m=m.goal_left_m / 2,
+                                          distance_m=m.distance_m / 2))
+    judge = MetricEvaluator()
+    verdicts = {}
+    for name, p in (("full", prompt), ("half", half)):
+        video = SimRehearsalGenerator().generate(task, p, seed=0)
+        verdicts[name] = judge.evaluate(task, Video(video.frames, video.fps, video.generator), p).critique
+    assert "scale_mismatch_short" not in verdicts["full"].failure_modes
+    assert "scale_mismatch_short" in verdicts["half"].failure_modes
+    assert verdicts["half"].measurements["arrival_miss_m"] > 0.6
+
+
+def test_pixel_path_turns_with_the_flow_and_ends_at_the_planned_distance():
+    from stage1_agent.evaluators.arrival import pixel_path
+
+    yaw = np.r_[np.zeros(10), np.full(10, np.pi / 20)]  # straight, then 90 deg left
+    path = pixel_path(yaw, np.ones(20), length_m=4.0)
+    assert path.shape == (21, 4) and np.allclose(path[0], 0.0)
+    assert path[-1, 3] == pytest.approx(np.pi / 2)
+    assert np.sum(np.hypot(*np.diff(path[:, :2], axis=0).T)) == pytest.approx(4.0)
+    assert path[10, 0] == pytest.approx(2.0) and path[-1, 1] > 1.0  # forward first, then to the left
+    scaled = pixel_path(yaw, np.ones(20), length_m=4.0, goal=(3.0, 4.0))
+    assert np.hypot(*scaled[-1, :2]) == pytest.approx(5.0)
+    assert np.allclose(pixel_path(np.zeros(5), np.zeros(5), 3.0)[:, :2], 0.0)  # no forward flow: no travel

@@ -2,8 +2,9 @@
 
 The judge looks for the named landmark's colour in the clip's own frames. Seen up close (late in the
 clip) its floor range is far more accurate than the first-image estimate the plan was built from, so
-each sighting, placed with the rehearsal's own imagined camera path, re-locates the landmark; the
-clip is then judged by where it stops relative to that. The verdicts are the paper's failure modes:
+each sighting, placed with the clip's camera path, re-locates the landmark; the clip is then judged
+by where it stops relative to that. The path is the rehearsal's own (oracle judge) or, from pixels
+only, `pixel_path`: the flow's headings with the prompt's path length. The verdicts are the paper's failure modes:
 `scale_mismatch_short` (stopped early), `scale_mismatch_long` (passed it), `target_not_seen`, and for
 turns `under_turn` / `over_turn` from where the landmark sits in the last frame; a miss on a route
 that stopped well short of its own plan is `route_stalled`. Each comes with a measured correction (a
@@ -79,6 +80,25 @@ def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stri
     # The prompter's rule, seen from each frame: a landmark against every instructed turn is not the goal.
     sightings = [(k, s) for k, s in sightings if on_route_side(_start_bearing(poses, k, s), side)]
     return _judge_approach(poses, sightings, last, target)
+
+
+def pixel_path(yaw: np.ndarray, expansion: np.ndarray, length_m: float, goal: tuple[float, float] | None = None) -> np.ndarray:
+    """(N, 4) camera path (x fwd, y left, 0, yaw) estimated from pixels and the prompt, for a judge that
+    reads no generator fact: the heading integrates the flow's yaw of each of the N-1 frame pairs, and
+    the prompt's path length is shared out along it in proportion to each pair's forward expansion; with
+    the prompt's goal offset, the path is scaled to end as far out as that goal. A clip that does not go
+    where its prompt says is placed off by that factor; a landmark still in view at the end is judged
+    from the last frame's own range, which the path does not enter."""
+    yaw = np.asarray(yaw, dtype=np.float64)
+    fwd = np.clip(np.asarray(expansion, dtype=np.float64), 0.0, None)
+    steps = fwd / fwd.sum() * length_m if fwd.sum() > 0 else np.zeros_like(fwd)
+    heading = np.concatenate([[0.0], np.cumsum(yaw)])
+    mid = 0.5 * (heading[:-1] + heading[1:])
+    xy = np.vstack([[0.0, 0.0], np.cumsum(steps[:, None] * np.stack([np.cos(mid), np.sin(mid)], axis=1), axis=0)])
+    reach, planned = float(np.linalg.norm(xy[-1])), float(np.hypot(*goal)) if goal is not None else 0.0
+    if reach > 0.1 and planned > 0.1:
+        xy *= planned / reach
+    return np.column_stack([xy, np.zeros(len(heading)), heading])
 
 
 def _start_bearing(poses: np.ndarray, k: int, s) -> float:

@@ -10,12 +10,12 @@ names a failure mode, so the orchestrator can target it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from stage1_agent.evaluators.arrival import judge_arrival, name_stall, plan_shortfall
+from stage1_agent.evaluators.arrival import judge_arrival, name_stall, pixel_path, plan_shortfall
 from stage1_agent.failure_modes import BY_NAME, PENALTY, Graded
 from stage1_agent.flow import ClipMotion, measure_clip
 from stage1_agent.intent import Intent, parse_instruction
@@ -279,7 +279,13 @@ class MetricEvaluator:
 def _arrival(c: _Clip, modes: dict[str, float]) -> dict[str, Any]:
     """Visual arrival: charge where the clip ends relative to the instruction's landmark, seen in its
     frames, into `modes`; a miss on a route that stalled short of its own plan is renamed for that."""
-    arrival = judge_arrival(c.task, c.video, c.prompt, c.intent)
+    video = c.video
+    if "poses" not in video.info and c.task.embodiment != "drone":  # pixels only: the path from the flow
+        plan = c.prompt.motion
+        goal = None if plan.goal_forward_m is None or plan.goal_left_m is None else (plan.goal_forward_m, plan.goal_left_m)
+        path = pixel_path(c.flow.series("yaw"), c.flow.series("expansion"), plan.distance_m, goal)
+        video = replace(video, info={**video.info, "poses": path.tolist()})
+    arrival = judge_arrival(c.task, video, c.prompt, c.intent)
     for mode, pen in arrival.modes.items():
         _charge_max(modes, mode, pen)
     m = dict(arrival.measurements)
