@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("runs", nargs="+", metavar="SPLIT=DIR")
     args = parser.parse_args(argv)
     print("| split | world | judge | tasks | single-shot pass | agentic pass | + memory pass | agentic iters | "
-          "sim truth (agentic) | judge vs truth, every candidate | pixels-only judge vs truth, returned |")
+          "sim truth (agentic) | judge vs truth, every candidate | video-only judge vs truth, returned |")
     print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for item in args.runs:
         split, _, folder = item.partition("=")

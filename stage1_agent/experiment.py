@@ -79,7 +79,7 @@ def confusion(pairs: list[tuple[bool, bool]]) -> dict[str, int]:
 
 
 def _video_only_verdicts(reports: list[dict[str, Any]], tasks: list[Task], out: Path, cfg: Stage1Config) -> list[tuple[bool, bool]]:
-    """Re-judge each returned sim video from its mp4 alone (no collision facts) vs. the sim's success."""
+    """Re-judge each returned sim video from its mp4 alone (no facts, no prompt) vs. the sim's success."""
     from stage1_agent.evaluators.metric import MetricEvaluator
     from stage1_agent.records import Prompt, Video
     from stage1_agent.video_io import read_mp4
@@ -210,7 +210,7 @@ def run_experiment(cfg: Stage1Config, tasks: list[Task], out: Path, *, resume: b
           + f"; tasks memory stopped early as a known dead end: {summary['stopped_by_memory']}.", ""]
     for key, title, truth in (("judge_vs_sim_success_all_candidates", "Judge pass vs sim success (every candidate)", "sim success"),
                               ("judge_vs_sim_no_collision_all_candidates", "Judge pass vs sim no-collision (every candidate)", "no collision"),
-                              ("video_only_judge_vs_sim_success_returned", "Pixels-only judge pass vs sim success (returned videos)", "sim success")):
+                              ("video_only_judge_vs_sim_success_returned", "Video-only judge (the mp4 alone, no prompt) pass vs sim success (returned videos)", "sim success")):
         c = summary[key]
         if sum(c.values()):
             n = sum(c.values())
