@@ -53,8 +53,11 @@ def _start_frame(poses: np.ndarray) -> np.ndarray:
     return out
 
 
-def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stride: int = 2) -> ArrivalVerdict:
-    poses_raw = video.info.get("poses")
+def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stride: int = 2,
+                  path: np.ndarray | None = None) -> ArrivalVerdict:
+    """The verdict on where the clip ends; `path` (N, 4) stands in for a rehearsal's camera path when
+    the clip has none (`pixel_path`)."""
+    poses_raw = video.info.get("poses") if path is None else path
     first = video.frames[0] if len(video.frames) else None
     target = resolve_target(instruction_target(task.instruction), first, camera_for(task.embodiment, _start_z(poses_raw, task)))
     if not target.look or poses_raw is None or len(poses_raw) != len(video.frames):

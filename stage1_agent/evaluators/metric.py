@@ -10,7 +10,7 @@ names a failure mode, so the orchestrator can target it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -279,13 +279,12 @@ class MetricEvaluator:
 def _arrival(c: _Clip, modes: dict[str, float]) -> dict[str, Any]:
     """Visual arrival: charge where the clip ends relative to the instruction's landmark, seen in its
     frames, into `modes`; a miss on a route that stalled short of its own plan is renamed for that."""
-    video = c.video
-    if "poses" not in video.info and c.task.embodiment != "drone":  # pixels only: the path from the flow
+    path = None
+    if "poses" not in c.video.info and c.task.embodiment != "drone":  # pixels only: the path from the flow
         plan = c.prompt.motion
         goal = None if plan.goal_forward_m is None or plan.goal_left_m is None else (plan.goal_forward_m, plan.goal_left_m)
         path = pixel_path(c.flow.series("yaw"), c.flow.series("expansion"), plan.distance_m, goal)
-        video = replace(video, info={**video.info, "poses": path.tolist()})
-    arrival = judge_arrival(c.task, video, c.prompt, c.intent)
+    arrival = judge_arrival(c.task, c.video, c.prompt, c.intent, path=path)
     for mode, pen in arrival.modes.items():
         _charge_max(modes, mode, pen)
     m = dict(arrival.measurements)
