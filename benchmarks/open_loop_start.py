@@ -26,22 +26,18 @@ import numpy as np
 import torch
 
 from actionnav.envs.gym_env import ActionNavEnv
-from actionnav.envs.tasks import NavTask, make_task_suite
+from actionnav.envs.tasks import make_task_suite
 from lerobot_policy_flowdit.run import load_policy, reference_observation
 
 
-def replay(task: NavTask, commands: np.ndarray) -> str:
+def replay(env: ActionNavEnv, commands: np.ndarray) -> str:
     """'success at N' / 'collided at N' / 'ends at N': how the normalised commands play out from the start."""
-    env = ActionNavEnv(task, task.category)
     env.reset()
-    try:
-        for step, command in enumerate(commands, 1):
-            _, _, terminated, truncated, info = env.step(command)
-            if terminated or truncated:
-                return f"{'success' if info['is_success'] else 'collided' if info['collided'] else 'ends'} at {step}"
-        return f"ends at {len(commands)}"
-    finally:
-        env.close()
+    for step, command in enumerate(commands, 1):
+        _, _, terminated, truncated, info = env.step(command)
+        if terminated or truncated:
+            return f"{'success' if info['is_success'] else 'collided' if info['collided'] else 'ends'} at {step}"
+    return f"ends at {len(commands)}"
 
 
 def hard_start_share(dataset: Path) -> float:
@@ -73,16 +69,16 @@ def main(argv: list[str] | None = None) -> int:
           f"with the expert's first {a.head} |")
     print("|---|---:|---:|---|---|")
     for task in make_task_suite("g1", a.split, a.category)[: a.tasks]:
-        env = ActionNavEnv(task, task.category)
+        env = ActionNavEnv(task, task.category)  # one rehearsal per task: every reset replays the same start
         reference, expert = env.padded_reference(), env.expert.commands
-        env.close()
         with torch.no_grad():
             obs = pre(reference_observation(reference[: len(expert)], task.instruction))
             commands = post(policy.open_loop_commands(obs))[0].numpy()
         mixed = commands.copy()
         mixed[: a.head] = expert[: a.head]
         print(f"| {task.task_id} | {np.abs(expert[: a.head, 2]).mean():.2f} | {np.abs(commands[: a.head, 2]).mean():.2f} | "
-              f"{replay(task, commands)} | {replay(task, mixed)} |")
+              f"{replay(env, commands)} | {replay(env, mixed)} |")
+        env.close()
     return 0
 
 
