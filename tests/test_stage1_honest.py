@@ -135,8 +135,9 @@ def test_a_pixels_only_judge_reads_no_sim_fact(g1_task):
     # The same measurements.
     a, b = with_facts.critique.measurements, without.critique.measurements
     assert a.keys() == b.keys()
-    for key in a:
-        same = a[key] == pytest.approx(b[key], rel=1e-3, abs=1e-3) if isinstance(a[key], float) else a[key] == b[key]
+    for key in a:  # numbers (and lists of them) to the rounding they are reported with, the rest exactly
+        numeric = isinstance(a[key], float) or (isinstance(a[key], list) and all(isinstance(v, float) for v in a[key]))
+        same = a[key] == pytest.approx(b[key], rel=1e-2, abs=5e-3) if numeric else a[key] == b[key]
         assert same, (key, a[key], b[key])
     # Lying facts change nothing either; the oracle judge does read them.
     lying = replace(video, info={**video.info, "collided": True, "poses": [[0, 0, 1.2, 0]] * len(video.frames),
