@@ -78,6 +78,13 @@ class FlowDiTConfig(PreTrainedConfig):
             with both caches the dataset no longer loads observation windows, so a step decodes no
             window of video (needs `use_feature_cache`).
         inference_dtype: "float32"; "bfloat16" (autocast); "int8" (dynamically quantized DiT linears, CPU).
+        prediction_type / timestep_spacing: what the DiT predicts ("epsilon", or "sample": the action block)
+            and where DDIM's `num_inference_steps` sit among the training timesteps ("leading": T/n apart
+            from 0, the default; "trailing": from T-1 down, which few steps need).
+        distill_teacher: a trained FlowDiT checkpoint (its `pretrained_model` folder) whose DDIM sampler this
+            run distils into `num_inference_steps` steps: the student, loaded from the same checkpoint with
+            `--policy.path`, trains its DiT alone to give from each noise draw the action block the
+            teacher gives from it (lerobot_flowdit/distill.py).
         ema_alpha / yaw_scale / action_limit: post-processing of executed commands (EMA smoothing
             weight on the previous command, omega gain, clamp in normalised units).
     """
@@ -125,12 +132,14 @@ class FlowDiTConfig(PreTrainedConfig):
     beta_schedule: str = "squaredcos_cap_v2"
     prediction_type: str = "epsilon"
     num_inference_steps: int = 10
+    timestep_spacing: str = "leading"
     inference_noise_scale: float = 1.0
     num_noise_samples: int = 8
     flow_aux_weight: float = 1.0
     clip_sample: bool = True
     clip_sample_range: float = 1.0
     do_mask_loss_for_padding: bool = True
+    distill_teacher: str | None = None
 
     # Execution modes.
     closed_loop: bool = False
@@ -197,12 +206,27 @@ class FlowDiTConfig(PreTrainedConfig):
             raise ValueError(
                 f"beta_start={self.beta_start}, beta_end={self.beta_end}: need 0 < beta_start < beta_end < 1."
             )
-        if self.prediction_type != "epsilon":
-            raise ValueError(f"prediction_type={self.prediction_type!r}: FlowDiT predicts 'epsilon' only.")
+        if self.prediction_type not in ("epsilon", "sample"):
+            raise ValueError(f"prediction_type={self.prediction_type!r}: use 'epsilon' (the noise) or 'sample' "
+                             "(the action block itself, as a distilled few-step sampler predicts).")
         if not 1 <= self.num_inference_steps <= self.num_train_timesteps:
             raise ValueError(
                 f"num_inference_steps={self.num_inference_steps} must be in [1, num_train_timesteps="
                 f"{self.num_train_timesteps}]."
+            )
+        if self.timestep_spacing not in ("leading", "trailing"):
+            raise ValueError(f"timestep_spacing={self.timestep_spacing!r}: use 'leading' or 'trailing'.")
+        first = (self.num_train_timesteps // self.num_inference_steps) * (self.num_inference_steps - 1)
+        if self.timestep_spacing == "leading" and first < 0.75 * self.num_train_timesteps:
+            raise ValueError(
+                f"num_inference_steps={self.num_inference_steps} with timestep_spacing='leading' starts DDIM at "
+                f"t={first} of {self.num_train_timesteps}, far below the pure noise it starts from; pass "
+                "--policy.timestep_spacing=trailing."
+            )
+        if self.distill_teacher is not None and (self.prediction_type != "sample" or self.timestep_spacing != "trailing"):
+            raise ValueError(
+                "distill_teacher is set: the few-step student predicts the action block from the noisiest step on, so "
+                "pass --policy.prediction_type=sample --policy.timestep_spacing=trailing (and num_inference_steps 1 or 2)."
             )
         if self.progress_search < 1 or self.progress_prior < 0:
             raise ValueError(f"progress_search={self.progress_search} must be >= 1 and progress_prior="

@@ -11,8 +11,6 @@ from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F  # noqa: N812
-from diffusers.schedulers.scheduling_ddim import DDIMScheduler
-from diffusers.schedulers.scheduling_ddpm import DDPMScheduler
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS
 from torch import Tensor, nn
@@ -24,7 +22,9 @@ from lerobot_flowdit.dit import ActionDiT
 from lerobot_flowdit.encoders import (
     ConditionNorm, FlowEncoder, FrozenEncoders, prepare_frames, thumbnail_descriptor,
 )
+from lerobot_flowdit import sampling
 from lerobot_flowdit.dataset_checks import check_actions
+from lerobot_flowdit.distill import Teacher, distillation_loss, load_teacher
 from lerobot_flowdit.feature_cache import FeatureCache, build_cache
 from lerobot_flowdit.frame_cache import FrameCache, build_frame_cache
 from lerobot_flowdit.hardware import native_bf16
@@ -116,18 +116,9 @@ class FlowDiTModel(nn.Module):
         self.dit = make_dit(config, self.cond_dim, config.output_features[ACTION].shape[0])
         action_dim = config.output_features[ACTION].shape[0]
         self.flow_head = nn.Linear(config.flow_dim, config.horizon * action_dim) if config.flow_aux_weight > 0 else None
-        scheduler_kwargs = dict(
-            num_train_timesteps=config.num_train_timesteps,
-            beta_start=config.beta_start,
-            beta_end=config.beta_end,
-            beta_schedule=config.beta_schedule,
-            clip_sample=config.clip_sample,
-            clip_sample_range=config.clip_sample_range,
-            prediction_type=config.prediction_type,
-        )
-        self.train_scheduler = DDPMScheduler(**scheduler_kwargs)
-        self.sample_scheduler = DDIMScheduler(**scheduler_kwargs)
-        self.sample_scheduler.set_timesteps(config.num_inference_steps)
+        self.train_scheduler = sampling.train_scheduler(config)
+        self.sample_scheduler = sampling.sample_scheduler(config)
+        self.teacher: Teacher | None = None  # distillation only: loaded on the first loss, never saved
         self.cache: FeatureCache | None = None
         self.frames: FrameCache | None = None
         # pairs that start at a past frame are made per window (their first frame may be clamped to the start)
@@ -288,7 +279,11 @@ class FlowDiTModel(nn.Module):
 
     # ---- diffusion -----------------------------------------------------------------------------
     def compute_loss(self, batch: dict[str, Tensor]) -> Tensor:
-        """Epsilon-prediction MSE over `num_noise_samples` (t, noise) draws per sample; padded steps do not count."""
+        """DDPM MSE (on the noise, or on the action block for `prediction_type='sample'`) over
+        `num_noise_samples` (t, noise) draws per sample; padded steps do not count. With a
+        `distill_teacher`, the distillation loss instead."""
+        if self.config.distill_teacher is not None:
+            return self._distillation_loss(batch)
         k = self.config.num_noise_samples
         parts = self.window_parts(batch)
         cond = self.assemble(*parts).repeat_interleave(k, dim=0)  # (B*k, C): encoders run once
@@ -296,13 +291,25 @@ class FlowDiTModel(nn.Module):
         noise = torch.randn_like(actions)
         t = torch.randint(0, self.config.num_train_timesteps, (actions.shape[0],), device=actions.device)
         noisy = self.train_scheduler.add_noise(actions, noise, t)
-        loss = self._masked_mean(F.mse_loss(self.dit(noisy, t, cond), noise, reduction="none"),
+        target = actions if self.config.prediction_type == "sample" else noise
+        loss = self._masked_mean(F.mse_loss(self.dit(noisy, t, cond), target, reduction="none"),
                                  batch.get("action_is_pad"), k)  # (B*k, H, A) -> scalar
         if self.flow_head is not None:  # the ego-motion embedding regresses the action block directly
             target = batch[ACTION]
             aux = F.mse_loss(self.flow_head(parts[1]).view_as(target), target, reduction="none")
             loss = loss + self.config.flow_aux_weight * self._masked_mean(aux, batch.get("action_is_pad"), 1)
         return loss
+
+    def _distillation_loss(self, batch: dict[str, Tensor]) -> Tensor:
+        if self.teacher is None:
+            self.teacher = load_teacher(self.config.distill_teacher, self, make_dit)  # a dataclass: not a submodule
+        with torch.no_grad():  # the teacher's condition, frozen: no modality dropout, no statistics update
+            training = self.training
+            self.eval()
+            cond = self.assemble(*self.window_parts(batch))
+            self.train(training)
+        return distillation_loss(self.dit, self.sample_scheduler, self.teacher, cond, self.config.horizon,
+                                 self.config.num_noise_samples, self.config.inference_noise_scale)
 
     def _masked_mean(self, loss: Tensor, pad: Tensor | None, repeats: int) -> Tensor:
         if self.config.do_mask_loss_for_padding and pad is not None:
@@ -332,27 +339,12 @@ class FlowDiTModel(nn.Module):
 
     @torch.no_grad()
     def sample(self, cond: Tensor, noise: Tensor | None = None) -> Tensor:
-        """Deterministic DDIM from N(0, I) to an action block (B, H, A) in normalised units.
-
-        The adaLN modulations of all DDIM steps are computed in one batched pass up front.
-        """
-        b = cond.shape[0]
-        action_dim = self.dit.final.linear.out_features
+        """Deterministic DDIM from N(0, I) to an action block (B, H, A) in normalised units."""
         if noise is None:  # the initial noise, scaled by the sampling temperature (0: the deterministic mode)
-            noise = self.config.inference_noise_scale * torch.randn(b, self.config.horizon, action_dim, device=cond.device)
-        x = noise
-        scheduler = self.sample_scheduler
-        timesteps = scheduler.timesteps.to(cond.device)
-        n = len(timesteps)
-        dit = self._sampling_dit()
+            noise = self.config.inference_noise_scale * torch.randn(
+                cond.shape[0], self.config.horizon, self.dit.final.linear.out_features, device=cond.device)
         with self._autocast():
-            cond_emb = dit.embed_condition(cond)  # (B, D)
-            mods = dit.modulations(cond_emb.repeat(n, 1), timesteps.repeat_interleave(b))
-            mods = [m.view(n, b, *m.shape[1:]) for m in mods]  # each (S, B, 6|2, D)
-            for k, t in enumerate(timesteps):
-                eps = dit.denoise(x.to(cond_emb.dtype), [m[k] for m in mods]).float()
-                x = scheduler.step(eps, t, x).prev_sample
-        return x
+            return sampling.ddim(self._sampling_dit(), self.sample_scheduler, cond, noise)
 
 
 class FlowDiTPolicy(PreTrainedPolicy):
@@ -381,6 +373,9 @@ class FlowDiTPolicy(PreTrainedPolicy):
         if config.use_amp and (config.device or "cpu").startswith("cpu") and not native_bf16("cpu"):
             logger.warning("use_amp=true on a CPU without bf16 instructions (AMX / AVX-512 BF16): autocast is "
                            "emulated there and much slower than fp32; pass --policy.use_amp=false")
+        if config.distill_teacher is not None:  # only the DiT learns; the condition stays the teacher's
+            for name, param in self.model.named_parameters():
+                param.requires_grad_(name.startswith("dit."))
         self.postprocess = VelocityPostProcess(config.ema_alpha, config.yaw_scale, config.action_limit)
         self.reset()
 

@@ -163,3 +163,26 @@ def test_checkpoint_processors_load_with_only_the_policy_module(trained_checkpoi
                           env={**os.environ, "HF_HUB_OFFLINE": "1"})
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "BackboneImageProcessorStep" in proc.stdout
+
+
+def test_lerobot_train_distils_a_checkpoint_into_a_one_step_sampler(trained_checkpoint, toy_dataset, tmp_path):
+    """The distillation stage is a lerobot-train run from the teacher's checkpoint; its result loads the same way."""
+    repo_id, root = toy_dataset
+    out = tmp_path / "distilled"
+    cmd = [
+        str(LEROBOT_TRAIN), f"--policy.path={trained_checkpoint}", f"--policy.distill_teacher={trained_checkpoint}",
+        "--policy.num_inference_steps=1", "--policy.prediction_type=sample", "--policy.timestep_spacing=trailing",
+        f"--dataset.repo_id={repo_id}", f"--dataset.root={root}", "--policy.push_to_hub=false",
+        "--wandb.enable=false", "--steps=2", "--batch_size=2", "--save_freq=2", "--num_workers=0",
+        f"--output_dir={out}",
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "HF_HUB_OFFLINE": "1"}, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    student = FlowDiTPolicy.from_pretrained(out / "checkpoints" / "last" / "pretrained_model")
+    teacher = FlowDiTPolicy.from_pretrained(trained_checkpoint)
+    assert student.config.num_inference_steps == 1 and student.config.distill_teacher == str(trained_checkpoint)
+    changed = {name for name, value in teacher.state_dict().items() if not torch.equal(student.state_dict()[name], value)}
+    assert changed and all(name.startswith("model.dit.") for name in changed)  # the DiT trained, nothing else
+    pre, post = make_pre_post_processors(student.config, pretrained_path=str(trained_checkpoint))
+    actions = _rollout(student, pre, post)
+    assert torch.isfinite(actions).all() and actions.abs().max() <= 1.0

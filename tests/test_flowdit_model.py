@@ -42,7 +42,7 @@ def test_paper_defaults():
         ({"model_preset": "huge"}, "model_preset"),
         ({"num_inference_steps": 500}, "num_inference_steps"),
         ({"beta_start": 0.1, "beta_end": 0.01}, "beta_start"),
-        ({"prediction_type": "sample"}, "prediction_type"),
+        ({"prediction_type": "v_prediction"}, "prediction_type"),
         ({"num_noise_samples": 0}, "num_noise_samples"),
         ({"modality_dropout": 1.0}, "modality_dropout"),
         (dict(use_goal_vision=False, use_goal_flow=False, use_obs_vision=False, use_language=False), "switch"),
