@@ -8,6 +8,7 @@ real checkpoints: compute cost is the same):
   * open-loop `select_action` step with the reference features cached (fp32 and bf16),
   * the same step re-encoding the reference every step (no cache),
   * the closed-loop step (cached reference + DINOv2 on the live frame),
+  * the open-loop step with a distilled 1-step sampler (lerobot_flowdit/distill.py; same DiT, one call),
   * turning a T-frame reference video into T commands: sequentially and batched.
 """
 
@@ -109,6 +110,8 @@ def main() -> None:
         uncached.load_state_dict(fp32.state_dict())
         closed = _policy(vision, text, dev, closed_loop=True)
         closed.load_state_dict(fp32.state_dict())
+        one_step = _policy(vision, text, dev, num_inference_steps=1, prediction_type="sample", timestep_spacing="trailing")
+        one_step.load_state_dict(fp32.state_dict())
 
         rows = []
         cached_ms = _time_steps(fp32, obs, args.steps, dev)
@@ -120,6 +123,7 @@ def main() -> None:
         rows.append(("open loop, no cache (re-encode reference every step)",
                      _time_steps(uncached, obs, max(2, args.steps // 10), dev, warmup=1)))
         rows.append(("closed loop (cached reference + live DINOv2)", _time_steps(closed, obs, args.steps, dev)))
+        rows.append(("open loop, reference cached, distilled 1-step sampler, fp32", _time_steps(one_step, obs, args.steps, dev)))
 
         # Lower-precision error against fp32 on identical noise.
         errs = {}
@@ -145,10 +149,14 @@ def main() -> None:
         _sync(dev)
         batched_s = time.perf_counter() - start
         assert commands.shape == (1, args.frames, 3) and torch.isfinite(commands).all()
+        start = time.perf_counter()
+        one_step.open_loop_commands(obs)
+        _sync(dev)
+        one_step_s = time.perf_counter() - start
 
     name = torch.cuda.get_device_name() if dev.startswith("cuda") else (platform.processor() or platform.machine())
     print(f"device: {dev} ({name}), torch {torch.__version__}, threads {torch.get_num_threads()}, "
-          f"reference {args.frames} frames, 10 DDIM steps, paper-size DiT\n")
+          f"reference {args.frames} frames, 10 DDIM steps unless a row says otherwise, paper-size DiT\n")
     print("| control step | ms | Hz |\n|---|---|---|")
     for label, ms in rows:
         print(f"| {label} | {ms:.1f} | {1000 / ms:.1f} |")
@@ -157,6 +165,7 @@ def main() -> None:
     print(f"\n| {args.frames}-frame video -> {args.frames} commands | s |\n|---|---|")
     print(f"| sequential select_action (incl. one-time encoding) | {seq_s:.2f} |")
     print(f"| batched open_loop_commands (incl. encoding) | {batched_s:.2f} |")
+    print(f"| batched open_loop_commands, distilled 1-step sampler (incl. encoding) | {one_step_s:.2f} |")
 
 
 if __name__ == "__main__":

@@ -60,8 +60,12 @@ def _train_args(dataset: Path, vision: str, text: str) -> list[str]:
             f"--policy.vision_backbone={vision}", f"--policy.text_encoder={text}"]
 
 
-def train_to(study: Study, run: Path, steps: int, base_args: list[str], log: Path) -> Path:
-    """The final checkpoint of a FlowDiT run of `steps` in `run`: trained, or resumed after an interruption."""
+def train_to(study: Study, run: Path, steps: int, base_args: list[str], log: Path,
+             start: tuple[str, ...] = ("--policy.type=flowdit",)) -> Path:
+    """The final checkpoint of a FlowDiT run of `steps` in `run`: trained, or resumed after an interruption.
+
+    `start` is where the policy comes from: a fresh FlowDiT, or `--policy.path=CKPT` to go on from one.
+    """
     ckpt = run / "checkpoints" / f"{steps:06d}" / "pretrained_model"
     if (ckpt / "model.safetensors").exists():
         return ckpt
@@ -71,7 +75,7 @@ def train_to(study: Study, run: Path, steps: int, base_args: list[str], log: Pat
     else:
         if run.exists():  # a run that died before its first checkpoint: start it again
             shutil.rmtree(run)
-        cmd = [entry_point("lerobot-train"), "--policy.type=flowdit", *base_args, *study.train_args,
+        cmd = [entry_point("lerobot-train"), *start, *base_args, *study.train_args,
                f"--steps={steps}", f"--save_freq={min(study.save_every, steps)}", "--log_freq=100",
                f"--batch_size={study.batch_size}", f"--output_dir={run}", "--policy.push_to_hub=false",
                "--wandb.enable=false", f"--policy.device={study.device}"]

@@ -25,3 +25,40 @@ def test_points_are_replaced_sorted_tabled_and_plotted(tmp_path):
     assert "| g1_450 | flowdit | 12000 | test | closed | 40.0 | 70.0 | 0.600 | 60 | turning 50 |" in table
     plot_curve(results, tmp_path / "curve.png")
     assert (tmp_path / "curve.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_distill_study_starts_students_from_the_teacher_and_tables_the_sr_gap(tmp_path, monkeypatch):
+    import json
+
+    from benchmarks import distill_sampler
+
+    teacher = tmp_path / "runs" / "g1_450" / "48000" / "checkpoints" / "last" / "pretrained_model"
+    teacher.mkdir(parents=True)
+    (teacher / "config.json").write_text(json.dumps({"num_inference_steps": 10, "vision_backbone": "v", "text_encoder": "t"}))
+    (teacher / "train_config.json").write_text(json.dumps({"steps": 6000, "dataset": {"root": "/data/g1_450"}}))
+    data = tmp_path / "g1_450"
+    (data / "meta").mkdir(parents=True)
+    (data / "meta" / "action_agent.json").write_text(json.dumps({"splits": {"train": [0, 1]}}))
+    trained, evaluated = [], []
+
+    def fake_train(study, run, steps, base_args, log, start):
+        trained.append((run.name, steps, base_args, start))
+        return run / "ckpt"
+
+    def fake_eval(study, name, policy, modes):
+        evaluated.append(name)
+        sr = 60.0 if name == "g1_450_6000" else 59.0
+        return _point(0, sr)["eval"]
+
+    monkeypatch.setattr(distill_sampler, "train_to", fake_train)
+    monkeypatch.setattr(distill_sampler, "eval_checkpoint", fake_eval)
+    assert distill_sampler.main(["--teacher", str(teacher), "--dataset", str(data), "--out", str(tmp_path / "o"),
+                                 "--steps", "500", "--sampler-steps", "2,1"]) == 0
+    assert evaluated == ["g1_450_6000", "g1_450_6000_1step_500", "g1_450_6000_2step_500"]  # the curve's name first
+    name, steps, args, start = trained[0]
+    assert (name, steps, start) == ("g1_450_6000_1step_500", 500, (f"--policy.path={teacher}",))
+    assert {f"--policy.distill_teacher={teacher}", "--policy.num_inference_steps=1", "--policy.prediction_type=sample",
+            "--policy.timestep_spacing=trailing", "--dataset.episodes=[0, 1]"} <= set(args)
+    table = (tmp_path / "o" / "distill.md").read_text()
+    assert "| 10-step DDIM (teacher) | 0 | val | open | 60.0 | +0.0 |" in table
+    assert "| 1-step DDIM | 500 | test | closed | 59.0 | -1.0 |" in table
