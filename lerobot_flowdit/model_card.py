@@ -28,7 +28,7 @@ then `FlowDiTPolicy.from_pretrained(...)` or `lerobot-eval --policy.path=...`.
 | | |
 |---|---|
 | DiT | {{ n_layers }} blocks, hidden {{ hidden_dim }}, {{ n_heads }} heads, adaLN-Zero, horizon {{ horizon }} |
-| diffusion | DDPM T={{ T }} (linear betas {{ beta_start }}..{{ beta_end }}), epsilon prediction; DDIM {{ ddim }} steps |
+| diffusion | DDPM T={{ T }} ({{ schedule }} betas {{ beta_start }}..{{ beta_end }}), {{ prediction }} prediction; DDIM {{ ddim }} steps ({{ spacing }}){{ distilled }} |
 | condition | goal vision ({{ vision }}) + goal flow (learned CNN) + observation vision + language ({{ text }}) |
 | mode | {{ mode }} |
 | trainable parameters | {{ params }} (frozen encoders not counted) |
@@ -81,6 +81,8 @@ def make_model_card(
         card_data, template_str=TEMPLATE, repo_id=config.repo_id, n_layers=config.n_layers,
         hidden_dim=config.hidden_dim, n_heads=config.n_heads, horizon=config.horizon,
         T=config.num_train_timesteps, beta_start=config.beta_start, beta_end=config.beta_end,
+        schedule=config.beta_schedule, prediction=config.prediction_type, spacing=config.timestep_spacing,
+        distilled=f", distilled from {config.distill_teacher}" if config.distill_teacher else "",
         ddim=config.num_inference_steps, vision=config.vision_backbone, text=config.text_encoder,
         mode="closed loop (live camera)" if config.closed_loop else "open loop (reference video only)",
         params=f"{trainable_params / 1e6:.1f}M", data=data, evaluation=_evaluation_section(eval_report),

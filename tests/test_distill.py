@@ -6,6 +6,7 @@ import dataclasses
 
 import pytest
 import torch
+from huggingface_hub import ModelCard
 from lerobot.configs import PreTrainedConfig
 from safetensors.torch import load_file
 
@@ -47,7 +48,7 @@ def _gap(student: FlowDiTPolicy, teacher: FlowDiTPolicy, batches) -> float:
     return float(torch.stack(gaps).mean())
 
 
-def test_distillation_trains_only_the_dit_towards_the_teacher(tiny_backbones, tmp_path):
+def test_distillation_trains_only_the_dit_towards_the_teacher(tiny_backbones, tmp_path, monkeypatch):
     teacher_path = save_tiny_checkpoint(tiny_backbones, tmp_path / "teacher", num_noise_samples=4)
     teacher = FlowDiTPolicy.from_pretrained(teacher_path)
     student = _student(teacher_path)
@@ -77,6 +78,12 @@ def test_distillation_trains_only_the_dit_towards_the_teacher(tiny_backbones, tm
     again = FlowDiTPolicy.from_pretrained(tmp_path / "student")
     assert again.model.sample_scheduler.timesteps.tolist() == [99] and again.model.teacher is None
     assert _gap(again, teacher, batches) == pytest.approx(after, rel=1e-5)
+    monkeypatch.setattr(ModelCard, "validate", lambda self, *a, **k: None)  # the schema check is online
+    card, teacher_card = (str(p.generate_model_card("local/toy", "flowdit", None, None)) for p in (again, teacher))
+    assert "sample prediction; DDIM 1 steps (trailing), distilled from" in card
+    assert "epsilon prediction; DDIM 10 steps (leading) |" in teacher_card
+    params = [line for line in card.splitlines() if line.startswith("| trainable parameters")]
+    assert params and params[0] in teacher_card  # the same model, although only its DiT was in the optimiser
 
 
 def test_a_student_not_started_from_its_teacher_is_refused(tiny_backbones, tmp_path):
