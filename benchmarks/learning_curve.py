@@ -166,6 +166,9 @@ def plot_curve(results: dict[str, Any], path: Path) -> None:
             for mode, target in TARGETS[metric].items():
                 ax.axhline(target, color="grey", ls=styles[mode], lw=0.8, alpha=0.6)
             ax.set_xscale("log")
+            budgets = sorted({p["samples"] for p in results["points"]})
+            ax.set_xticks(budgets, [f"{b / 1000:g}k" for b in budgets])  # the budgets, not log-axis minor ticks
+            ax.minorticks_off()
             ax.set_xlabel("training samples")
             ax.set_title(f"G1 {split}: {label}")
             if metric != "ATE_m":
