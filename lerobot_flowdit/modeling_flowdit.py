@@ -382,8 +382,7 @@ class FlowDiTPolicy(PreTrainedPolicy):
     def generate_model_card(self, dataset_repo_id, model_type, license, tags, cfg=None, dataset_meta=None):
         """FlowDiT's own card: architecture, training data and (if `config.eval_report`) eval results."""
         card = make_model_card(
-            self.config, sum(p.numel() for n, p in self.model.named_parameters() if not n.startswith("encoders.")),
-            dataset_repo_id,
+            self.config, sum(p.numel() for p in self.model.parameters()), dataset_repo_id,  # encoders are not submodules
             dataset_info=dataset_meta.info if dataset_meta is not None else None,
             eval_report=load_eval_report(self.config.eval_report), license=license, tags=tags,
         )
