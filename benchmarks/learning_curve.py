@@ -32,7 +32,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere
 
-from lerobot_policy_flowdit.report import EvalRun, evaluate, train_baseline
+from lerobot_policy_flowdit.report import BASELINE_ENV, EvalRun, evaluate, train_baseline
 from lerobot_policy_flowdit.subprocs import entry_point, run_logged, say
 
 SPLITS = ("val", "test")
@@ -87,14 +87,15 @@ def train_to(study: Study, run: Path, steps: int, base_args: list[str], log: Pat
     return ckpt
 
 
-def eval_checkpoint(study: Study, name: str, policy: Path, closed_options: tuple[str, ...]) -> dict[str, Any]:
+def eval_checkpoint(study: Study, name: str, policy: Path, closed_options: tuple[str, ...],
+                    env_args: dict[str, Any] | None = None) -> dict[str, Any]:
     """{split/mode: {suite: summary}} for every split and execution mode of one checkpoint.
 
     Runs `study.parallel` lerobot-eval processes at a time, each with an equal share of the threads
     (an episode is mostly single-threaded stepping, so this is faster than one process with all of them).
     """
     runs = {f"{split}/{mode}": EvalRun(f"{name}_{split}_{mode}", policy, split=split, policy_args={
-        "use_amp": False, **({"closed_loop": mode == "closed"} if mode in MODES else {})})
+        "use_amp": False, **({"closed_loop": mode == "closed"} if mode in MODES else {})}, env_args=env_args or {})
         for split in SPLITS for mode in closed_options}
     threads = str(max(1, (os.cpu_count() or 1) // study.parallel))
     with _thread_limit(threads), ThreadPoolExecutor(study.parallel) as pool:
@@ -234,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
         for kind in (k for k in a.baselines.split(",") if k) if last is not None else ():
             ckpt = train_baseline(kind, last, out / dataset.name, a.device)
             _add(results, {"dataset": dataset.name, "policy": kind, "samples": budgets[-1], "checkpoint": str(ckpt),
-                           "eval": eval_checkpoint(study, f"{dataset.name}_{kind}", ckpt, ("policy",))})
+                           "eval": eval_checkpoint(study, f"{dataset.name}_{kind}", ckpt, ("policy",), BASELINE_ENV)})
             _save(study, results)
     print(_table(results))
     print(f"\n{out / 'curve.json'}, {out / 'curve.png'}")

@@ -43,13 +43,15 @@ class EvalRun:
     embodiment: str = "g1"
     split: str = "val"
     policy_args: dict[str, Any] = field(default_factory=dict)
+    env_args: dict[str, Any] = field(default_factory=dict)
 
     def args(self, out: Path, tasks_per_category: int, reference_dataset: str | None, device: str) -> list[str]:
         args = [f"--policy.path={self.policy}", f"--policy.device={device}", "--env.type=actionnav",
                 f"--env.embodiment={self.embodiment}", f"--env.split={self.split}",
                 f"--env.task_ids={json.dumps(list(range(tasks_per_category)))}", f"--env.metrics_dir={out}",
                 "--eval.n_episodes=1", "--eval.batch_size=1", f"--output_dir={out}"]
-        args += [f"--policy.{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in self.policy_args.items()]
+        for prefix, overrides in (("policy", self.policy_args), ("env", self.env_args)):
+            args += [f"--{prefix}.{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in overrides.items()]
         if reference_dataset and self.embodiment == "g1" and self.split == "val":
             args.append(f"--env.reference_dataset={reference_dataset}")
         return args
@@ -69,14 +71,23 @@ def evaluate(run: EvalRun, out: Path, tasks_per_category: int, reference_dataset
     return report["per_suite"][f"{run.embodiment}/all"]
 
 
+BASELINE_ENV = {"expose_pose": False}  # the env side of the zero state the baselines train with
+
+
 def train_baseline(kind: str, checkpoint: Path, out: Path, device: str) -> Path:
     """Train LeRobot's `diffusion` or `multi_task_dit` on the FlowDiT checkpoint's data, steps and batch size.
 
-    Both see the same cameras as FlowDiT in closed loop (live and the time-aligned reference frame), the
-    state, and (multi_task_dit) the instruction. Sizes are scaled to FlowDiT's: one observation step, an
-    8-step horizon, receding-horizon execution (1 action per plan) and 10 denoising steps.
+    Both see the same cameras as FlowDiT in closed loop (live and the time-aligned reference frame) and
+    (multi_task_dit) the instruction. Both must read a state; they get a zero one (`datasets.zero_state`;
+    evaluate them with `BASELINE_ENV`), not the world pose, which is simulator truth and a shortcut in the
+    training scenes. Sizes are scaled to FlowDiT's: one observation step, an 8-step horizon,
+    receding-horizon execution (1 action per plan) and 10 denoising steps.
     """
+    from actionnav.datasets.zero_state import build_zero_state_view
     from lerobot_flowdit.tiny_backbones import save_tiny_clip_vision
+
+    if kind not in ("diffusion", "multi_task_dit"):
+        raise ValueError(f"unknown baseline {kind!r}: use 'diffusion' or 'multi_task_dit'")
 
     run_dir = out / "baselines" / kind
     ckpt = run_dir / "checkpoints" / "last" / "pretrained_model"
@@ -85,7 +96,10 @@ def train_baseline(kind: str, checkpoint: Path, out: Path, device: str) -> Path:
     train_cfg = json.loads((checkpoint / "train_config.json").read_text())
     flowdit = json.loads((checkpoint / "config.json").read_text())
     data = train_cfg["dataset"]
-    common = [f"--dataset.repo_id={data['repo_id']}", f"--dataset.root={data['root']}",
+    view = out / "baselines" / f"{Path(data['root']).name}_zero_state"
+    if not (view / "meta" / "info.json").exists():
+        build_zero_state_view(Path(data["root"]), view)
+    common = [f"--dataset.repo_id={data['repo_id']}", f"--dataset.root={view}",
               f"--dataset.episodes={json.dumps(data['episodes'])}", f"--steps={train_cfg['steps']}",
               f"--batch_size={train_cfg['batch_size']}", f"--save_freq={train_cfg['steps']}", "--log_freq=50",
               "--num_workers=0", "--wandb.enable=false", "--policy.push_to_hub=false", f"--policy.device={device}",
@@ -95,7 +109,7 @@ def train_baseline(kind: str, checkpoint: Path, out: Path, device: str) -> Path:
         specific = ["--policy.type=diffusion", "--policy.pretrained_backbone_weights=null",
                     "--policy.use_group_norm=true", "--policy.resize_shape=[96,96]", "--policy.crop_ratio=1.0",
                     "--policy.down_dims=[64,128,256]", "--policy.drop_n_last_frames=0"]
-    elif kind == "multi_task_dit":
+    else:
         text = Path(flowdit["text_encoder"])
         local = text.exists()  # FlowDiT trained with local (offline) encoders: give the baseline the same kind
         vision = save_tiny_clip_vision(out / "backbones") if local else "openai/clip-vit-base-patch16"
@@ -104,8 +118,6 @@ def train_baseline(kind: str, checkpoint: Path, out: Path, device: str) -> Path:
                     f"--policy.hidden_dim={flowdit['hidden_dim']}", f"--policy.num_layers={flowdit['n_layers']}",
                     f"--policy.num_heads={flowdit['n_heads']}", "--policy.noise_scheduler_type=DDIM",
                     "--policy.drop_n_last_frames=0"]
-    else:
-        raise ValueError(f"unknown baseline {kind!r}: use 'diffusion' or 'multi_task_dit'")
     say(f"lerobot-train --policy.type={kind} ({train_cfg['steps']} steps, batch {train_cfg['batch_size']})")
     run_logged([entry_point("lerobot-train"), *specific, *common], out / "logs" / f"train_{kind}.log")
     return ckpt
@@ -193,7 +205,8 @@ def run_report(policy: Path, out: Path, tasks_per_category: int = 4, reference_d
     if baselines:
         results["baselines"] = {f"flowdit ({mode} loop)": results["modes"][f"val/{mode}"]}
         for kind in baselines:
-            results["baselines"][kind] = ev(EvalRun(f"baseline_{kind}", train_baseline(kind, policy, out, device)))
+            results["baselines"][kind] = ev(EvalRun(f"baseline_{kind}", train_baseline(kind, policy, out, device),
+                                                        env_args=BASELINE_ENV))
     if embodiments:
         results["embodiments"] = {
             emb: results["modes"][f"val/{mode}"] if emb == "g1"

@@ -40,7 +40,10 @@ def test_report_runs_every_table_and_writes_markdown_json_and_plot(tmp_path, mon
     ablations = {r.name: r.policy_args for r in runs if r.name.startswith("ablation_")}
     assert len(ablations) == len(ABLATION) - 1  # "Full FlowDiT" reuses the closed-loop val run
     assert ablations["ablation_vision_only_closed"] == {"closed_loop": True, "use_goal_flow": False, "use_language": False}
-    assert [r.policy for r in runs if r.name.startswith("baseline_")] == [tmp_path / "diffusion", tmp_path / "multi_task_dit"]
+    baselines = [r for r in runs if r.name.startswith("baseline_")]
+    assert [r.policy for r in baselines] == [tmp_path / "diffusion", tmp_path / "multi_task_dit"]
+    assert all("--env.expose_pose=false" in r.args(tmp_path, 2, None, "cpu") for r in baselines)  # no world pose
+    assert not any(r.env_args for r in runs if not r.name.startswith("baseline_"))
     assert {r.embodiment for r in runs if r.name.startswith("embodiment_")} == {"drone", "wheeled"}
     results = out["results"]
     assert results["ablation"]["Full FlowDiT"] == results["modes"]["val/closed"]

@@ -42,6 +42,7 @@ class ActionNavEnvConfig(EnvConfig):
     metrics_dir: str | None = None  # where each finished episode appends its metrics (JSON lines)
     terminate_on_collision: bool = True
     expose_expert_action: bool = False  # adds observation.expert_action, for the nav_replay expert only
+    expose_pose: bool = True  # agent_pos (observation.state) is the world pose; False: zeros (see datasets.zero_state)
     render_mode: str = "rgb_array"
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(
@@ -78,6 +79,7 @@ class ActionNavEnvConfig(EnvConfig):
             "metrics_dir": self.metrics_dir,
             "terminate_on_collision": self.terminate_on_collision,
             "expose_expert_action": self.expose_expert_action,
+            "expose_pose": self.expose_pose,
             "image_size": self.image_size,
             "render_mode": self.render_mode,
         }

@@ -54,7 +54,7 @@ class ActionNavEnv(gym.Env):
 
     def __init__(self, task: NavTask, suite: str, episode_length: int = 200, reference_frames: int | None = None,
                  reference_dataset: str | None = None, reference_video: np.ndarray | None = None,
-                 metrics_dir: str | None = None, expose_expert_action: bool = False,
+                 metrics_dir: str | None = None, expose_expert_action: bool = False, expose_pose: bool = True,
                  terminate_on_collision: bool = True, image_size: int = IMAGE_SIZE, render_mode: str = "rgb_array") -> None:
         super().__init__()
         self.nav_task = task
@@ -67,6 +67,7 @@ class ActionNavEnv(gym.Env):
         self.reference_dataset = reference_dataset
         self.reference_video = reference_video  # (T, H, W, 3) uint8 given directly (e.g. Stage I's output)
         self.expose_expert_action = expose_expert_action  # for the expert-replay reference policy only
+        self.expose_pose = expose_pose  # False: agent_pos is zero (no simulator pose for state-reading baselines)
         self.metrics_dir = metrics_dir
         self.terminate_on_collision = terminate_on_collision
         self.image_size = image_size
@@ -129,7 +130,7 @@ class ActionNavEnv(gym.Env):
         obs = {
             # The time-aligned reference frame too, for policies that take it as a second camera.
             "pixels": {ENV_LIVE_CAMERA: self._frame, ENV_REFERENCE_CAMERA: video[min(self._steps, n - 1)]},
-            "agent_pos": self._sim.pose.astype(np.float32),
+            "agent_pos": self._sim.pose.astype(np.float32) if self.expose_pose else np.zeros(4, np.float32),
             ENV_REFERENCE_VIDEO: video,
             ENV_REFERENCE_LENGTH: np.array([n], dtype=np.float32),
         }
