@@ -1,12 +1,14 @@
 """Few-step FlowDiT: distil a trained checkpoint's DDIM sampler into 1 and 2 steps, and compare SR / DA with it.
 
     python benchmarks/distill_sampler.py --teacher outputs/curve/runs/g1_450/48000/checkpoints/last/pretrained_model \\
-        --dataset data/g1_450 --out outputs/curve --steps 2000 [--sampler-steps 1,2] [-- --policy.optimizer_lr=1e-4]
+        --dataset data/g1_450 --out outputs/curve --steps 2000 [--sampler-steps 1,2] [--precisions float32,int8] \\
+        [-- --policy.optimizer_lr=1e-4]
 
 Each student is a `lerobot-train` run from the teacher (lerobot_flowdit/distill.py) on the dataset's train
 split, evaluated like a learning-curve point: lerobot-eval on all G1 val and test tasks with expert
 references, open and closed loop, fp32. The teacher's evaluations carry the learning curve's names, so with
-the curve's `--out` they are reused, not redone. Resumable; writes `distill.json` and `distill.md` in --out.
+the curve's `--out` they are reused, not redone. `--precisions` evaluates each student again with its DiT in
+those inference precisions (`--policy.inference_dtype`). Resumable; writes `distill.json` and `distill.md`.
 """
 
 from __future__ import annotations
@@ -30,7 +32,8 @@ def _table(rows: list[dict]) -> str:
         for key, suites in row["eval"].items():
             split, mode = key.split("/")
             total = suites["g1/all"]
-            lines.append(f"| {row['sampler_steps']}-step DDIM{' (teacher)' if row['distill_steps'] == 0 else ''} | "
+            precision = "" if row.get("precision", "float32") == "float32" else f", DiT {row['precision']}"
+            lines.append(f"| {row['sampler_steps']}-step DDIM{' (teacher)' if row['distill_steps'] == 0 else ''}{precision} | "
                          f"{row['distill_steps']} | {split} | {mode} | {total['SR']:.1f} | "
                          f"{total['SR'] - teacher[key]['SR']:+.1f} | {total['DA']:.1f} | {total['ATE_m']:.3f} | "
                          f"{total['collision_rate']:.0f} |")
@@ -47,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch-size", type=int, default=8)
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--parallel-evals", type=int, default=2)
+    ap.add_argument("--precisions", default="float32", help="inference_dtype of the students' evaluations, comma list")
     ap.add_argument("train_args", nargs="*", help="extra lerobot-train flags after --")
     a = ap.parse_args(argv)
     out, teacher, dataset = a.out.resolve(), a.teacher.resolve(), a.dataset.resolve()
@@ -64,8 +68,11 @@ def main(argv: list[str] | None = None) -> int:
                  "--policy.prediction_type=sample", "--policy.timestep_spacing=trailing"]
         ckpt = train_to(study, run, a.steps, [*base, *flags], out / "logs" / f"train_{run.name}.log",
                         start=(f"--policy.path={teacher}",))
-        rows.append({"sampler_steps": n, "distill_steps": a.steps, "checkpoint": str(ckpt),
-                     "eval": eval_checkpoint(study, f"{run.name}", ckpt, MODES)})
+        for precision in (p for p in a.precisions.split(",") if p):
+            suffix = "" if precision == "float32" else f"_{precision}"
+            rows.append({"sampler_steps": n, "distill_steps": a.steps, "checkpoint": str(ckpt), "precision": precision,
+                         "eval": eval_checkpoint(study, f"{run.name}{suffix}", ckpt, MODES,
+                                                 policy_args={"inference_dtype": precision})})
         (out / "distill.json").write_text(json.dumps({"teacher": str(teacher), "rows": rows}, indent=2))
         (out / "distill.md").write_text(_table(rows) + "\n")
     print(_table(rows))

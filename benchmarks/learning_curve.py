@@ -88,14 +88,15 @@ def train_to(study: Study, run: Path, steps: int, base_args: list[str], log: Pat
 
 
 def eval_checkpoint(study: Study, name: str, policy: Path, closed_options: tuple[str, ...],
-                    env_args: dict[str, Any] | None = None) -> dict[str, Any]:
+                    env_args: dict[str, Any] | None = None, policy_args: dict[str, Any] | None = None) -> dict[str, Any]:
     """{split/mode: {suite: summary}} for every split and execution mode of one checkpoint.
 
     Runs `study.parallel` lerobot-eval processes at a time, each with an equal share of the threads
     (an episode is mostly single-threaded stepping, so this is faster than one process with all of them).
     """
     runs = {f"{split}/{mode}": EvalRun(f"{name}_{split}_{mode}", policy, split=split, policy_args={
-        "use_amp": False, **({"closed_loop": mode == "closed"} if mode in MODES else {})}, env_args=env_args or {})
+        "use_amp": False, **(policy_args or {}), **({"closed_loop": mode == "closed"} if mode in MODES else {})},
+        env_args=env_args or {})
         for split in SPLITS for mode in closed_options}
     threads = str(max(1, (os.cpu_count() or 1) // study.parallel))
     with _thread_limit(threads), ThreadPoolExecutor(study.parallel) as pool:

@@ -77,7 +77,15 @@ class FlowDiTConfig(PreTrainedConfig):
             `flow_image_size`, uint8, memory-mapped) from a cache beside the dataset (built on first use);
             with both caches the dataset no longer loads observation windows, so a step decodes no
             window of video (needs `use_feature_cache`).
-        inference_dtype: "float32"; "bfloat16" (autocast); "int8" (dynamically quantized DiT linears, CPU).
+        inference_dtype: precision of the DiT when sampling: "float32"; "bfloat16" (a copy of the DiT stored
+            in bf16, made once, not a cast under autocast on every call); "int8" (dynamically quantized
+            linears, CPU only). Training always uses the fp32 weights.
+        encoder_dtype: the same for the frozen vision encoder at inference (the reference video and the
+            live frame): "float32", "bfloat16" (weights stored in bf16) or "int8" (CPU only). Training
+            features (and the feature cache) stay fp32, so a lower precision here shifts the condition
+            slightly off what the DiT was trained on: `benchmarks/bench_flowdit.py` measures by how much.
+        compile_sampler: run the DDIM loop through `torch.compile` (compiled on the first control step; on
+            CUDA with mode "reduce-overhead", which captures the whole loop in one CUDA graph).
         prediction_type / timestep_spacing: what the DiT predicts ("epsilon", or "sample": the action block)
             and where DDIM's `num_inference_steps` sit among the training timesteps ("leading": T/n apart
             from 0, the default; "trailing": from T-1 down, which few steps need).
@@ -156,6 +164,8 @@ class FlowDiTConfig(PreTrainedConfig):
     modality_dropout: float = 0.1
     cache_reference_features: bool = True
     inference_dtype: str = "float32"
+    encoder_dtype: str = "float32"
+    compile_sampler: bool = False
 
     # Post-processing of executed commands.
     ema_alpha: float = 0.25
@@ -252,10 +262,12 @@ class FlowDiTConfig(PreTrainedConfig):
             raise ValueError(f"ema_alpha={self.ema_alpha} must be in [0, 1); 0 disables smoothing.")
         if not 0.0 < self.action_limit <= 1.0:
             raise ValueError(f"action_limit={self.action_limit} must be in (0, 1] (normalised units).")
-        if self.inference_dtype not in ("float32", "bfloat16", "int8"):
-            raise ValueError(
-                f"inference_dtype={self.inference_dtype!r}: use 'float32', 'bfloat16' or 'int8' (CPU only)."
-            )
+        for name in ("inference_dtype", "encoder_dtype"):
+            if getattr(self, name) not in ("float32", "bfloat16", "int8"):
+                raise ValueError(f"{name}={getattr(self, name)!r}: use 'float32', 'bfloat16' or 'int8' (CPU only).")
+        if self.compile_sampler and self.inference_dtype == "int8":
+            raise ValueError("compile_sampler=True does not apply to inference_dtype='int8' (quantized kernels are "
+                             "not compiled); use 'float32' or 'bfloat16' with it.")
         if self.use_frame_cache and not self.use_feature_cache:
             raise ValueError(
                 "use_frame_cache=True needs use_feature_cache=True: the frozen encoders' features of the window "

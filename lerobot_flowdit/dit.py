@@ -29,7 +29,8 @@ class TimestepEmbedder(nn.Module):
         freqs = torch.exp(-math.log(10000.0) * torch.arange(half, device=t.device, dtype=torch.float32) / half)
         args = t.float()[:, None] * freqs[None]  # (N, half)
         emb = torch.cat([torch.cos(args), torch.sin(args)], dim=-1)  # (N, frequency_dim)
-        return self.mlp(emb)
+        weight = self.mlp[0].weight  # a method, not a tensor, once quantized (those layers take fp32)
+        return self.mlp(emb.to(weight.dtype) if isinstance(weight, Tensor) else emb)  # bf16 weights: bf16 input
 
 
 class SelfAttention(nn.Module):

@@ -65,13 +65,17 @@ class FrozenEncoders:
     The owning module forwards `.to()` here.
     """
 
-    def __init__(self, vision_name: str, text_name: str, batch_size: int = 32) -> None:
+    def __init__(self, vision_name: str, text_name: str, batch_size: int = 32, vision_dtype: str = "float32") -> None:
         self.vision = load_by_name(AutoModel, vision_name, "vision backbone", "--policy.vision_backbone")
         self.text = load_by_name(CLIPTextModelWithProjection, text_name, "CLIP text encoder",
                                  "--policy.text_encoder")
         for model in (self.vision, self.text):
             model.eval().requires_grad_(False)
         self.batch_size = batch_size
+        self.vision_dtype = vision_dtype  # "float32", "bfloat16" (weights stored so) or "int8" (CPU, made lazily)
+        if vision_dtype == "bfloat16":
+            self.vision.to(torch.bfloat16)
+        self._int8: nn.Module | None = None
 
     @property
     def vision_dim(self) -> int:
@@ -85,16 +89,27 @@ class FrozenEncoders:
         """Mirror `nn.Module._apply` (device/dtype moves) onto the frozen models."""
         self.vision._apply(fn)
         self.text._apply(fn)
+        self._int8 = None  # quantized for the old device
+
+    def _vision_model(self) -> nn.Module:
+        if self.vision_dtype != "int8":
+            return self.vision
+        if self._int8 is None:
+            if next(self.vision.parameters()).device.type != "cpu":
+                raise ValueError("encoder_dtype='int8' is for CPUs; use 'bfloat16' on accelerators.")
+            self._int8 = torch.ao.quantization.quantize_dynamic(self.vision, {nn.Linear}, dtype=torch.qint8)
+        return self._int8
 
     @torch.no_grad()
     def encode_images(self, images: Tensor) -> Tensor:
         """(..., 3, S, S) normalised -> (..., vision_dim) CLS features, in chunks to bound memory."""
         lead = images.shape[:-3]
         flat = images.reshape(-1, *images.shape[-3:])
-        dtype = next(self.vision.parameters()).dtype
+        model = self._vision_model()
+        dtype = next(model.parameters()).dtype
         feats = []
         for chunk in flat.split(self.batch_size):
-            out = self.vision(pixel_values=chunk.to(dtype))
+            out = model(pixel_values=chunk.to(dtype))
             pooled = getattr(out, "pooler_output", None)
             feats.append((pooled if pooled is not None else out.last_hidden_state[:, 0]).float())
         return torch.cat(feats).reshape(*lead, -1)

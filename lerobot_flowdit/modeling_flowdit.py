@@ -2,7 +2,6 @@
 
 # No `from __future__ import annotations`: LeRobot's tooling reads the `config` annotation of
 # `FlowDiTPolicy.__init__` as the config class itself, as its in-tree policies give it.
-import contextlib
 import copy
 import logging
 import math
@@ -106,7 +105,8 @@ class FlowDiTModel(nn.Module):
     def __init__(self, config: FlowDiTConfig) -> None:
         super().__init__()
         self.config = config
-        self.encoders = FrozenEncoders(config.vision_backbone, config.text_encoder, config.encoder_batch_size)
+        self.encoders = FrozenEncoders(config.vision_backbone, config.text_encoder, config.encoder_batch_size,
+                                       config.encoder_dtype)
         self.flow = FlowEncoder(config.flow_channels, config.flow_dim, config.flow_cost_volume, config.live_flow)
         self.cond_dim = 2 * self.encoders.vision_dim + config.flow_dim + self.encoders.text_dim
         self.cond_norm = (
@@ -126,10 +126,13 @@ class FlowDiTModel(nn.Module):
         self.now = config.reference_offsets.index(0)  # the window's current frame
         # gap 0 (each frame with itself) is the registration pair of open loop, computed once per episode
         self.pair_gaps = sorted(gaps | ({0} if config.live_flow else set()))
+        self._drop_sampling_copies()
+        self.register_load_state_dict_post_hook(self._drop_sampling_copies)  # new weights: new copies
 
     def _apply(self, fn, recurse: bool = True):
         super()._apply(fn, recurse)
         self.encoders.apply(fn)
+        self._drop_sampling_copies()  # made for the old device
         return self
 
     # ---- condition -----------------------------------------------------------------------------
@@ -318,24 +321,37 @@ class FlowDiTModel(nn.Module):
         return loss.mean()
 
     def train(self, mode: bool = True):
-        self._int8 = None  # weights may change: the quantized copy is rebuilt on the next sample
+        self._drop_sampling_copies()  # weights may change: the low-precision copy is rebuilt on the next sample
         return super().train(mode)
 
-    def _sampling_dit(self) -> ActionDiT:
-        """The DiT used for sampling: itself, or a dynamically int8-quantized copy (CPU only)."""
-        if self.config.inference_dtype != "int8":
-            return self.dit
-        if next(self.dit.parameters()).device.type != "cpu":
-            raise ValueError("inference_dtype='int8' is for CPUs; use 'bfloat16' on accelerators.")
-        if getattr(self, "_int8", None) is None:
-            quantized = torch.ao.quantization.quantize_dynamic(copy.deepcopy(self.dit), {nn.Linear}, dtype=torch.qint8)
-            object.__setattr__(self, "_int8", quantized)  # not a submodule: never saved, never trained
-        return self._int8
+    def _drop_sampling_copies(self, *_) -> None:
+        object.__setattr__(self, "_fast", None)
+        object.__setattr__(self, "_compiled", None)
 
-    def _autocast(self):
-        if self.config.inference_dtype == "bfloat16":
-            return torch.autocast(device_type=next(self.dit.parameters()).device.type, dtype=torch.bfloat16)
-        return contextlib.nullcontext()
+    def _sampling_dit(self) -> ActionDiT:
+        """The DiT used for sampling: itself, or a copy in `inference_dtype`, made once (never saved or trained)."""
+        dtype = self.config.inference_dtype
+        if dtype == "float32":
+            return self.dit
+        if getattr(self, "_fast", None) is None:
+            if dtype == "int8":
+                if next(self.dit.parameters()).device.type != "cpu":
+                    raise ValueError("inference_dtype='int8' is for CPUs; use 'bfloat16' on accelerators.")
+                fast = torch.ao.quantization.quantize_dynamic(copy.deepcopy(self.dit), {nn.Linear}, dtype=torch.qint8)
+            else:  # bf16 weights stored once: no per-call cast of every weight as under autocast
+                fast = copy.deepcopy(self.dit).to(torch.bfloat16)
+            object.__setattr__(self, "_fast", fast.eval())
+        return self._fast
+
+    def _sampler(self):
+        """`sampling.ddim`, or its `torch.compile`d form (one CUDA graph for the whole loop on CUDA)."""
+        if not self.config.compile_sampler:
+            return sampling.ddim
+        if getattr(self, "_compiled", None) is None:
+            cuda = next(self.dit.parameters()).device.type == "cuda"
+            object.__setattr__(self, "_compiled", torch.compile(
+                sampling.ddim, mode="reduce-overhead" if cuda else None, dynamic=False))
+        return self._compiled
 
     @torch.no_grad()
     def sample(self, cond: Tensor, noise: Tensor | None = None) -> Tensor:
@@ -343,8 +359,10 @@ class FlowDiTModel(nn.Module):
         if noise is None:  # the initial noise, scaled by the sampling temperature (0: the deterministic mode)
             noise = self.config.inference_noise_scale * torch.randn(
                 cond.shape[0], self.config.horizon, self.dit.final.linear.out_features, device=cond.device)
-        with self._autocast():
-            return sampling.ddim(self._sampling_dit(), self.sample_scheduler, cond, noise)
+        dit = self._sampling_dit()
+        dtype = dit.pos_embed.dtype  # a parameter quantization leaves alone: bf16 in the bf16 copy, else fp32
+        # clone: a CUDA graph's output buffer is overwritten by its next replay
+        return self._sampler()(dit, self.sample_scheduler, cond.to(dtype), noise).clone()
 
 
 class FlowDiTPolicy(PreTrainedPolicy):

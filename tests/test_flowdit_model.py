@@ -237,25 +237,74 @@ def test_policy_features_roundtrip():
     assert schema.REFERENCE_IMAGE in inputs and schema.ACTION in outputs
 
 
-def test_int8_inference_is_close_to_fp32_and_never_saved(tiny_backbones):
+@pytest.mark.parametrize("dtype", ["int8", "bfloat16"])
+def test_low_precision_sampling_is_close_to_fp32_and_never_saved(tiny_backbones, dtype):
     torch.manual_seed(0)
     fp32 = FlowDiTPolicy(tiny_config(tiny_backbones))
     with torch.no_grad():
         for p in fp32.parameters():
             p.add_(0.02 * torch.randn_like(p))
-    int8 = FlowDiTPolicy(tiny_config(tiny_backbones, inference_dtype="int8"))
-    int8.load_state_dict(fp32.state_dict())
+    low = FlowDiTPolicy(tiny_config(tiny_backbones, inference_dtype=dtype))
+    low.load_state_dict(fp32.state_dict())
     batch = window_batch()
     noise = torch.randn(2, 8, 3, generator=torch.Generator().manual_seed(0))
     a = fp32.eval().predict_action_chunk(batch, noise=noise.clone())
-    b = int8.eval().predict_action_chunk(batch, noise=noise.clone())
-    assert torch.isfinite(b).all() and (a - b).abs().max() < 0.1
-    assert set(int8.state_dict()) == set(fp32.state_dict())  # the quantized copy is not part of the model
-    quantized = int8.model._int8
-    int8.train()
-    assert int8.model._int8 is None  # rebuilt after training may have changed the weights
-    int8.eval().predict_action_chunk(batch, noise=noise.clone())
-    assert int8.model._int8 is not quantized
+    b = low.eval().predict_action_chunk(batch, noise=noise.clone())
+    assert b.dtype == torch.float32 and torch.isfinite(b).all() and 0 < (a - b).abs().max() < 0.1
+    assert set(low.state_dict()) == set(fp32.state_dict())  # the low-precision copy is not part of the model
+    assert all(p.dtype == torch.float32 for p in low.parameters())  # training weights stay fp32
+    copy = low.model._fast
+    if dtype == "bfloat16":
+        assert copy.action_in.weight.dtype == torch.bfloat16  # stored so, not cast per call
+    low.train()
+    assert low.model._fast is None  # rebuilt after training may have changed the weights
+    low.eval().predict_action_chunk(batch, noise=noise.clone())
+    assert low.model._fast is not copy
+    with torch.no_grad():
+        low.model.dit.final.linear.bias.fill_(0.5)  # a trained-looking change, then a reload of the old weights
+    stale = low.model._fast
+    low.load_state_dict(fp32.state_dict())
+    assert low.model._fast is None and stale is not None
+    assert torch.allclose(low.eval().predict_action_chunk(batch, noise=noise.clone()), b)
+
+
+@pytest.mark.parametrize("dtype", ["int8", "bfloat16"])
+def test_low_precision_vision_encoder_stays_close_to_fp32(tiny_backbones, dtype):
+    fp32 = FlowDiTPolicy(tiny_config(tiny_backbones)).eval()
+    low = FlowDiTPolicy(tiny_config(tiny_backbones, encoder_dtype=dtype)).eval()
+    low.load_state_dict(fp32.state_dict())
+    images = torch.randn(3, 3, 224, 224, generator=torch.Generator().manual_seed(1))
+    a, b = fp32.model.encoders.encode_images(images), low.model.encoders.encode_images(images)
+    assert b.dtype == torch.float32 and b.shape == a.shape
+    rel = ((a - b).norm(dim=-1) / a.norm(dim=-1)).max()
+    assert 0 < rel < 0.1
+    if dtype == "int8":
+        assert low.model.encoders._int8 is not None and fp32.model.encoders._int8 is None
+    else:
+        assert next(low.model.encoders.vision.parameters()).dtype == torch.bfloat16
+
+
+def test_compiled_sampler_gives_the_eager_actions(tiny_backbones):
+    eager = FlowDiTPolicy(tiny_config(tiny_backbones)).eval()
+    with torch.no_grad():
+        for p in eager.parameters():
+            p.add_(0.02 * torch.randn_like(p))
+    compiled = FlowDiTPolicy(tiny_config(tiny_backbones, compile_sampler=True)).eval()
+    compiled.load_state_dict(eager.state_dict())
+    batch = window_batch()
+    for seed in (0, 1):  # the second call replays the compiled graph
+        noise = torch.randn(2, 8, 3, generator=torch.Generator().manual_seed(seed))
+        a = eager.predict_action_chunk(batch, noise=noise.clone())
+        b = compiled.predict_action_chunk(batch, noise=noise.clone())
+        assert torch.allclose(a, b, atol=1e-4), (a - b).abs().max()
+    assert compiled.model._compiled is not None
+
+
+def test_precision_options_are_checked(tiny_backbones):
+    with pytest.raises(ValueError, match="encoder_dtype='fp16'"):
+        tiny_config(tiny_backbones, encoder_dtype="fp16")
+    with pytest.raises(ValueError, match="compile_sampler"):
+        tiny_config(tiny_backbones, compile_sampler=True, inference_dtype="int8")
 
 
 def test_running_standardize_learns_in_training_and_is_saved():

@@ -45,16 +45,18 @@ def test_distill_study_starts_students_from_the_teacher_and_tables_the_sr_gap(tm
         trained.append((run.name, steps, base_args, start))
         return run / "ckpt"
 
-    def fake_eval(study, name, policy, modes):
+    def fake_eval(study, name, policy, modes, policy_args=None):
         evaluated.append(name)
-        sr = 60.0 if name == "g1_450_6000" else 59.0
+        assert name.endswith("_int8") == ((policy_args or {}).get("inference_dtype") == "int8")
+        sr = 60.0 if name == "g1_450_6000" else 57.0 if name.endswith("_int8") else 59.0
         return _point(0, sr)["eval"]
 
     monkeypatch.setattr(distill_sampler, "train_to", fake_train)
     monkeypatch.setattr(distill_sampler, "eval_checkpoint", fake_eval)
     assert distill_sampler.main(["--teacher", str(teacher), "--dataset", str(data), "--out", str(tmp_path / "o"),
-                                 "--steps", "500", "--sampler-steps", "2,1"]) == 0
-    assert evaluated == ["g1_450_6000", "g1_450_6000_1step_500", "g1_450_6000_2step_500"]  # the curve's name first
+                                 "--steps", "500", "--sampler-steps", "2,1", "--precisions", "float32,int8"]) == 0
+    assert evaluated == ["g1_450_6000", "g1_450_6000_1step_500", "g1_450_6000_1step_500_int8",  # the curve's name first
+                         "g1_450_6000_2step_500", "g1_450_6000_2step_500_int8"]
     name, steps, args, start = trained[0]
     assert (name, steps, start) == ("g1_450_6000_1step_500", 500, (f"--policy.path={teacher}",))
     assert {f"--policy.distill_teacher={teacher}", "--policy.num_inference_steps=1", "--policy.prediction_type=sample",
@@ -62,3 +64,4 @@ def test_distill_study_starts_students_from_the_teacher_and_tables_the_sr_gap(tm
     table = (tmp_path / "o" / "distill.md").read_text()
     assert "| 10-step DDIM (teacher) | 0 | val | open | 60.0 | +0.0 |" in table
     assert "| 1-step DDIM | 500 | test | closed | 59.0 | -1.0 |" in table
+    assert "| 1-step DDIM, DiT int8 | 500 | val | open | 57.0 | -3.0 |" in table
