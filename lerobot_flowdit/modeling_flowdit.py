@@ -362,7 +362,8 @@ class FlowDiTModel(nn.Module):
         dit = self._sampling_dit()
         dtype = dit.pos_embed.dtype  # a parameter quantization leaves alone: bf16 in the bf16 copy, else fp32
         # clone: a CUDA graph's output buffer is overwritten by its next replay
-        return self._sampler()(dit, self.sample_scheduler, cond.to(dtype), noise).clone()
+        steps = tuple(int(t) for t in self.sample_scheduler.timesteps)  # Python ints: one graph when compiled
+        return self._sampler()(dit, self.sample_scheduler, cond.to(dtype), noise, steps).clone()
 
 
 class FlowDiTPolicy(PreTrainedPolicy):

@@ -300,6 +300,17 @@ def test_compiled_sampler_gives_the_eager_actions(tiny_backbones):
     assert compiled.model._compiled is not None
 
 
+def test_the_sampler_traces_as_one_graph(tiny_backbones):
+    """No graph break: on CUDA, mode reduce-overhead then records the whole DDIM loop as one CUDA graph."""
+    from lerobot_flowdit import sampling
+
+    model = FlowDiTPolicy(tiny_config(tiny_backbones)).eval().model
+    steps = tuple(int(t) for t in model.sample_scheduler.timesteps)
+    explained = torch._dynamo.explain(sampling.ddim)(model.dit, model.sample_scheduler, torch.randn(1, model.cond_dim),
+                                                     torch.randn(1, 8, 3), steps)
+    assert (explained.graph_count, explained.graph_break_count) == (1, 0), explained.break_reasons
+
+
 def test_precision_options_are_checked(tiny_backbones):
     with pytest.raises(ValueError, match="encoder_dtype='fp16'"):
         tiny_config(tiny_backbones, encoder_dtype="fp16")
