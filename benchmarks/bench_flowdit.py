@@ -9,7 +9,7 @@ the compute is the same). One run measures:
     DiT, `torch.compile`d sampler, the distilled 1-step sampler (lerobot_flowdit/distill.py) alone and
     with the int8 DiT; the same step re-encoding the reference every step (no cache);
   * the closed-loop step (cached reference + DINOv2 on the live frame) with the vision encoder in fp32,
-    bf16 and int8, and the fastest combination;
+    bf16 (where the hardware has bf16, or with --all-precisions) and int8, and the fastest combination;
   * LeRobot's `diffusion` policy as the study trains it (report.train_baseline), timed the same way;
   * a T-frame reference video to T commands (batched `open_loop_commands`, encoding included);
   * a profile of the parts (DINOv2 per frame, one DiT denoising step) and the error of every lower
@@ -19,7 +19,6 @@ the compute is the same). One run measures:
 from __future__ import annotations
 
 import argparse
-import platform
 import tempfile
 import time
 from collections.abc import Callable
@@ -32,6 +31,7 @@ from transformers import CLIPTextConfig, CLIPTextModelWithProjection, Dinov2Conf
 
 from actionnav import schema
 from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
+from lerobot_flowdit.hardware import cpu_name, native_bf16
 from lerobot_flowdit.modeling_flowdit import FlowDiTPolicy
 from lerobot_flowdit.tiny_backbones import make_tokenizer
 
@@ -150,6 +150,8 @@ def main() -> None:
     parser.add_argument("--vision-backbone", default=None)
     parser.add_argument("--text-encoder", default=None)
     parser.add_argument("--no-compile", action="store_true", help="skip the torch.compile row")
+    parser.add_argument("--all-precisions", action="store_true",
+                        help="time the bf16 vision encoder even where bf16 is emulated (AVX2-only CPUs: minutes)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     dev, steps = args.device, args.steps
@@ -179,7 +181,9 @@ def main() -> None:
                          _time_steps(make(**ONE_STEP, inference_dtype="int8"), obs, steps, dev)))
         rows.append(("open loop, no cache (re-encode the reference every step)",
                      _time_steps(make(cache_reference_features=False), obs, max(2, steps // 10), dev, warmup=1)))
-        closed_kinds = [("float32", {}), ("bfloat16", {"encoder_dtype": "bfloat16"})]
+        closed_kinds = [("float32", {})]
+        if native_bf16(dev) or args.all_precisions:  # emulated bf16 DINOv2 took 2.4 s a frame on an AVX2 EPYC
+            closed_kinds.append(("bfloat16", {"encoder_dtype": "bfloat16"}))
         if cpu:
             closed_kinds.append(("int8", {"encoder_dtype": "int8"}))
         for label, extra in closed_kinds:
@@ -248,9 +252,11 @@ def main() -> None:
             video.append((label, time.perf_counter() - start))
             assert commands.shape == (1, args.frames, 3) and torch.isfinite(commands).all()
 
-    name = torch.cuda.get_device_name() if dev.startswith("cuda") else (platform.processor() or platform.machine())
+    name = torch.cuda.get_device_name() if dev.startswith("cuda") else cpu_name()
     print(f"device: {dev} ({name}), torch {torch.__version__}, threads {torch.get_num_threads()}, "
-          f"reference {args.frames} frames, paper-size DiT, 10 DDIM steps unless a row says otherwise\n")
+          f"reference {args.frames} frames, paper-size DiT, 10 DDIM steps unless a row says otherwise"
+          + ("" if len(closed_kinds) > 1 else "; no bf16 vision encoder rows: bf16 is emulated here "
+             "(--all-precisions times them)") + "\n")
     print("| control step | ms | Hz |\n|---|---:|---:|")
     for label, ms in rows:
         print(f"| {label} | {ms:.1f} | {1000 / ms:.1f} |")
