@@ -7,6 +7,8 @@ import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 from transformers import AutoModel, CLIPTextModelWithProjection
 
+from lerobot_flowdit.hardware import int8_copy
+
 # DINOv2 was trained on ImageNet-normalised inputs.
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -95,9 +97,7 @@ class FrozenEncoders:
         if self.vision_dtype != "int8":
             return self.vision
         if self._int8 is None:
-            if next(self.vision.parameters()).device.type != "cpu":
-                raise ValueError("encoder_dtype='int8' is for CPUs; use 'bfloat16' on accelerators.")
-            self._int8 = torch.ao.quantization.quantize_dynamic(self.vision, {nn.Linear}, dtype=torch.qint8)
+            self._int8 = int8_copy(self.vision, "encoder_dtype")
         return self._int8
 
     @torch.no_grad()

@@ -45,3 +45,10 @@ def native_bf16(device: str) -> bool:
     if kind == "cpu":
         return any(flag in cpu_flags() for flag in _CPU_BF16_FLAGS)
     return False
+
+
+def int8_copy(module: torch.nn.Module, flag: str) -> torch.nn.Module:
+    """A dynamically int8-quantized copy of `module`'s linears (CPU only; `flag` names the option in errors)."""
+    if next(module.parameters()).device.type != "cpu":
+        raise ValueError(f"{flag}='int8' is for CPUs; use 'bfloat16' on accelerators.")
+    return torch.ao.quantization.quantize_dynamic(module, {torch.nn.Linear}, dtype=torch.qint8)  # copies

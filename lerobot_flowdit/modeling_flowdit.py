@@ -26,7 +26,7 @@ from lerobot_flowdit.dataset_checks import check_actions
 from lerobot_flowdit.distill import Teacher, distillation_loss, load_teacher
 from lerobot_flowdit.feature_cache import FeatureCache, build_cache
 from lerobot_flowdit.frame_cache import FrameCache, build_frame_cache
-from lerobot_flowdit.hardware import native_bf16
+from lerobot_flowdit.hardware import int8_copy, native_bf16
 from lerobot_flowdit.model_card import load_eval_report, make_model_card
 from lerobot_flowdit.postprocess import VelocityPostProcess
 from lerobot_flowdit.servo import horizontal_offset, image_band
@@ -335,9 +335,7 @@ class FlowDiTModel(nn.Module):
             return self.dit
         if getattr(self, "_fast", None) is None:
             if dtype == "int8":
-                if next(self.dit.parameters()).device.type != "cpu":
-                    raise ValueError("inference_dtype='int8' is for CPUs; use 'bfloat16' on accelerators.")
-                fast = torch.ao.quantization.quantize_dynamic(copy.deepcopy(self.dit), {nn.Linear}, dtype=torch.qint8)
+                fast = int8_copy(self.dit, "inference_dtype")
             else:  # bf16 weights stored once: no per-call cast of every weight as under autocast
                 fast = copy.deepcopy(self.dit).to(torch.bfloat16)
             object.__setattr__(self, "_fast", fast.eval())
