@@ -61,6 +61,9 @@ def main(argv: list[str] | None = None) -> int:
     name = f"{Path(trained['dataset']['root']).name}_{trained['steps']}"  # learning_curve.py's name for it
     rows = [{"sampler_steps": config["num_inference_steps"], "distill_steps": 0, "checkpoint": str(teacher),
              "eval": eval_checkpoint(study, name, teacher, MODES)}]
+    saved = out / "distill.json"  # an earlier invocation's students stay in the table unless redone now
+    if saved.exists() and json.loads(saved.read_text())["teacher"] == str(teacher):
+        rows += json.loads(saved.read_text())["rows"][1:]
     base = _train_args(dataset, config["vision_backbone"], config["text_encoder"])
     for n in sorted(int(s) for s in a.sampler_steps.split(",") if s):
         run = out / "distill" / f"{name}_{n}step_{a.steps}"
@@ -70,10 +73,12 @@ def main(argv: list[str] | None = None) -> int:
                         start=(f"--policy.path={teacher}",))
         for precision in (p for p in a.precisions.split(",") if p):
             suffix = "" if precision == "float32" else f"_{precision}"
+            rows = [r for r in rows if (r["sampler_steps"], r["distill_steps"], r.get("precision", "float32")) != (n, a.steps, precision)]
             rows.append({"sampler_steps": n, "distill_steps": a.steps, "checkpoint": str(ckpt), "precision": precision,
                          "eval": eval_checkpoint(study, f"{run.name}{suffix}", ckpt, MODES,
                                                  policy_args={"inference_dtype": precision})})
-        (out / "distill.json").write_text(json.dumps({"teacher": str(teacher), "rows": rows}, indent=2))
+        rows[1:] = sorted(rows[1:], key=lambda r: (r["sampler_steps"], r["distill_steps"], r.get("precision", "float32")))
+        saved.write_text(json.dumps({"teacher": str(teacher), "rows": rows}, indent=2))
         (out / "distill.md").write_text(_table(rows) + "\n")
     print(_table(rows))
     return 0

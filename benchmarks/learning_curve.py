@@ -7,7 +7,9 @@ For every dataset and budget (in samples: steps x batch size) one FlowDiT run is
 lerobot-train, with its own full learning-rate schedule, so each point is what a user gets from training
 for that many samples. Each checkpoint is evaluated with lerobot-eval on all G1 val and test tasks (expert
 rehearsals as references), open and closed loop, in fp32. LeRobot's `diffusion` and `multi_task_dit`
-are trained on the same data for the largest budget's samples and evaluated the same way.
+are trained on the same data for the largest budget's samples and evaluated the same way. With
+`--stage1-references`, Stage I (offline backends, honest mode: first frame and instruction only) imagines
+a reference for every val and test task, and the largest budget's checkpoint is evaluated on those too.
 
 Everything is resumable: a finished checkpoint or evaluation is never redone, an interrupted training
 run resumes from its last saved step (`--save-every`, LeRobot's `--resume=true`), and `curve.json` /
@@ -88,21 +90,50 @@ def train_to(study: Study, run: Path, steps: int, base_args: list[str], log: Pat
 
 
 def eval_checkpoint(study: Study, name: str, policy: Path, closed_options: tuple[str, ...],
-                    env_args: dict[str, Any] | None = None, policy_args: dict[str, Any] | None = None) -> dict[str, Any]:
+                    env_args: dict[str, Any] | None = None, policy_args: dict[str, Any] | None = None,
+                    references: dict[str, Path] | None = None) -> dict[str, Any]:
     """{split/mode: {suite: summary}} for every split and execution mode of one checkpoint.
+
+    `references`: a goal-video dataset per split to use instead of the expert's rehearsals.
 
     Runs `study.parallel` lerobot-eval processes at a time, each with an equal share of the threads
     (an episode is mostly single-threaded stepping, so this is faster than one process with all of them).
     """
     runs = {f"{split}/{mode}": EvalRun(f"{name}_{split}_{mode}", policy, split=split, policy_args={
         "use_amp": False, **(policy_args or {}), **({"closed_loop": mode == "closed"} if mode in MODES else {})},
-        env_args=env_args or {})
+        env_args={**(env_args or {}), **({"reference_dataset": references[split]} if references else {})})
         for split in SPLITS for mode in closed_options}
     threads = str(max(1, (os.cpu_count() or 1) // study.parallel))
     with _thread_limit(threads), ThreadPoolExecutor(study.parallel) as pool:
         list(pool.map(lambda run: evaluate(run, study.out, ALL_TASKS, None, study.device), runs.values()))
     return {key: json.loads((study.out / "evals" / run.name / "actionnav_metrics.json").read_text())["per_suite"]
             for key, run in runs.items()}
+
+
+def stage1_references(study: Study) -> tuple[dict[str, Path], dict[str, Any]]:
+    """Stage I's goal-video dataset for every G1 task of each split, and how many of them Stage I passed.
+
+    `action-agent suite` with its offline defaults, one process per split; it resumes a split it had begun.
+    """
+    from actionnav import schema
+
+    def one(split: str) -> Path:
+        out = study.out / "stage1" / split
+        if not (out / "dataset" / schema.SIDECAR_FILE).exists():
+            say(f"Stage I: every G1 {split} task -> {out}")
+            run_logged([entry_point("action-agent"), "suite", "--sim-suite", "g1", "--split", split,
+                        "--out", str(out), "--quiet"], study.out / "logs" / f"stage1_{split}.log")
+        return out
+
+    with _thread_limit("1"), ThreadPoolExecutor(len(SPLITS)) as pool:
+        outs = dict(zip(SPLITS, pool.map(one, SPLITS), strict=True))
+    stats = {}
+    for split, out in outs.items():
+        reports = [json.loads(f.read_text()) for f in sorted((out / "tasks").glob("*/report.json"))]
+        stats[split] = {"tasks": len(reports), "passed": sum(bool(r["passed"]) for r in reports),
+                        # read after the loop has finished: which references the simulator finds reach the goal
+                        "reach_goal_in_sim": sum(bool(r.get("facts", {}).get("success")) for r in reports)}
+    return {split: out / "dataset" for split, out in outs.items()}, stats
 
 
 @contextlib.contextmanager
@@ -122,17 +153,21 @@ def _thread_limit(threads: str):
 
 
 def _table(results: dict[str, Any]) -> str:
-    lines = ["| dataset | policy | samples | split | mode | SR (%) | DA (%) | ATE (m) | collisions (%) | per category SR (%) |",
-             "|---|---|---:|---|---|---:|---:|---:|---:|---|"]
+    lines = ["| dataset | policy | samples | references | split | mode | SR (%) | DA (%) | ATE (m) | collisions (%) "
+             "| per category SR (%) |", "|---|---|---:|---|---|---|---:|---:|---:|---:|---|"]
     for point in results["points"]:
         for key, suites in point["eval"].items():
             split, mode = key.split("/")
             total = suites["g1/all"]
             cats = ", ".join(f"{k.split('/')[1]} {v['SR']:.0f}" for k, v in suites.items() if not k.endswith("/all"))
-            lines.append(f"| {point['dataset']} | {point['policy']} | {point['samples']} | {split} | {mode} | "
+            lines.append(f"| {point['dataset']} | {point['policy']} | {point['samples']} | {_refs(point)} | {split} | {mode} | "
                          f"{total['SR']:.1f} | {total['DA']:.1f} | {total['ATE_m']:.3f} | "
                          f"{total['collision_rate']:.0f} | {cats} |")
     return "\n".join(lines)
+
+
+def _refs(point: dict[str, Any]) -> str:
+    return point.get("references", "expert")
 
 
 def plot_curve(results: dict[str, Any], path: Path) -> None:
@@ -143,7 +178,7 @@ def plot_curve(results: dict[str, Any], path: Path) -> None:
 
     metrics = (("SR", "SR (%)"), ("DA", "DA (%)"), ("ATE_m", "ATE (m)"))
     fig, axes = plt.subplots(len(SPLITS), len(metrics), figsize=(13, 7), squeeze=False)
-    flowdit = [p for p in results["points"] if p["policy"] == "flowdit"]
+    flowdit = [p for p in results["points"] if p["policy"] == "flowdit" and _refs(p) == "expert"]
     styles = {"open": "--", "closed": "-"}
     for r, split in enumerate(SPLITS):
         for c, (metric, label) in enumerate(metrics):
@@ -162,6 +197,9 @@ def plot_curve(results: dict[str, Any], path: Path) -> None:
                             ax.plot(xs, [s[suite][metric] for _, s in rows], ":", marker=".", lw=1, alpha=0.8,
                                     label=f"{dataset} closed {suite.split('/')[1]}")
             for p in results["points"]:
+                for mode in MODES if _refs(p) == "stage1" else ():
+                    ax.scatter([p["samples"]], [p["eval"][f"{split}/{mode}"]["g1/all"][metric]], marker="^", s=50,
+                               label=f"{p['dataset']} {mode}, Stage I references")
                 if p["policy"] != "flowdit" and f"{split}/policy" in p["eval"]:
                     ax.scatter([p["samples"]], [p["eval"][f"{split}/policy"]["g1/all"][metric]], marker="x", s=60,
                                label=f"{p['policy']} ({p['dataset']})")
@@ -189,9 +227,11 @@ def _load(out: Path) -> dict[str, Any]:
 
 
 def _add(results: dict[str, Any], point: dict[str, Any]) -> None:
-    key = (point["dataset"], point["policy"], point["samples"])
-    results["points"] = [p for p in results["points"] if (p["dataset"], p["policy"], p["samples"]) != key] + [point]
-    results["points"].sort(key=lambda p: (p["dataset"], p["policy"], p["samples"]))
+    def key(p: dict[str, Any]) -> tuple:
+        return p["dataset"], p["policy"], p["samples"], _refs(p)
+
+    results["points"] = [p for p in results["points"] if key(p) != key(point)] + [point]
+    results["points"].sort(key=key)
 
 
 def _save(study: Study, results: dict[str, Any]) -> None:
@@ -211,6 +251,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--backbones", type=Path, default=None,
                     help="folder with dinov2-tiny/ and clip-text-tiny/ (default: the demo's tiny random encoders under --out)")
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--stage1-references", action="store_true",
+                    help="also evaluate the largest budget on references Stage I imagines for every val/test task")
     ap.add_argument("--parallel-evals", type=int, default=2, help="lerobot-eval processes at a time")
     ap.add_argument("train_args", nargs="*", help="extra lerobot-train flags after --, e.g. -- --policy.model_preset=small")
     a = ap.parse_args(argv)
@@ -221,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
     vision, text = save_tiny_backbones(a.backbones or out / "backbones")
     budgets = sorted(int(b) for b in a.budgets.split(",") if b)
     results = _load(out)
-    results.update({"batch_size": a.batch_size, "train_args": list(a.train_args), "references": "expert rehearsals",
+    results.update({"batch_size": a.batch_size, "train_args": list(a.train_args), "references": "expert rehearsals (Stage I goal videos where a point says stage1)",
                     "eval_precision": "fp32"})
     for dataset in (d.resolve() for d in a.dataset):
         base = _train_args(dataset, str(vision), str(text))
@@ -232,6 +274,12 @@ def main(argv: list[str] | None = None) -> int:
             last = train_to(study, run, steps, base, out / "logs" / f"train_{dataset.name}_{steps}.log")
             _add(results, {"dataset": dataset.name, "policy": "flowdit", "samples": steps * a.batch_size,
                            "checkpoint": str(last), "eval": eval_checkpoint(study, f"{dataset.name}_{steps}", last, MODES)})
+            _save(study, results)
+        if a.stage1_references and last is not None:
+            refs, stats = stage1_references(study)
+            _add(results, {"dataset": dataset.name, "policy": "flowdit", "samples": steps * a.batch_size,
+                           "references": "stage1", "stage1": stats, "checkpoint": str(last),
+                           "eval": eval_checkpoint(study, f"{dataset.name}_{steps}_stage1", last, MODES, references=refs)})
             _save(study, results)
         for kind in (k for k in a.baselines.split(",") if k) if last is not None else ():
             ckpt = train_baseline(kind, last, out / dataset.name, a.device)

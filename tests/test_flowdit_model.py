@@ -284,6 +284,29 @@ def test_low_precision_vision_encoder_stays_close_to_fp32(tiny_backbones, dtype)
         assert next(low.model.encoders.vision.parameters()).dtype == torch.bfloat16
 
 
+def test_a_loaded_policy_switches_precision_for_the_accuracy_benchmark(tiny_backbones):
+    from benchmarks.action_accuracy import set_precision
+
+    torch.manual_seed(0)
+    policy = FlowDiTPolicy(tiny_config(tiny_backbones)).eval()
+    with torch.no_grad():
+        for p in policy.parameters():
+            p.add_(0.02 * torch.randn_like(p))
+    batch = window_batch()
+    noise = torch.randn(2, 8, 3, generator=torch.Generator().manual_seed(0))
+    fp32 = policy.predict_action_chunk(batch, noise=noise.clone())
+    set_precision(policy, "dit-int8")
+    int8 = policy.predict_action_chunk(batch, noise=noise.clone())
+    assert policy.model._fast is not None and 0 < (int8 - fp32).abs().max() < 0.5
+    set_precision(policy, "encoder-int8")
+    policy.predict_action_chunk(batch, noise=noise.clone())
+    assert policy.model._fast is None and policy.model.encoders.vision_dtype == "int8"
+    set_precision(policy, "float32")  # back to exactly the float32 actions
+    assert torch.equal(policy.predict_action_chunk(batch, noise=noise.clone()), fp32)
+    with pytest.raises(SystemExit, match="dit-int8"):
+        set_precision(policy, "int4")
+
+
 def test_compiled_sampler_gives_the_eager_actions(tiny_backbones):
     eager = FlowDiTPolicy(tiny_config(tiny_backbones)).eval()
     with torch.no_grad():

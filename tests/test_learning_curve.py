@@ -1,5 +1,8 @@
 """The learning-curve study's bookkeeping: points replace their own key, the table and the plot read them."""
 
+import json
+
+from benchmarks import learning_curve
 from benchmarks.learning_curve import _add, _table, plot_curve
 
 
@@ -20,9 +23,11 @@ def test_points_are_replaced_sorted_tabled_and_plotted(tmp_path):
     assert [(p["samples"], p["eval"]["val/open"]["g1/all"]["SR"]) for p in results["points"]] == [(6000, 20.0), (12000, 40.0)]
     _add(results, {"dataset": "g1_450", "policy": "diffusion", "samples": 12000, "checkpoint": "b",
                    "eval": {f"{s}/policy": {"g1/all": _summary(0.0)} for s in ("val", "test")}})
+    _add(results, {**_point(12000, 10.0), "references": "stage1"})  # beside the expert point, not over it
     table = _table(results).splitlines()
-    assert len(table) == 2 + 2 * 4 + 2  # header, 2 FlowDiT points x 4 runs, the baseline's 2 splits
-    assert "| g1_450 | flowdit | 12000 | test | closed | 40.0 | 70.0 | 0.600 | 60 | turning 50 |" in table
+    assert len(table) == 2 + 3 * 4 + 2  # header, 3 FlowDiT points x 4 runs, the baseline's 2 splits
+    assert "| g1_450 | flowdit | 12000 | expert | test | closed | 40.0 | 70.0 | 0.600 | 60 | turning 50 |" in table
+    assert "| g1_450 | flowdit | 12000 | stage1 | val | open | 10.0 | 55.0 | 0.900 | 90 | turning 20 |" in table
     plot_curve(results, tmp_path / "curve.png")
     assert (tmp_path / "curve.png").read_bytes()[:4] == b"\x89PNG"
 
@@ -65,3 +70,44 @@ def test_distill_study_starts_students_from_the_teacher_and_tables_the_sr_gap(tm
     assert "| 10-step DDIM (teacher) | 0 | val | open | 60.0 | +0.0 |" in table
     assert "| 1-step DDIM | 500 | test | closed | 59.0 | -1.0 |" in table
     assert "| 1-step DDIM, DiT int8 | 500 | val | open | 57.0 | -3.0 |" in table
+    evaluated.clear()  # a later invocation for one student redoes only that one and keeps the others' rows
+    assert distill_sampler.main(["--teacher", str(teacher), "--dataset", str(data), "--out", str(tmp_path / "o"),
+                                 "--steps", "500", "--sampler-steps", "1", "--precisions", "int8"]) == 0
+    assert evaluated == ["g1_450_6000", "g1_450_6000_1step_500_int8"]
+    assert (tmp_path / "o" / "distill.md").read_text() == table
+
+
+def test_stage1_references_are_imagined_per_split_and_reach_only_their_split(tmp_path, monkeypatch):
+    from actionnav import schema
+
+    study = learning_curve.Study(tmp_path, 8, 100, (), "cpu")
+    calls = []
+
+    def fake_suite(cmd, log):  # what `action-agent suite` leaves behind: task reports and the dataset sidecar
+        out = tmp_path / "stage1" / cmd[cmd.index("--split") + 1]
+        calls.append(cmd[1:])
+        for i, passed in enumerate((True, False, True)):
+            (out / "tasks" / f"t{i}").mkdir(parents=True)
+            (out / "tasks" / f"t{i}" / "report.json").write_text(json.dumps({"passed": passed, "facts": {"success": i == 0}}))
+        (out / "dataset" / schema.SIDECAR_FILE).parent.mkdir(parents=True)
+        (out / "dataset" / schema.SIDECAR_FILE).write_text("{}")
+        return 1.0
+
+    monkeypatch.setattr(learning_curve, "run_logged", fake_suite)
+    refs, stats = learning_curve.stage1_references(study)
+    assert sorted(c[c.index("--split") + 1] for c in calls) == ["test", "val"]
+    assert all(c[:3] == ["suite", "--sim-suite", "g1"] for c in calls)
+    assert stats == {s: {"tasks": 3, "passed": 2, "reach_goal_in_sim": 1} for s in ("val", "test")}
+    assert learning_curve.stage1_references(study)[0] == refs and len(calls) == 2  # finished splits are not redone
+
+    seen = {}
+
+    def fake_evaluate(run, out, tasks, reference_dataset, device):
+        seen[run.name] = run.env_args.get("reference_dataset")
+        eval_dir = out / "evals" / run.name
+        eval_dir.mkdir(parents=True)
+        (eval_dir / "actionnav_metrics.json").write_text(json.dumps({"per_suite": {}}))
+
+    monkeypatch.setattr(learning_curve, "evaluate", fake_evaluate)
+    learning_curve.eval_checkpoint(study, "p", tmp_path / "ckpt", ("open", "closed"), references=refs)
+    assert seen == {f"p_{s}_{m}": tmp_path / "stage1" / s / "dataset" for s in ("val", "test") for m in ("open", "closed")}
