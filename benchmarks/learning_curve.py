@@ -130,10 +130,43 @@ def stage1_references(study: Study) -> tuple[dict[str, Path], dict[str, Any]]:
     stats = {}
     for split, out in outs.items():
         reports = [json.loads(f.read_text()) for f in sorted((out / "tasks").glob("*/report.json"))]
+        # read after the loop has finished: which references the simulator finds reach the goal
+        reaching = sorted(r["task_id"] for r in reports if r.get("facts", {}).get("success"))
         stats[split] = {"tasks": len(reports), "passed": sum(bool(r["passed"]) for r in reports),
-                        # read after the loop has finished: which references the simulator finds reach the goal
-                        "reach_goal_in_sim": sum(bool(r.get("facts", {}).get("success")) for r in reports)}
+                        "reach_goal_in_sim": len(reaching), "reaching": reaching}
     return {split: out / "dataset" for split, out in outs.items()}, stats
+
+
+def split_by_reference(study: Study, name: str, stats: dict[str, Any]) -> dict[str, Any]:
+    """{split/mode: [successes, episodes] where the Stage I reference reaches the goal, and where it does not}.
+
+    Tells the policy's errors from the references' own: following a reference that misses the goal fails.
+    """
+    out = {}
+    for split in SPLITS:
+        reaching = set(stats[split]["reaching"])
+        for mode in MODES:
+            path = study.out / "evals" / f"{name}_{split}_{mode}" / "actionnav_episodes.jsonl"
+            episodes = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+            out[f"{split}/{mode}"] = {
+                key: [sum(e["success"] > 0 for e in group), len(group)] for key, group in
+                (("reaching", [e for e in episodes if e["task_id"] in reaching]),
+                 ("missing", [e for e in episodes if e["task_id"] not in reaching]))}
+    return out
+
+
+def _stage1_table(results: dict[str, Any]) -> str:
+    lines = ["| dataset | samples | split | mode | Stage I passed | references reaching the goal (sim, after the loop) "
+             "| SR (%) | successes where the reference reaches the goal | where it does not |",
+             "|---|---:|---|---|---:|---:|---:|---:|---:|"]
+    for point in (p for p in results["points"] if _refs(p) == "stage1"):
+        for key, suites in point["eval"].items():
+            split, mode = key.split("/")
+            st, by = point["stage1"][split], point["by_reference"][key]
+            lines.append(f"| {point['dataset']} | {point['samples']} | {split} | {mode} | {st['passed']} / {st['tasks']} | "
+                         f"{st['reach_goal_in_sim']} / {st['tasks']} | {suites['g1/all']['SR']:.1f} | "
+                         f"{by['reaching'][0]} / {by['reaching'][1]} | {by['missing'][0]} / {by['missing'][1]} |")
+    return "\n".join(lines) if len(lines) > 2 else ""
 
 
 @contextlib.contextmanager
@@ -236,7 +269,7 @@ def _add(results: dict[str, Any], point: dict[str, Any]) -> None:
 
 def _save(study: Study, results: dict[str, Any]) -> None:
     (study.out / "curve.json").write_text(json.dumps(results, indent=2))
-    (study.out / "curve.md").write_text(_table(results) + "\n")
+    (study.out / "curve.md").write_text("\n\n".join(filter(None, (_table(results), _stage1_table(results)))) + "\n")
     plot_curve(results, study.out / "curve.png")
 
 
@@ -277,9 +310,11 @@ def main(argv: list[str] | None = None) -> int:
             _save(study, results)
         if a.stage1_references and last is not None:
             refs, stats = stage1_references(study)
+            name = f"{dataset.name}_{steps}_stage1"
             _add(results, {"dataset": dataset.name, "policy": "flowdit", "samples": steps * a.batch_size,
                            "references": "stage1", "stage1": stats, "checkpoint": str(last),
-                           "eval": eval_checkpoint(study, f"{dataset.name}_{steps}_stage1", last, MODES, references=refs)})
+                           "eval": eval_checkpoint(study, name, last, MODES, references=refs),
+                           "by_reference": split_by_reference(study, name, stats)})
             _save(study, results)
         for kind in (k for k in a.baselines.split(",") if k) if last is not None else ():
             ckpt = train_baseline(kind, last, out / dataset.name, a.device)
@@ -287,6 +322,7 @@ def main(argv: list[str] | None = None) -> int:
                            "eval": eval_checkpoint(study, f"{dataset.name}_{kind}", ckpt, ("policy",), BASELINE_ENV)})
             _save(study, results)
     print(_table(results))
+    print(_stage1_table(results))
     print(f"\n{out / 'curve.json'}, {out / 'curve.png'}")
     return 0
 

@@ -88,7 +88,8 @@ def test_stage1_references_are_imagined_per_split_and_reach_only_their_split(tmp
         calls.append(cmd[1:])
         for i, passed in enumerate((True, False, True)):
             (out / "tasks" / f"t{i}").mkdir(parents=True)
-            (out / "tasks" / f"t{i}" / "report.json").write_text(json.dumps({"passed": passed, "facts": {"success": i == 0}}))
+            (out / "tasks" / f"t{i}" / "report.json").write_text(
+                json.dumps({"task_id": f"t{i}", "passed": passed, "facts": {"success": i == 0}}))
         (out / "dataset" / schema.SIDECAR_FILE).parent.mkdir(parents=True)
         (out / "dataset" / schema.SIDECAR_FILE).write_text("{}")
         return 1.0
@@ -97,7 +98,7 @@ def test_stage1_references_are_imagined_per_split_and_reach_only_their_split(tmp
     refs, stats = learning_curve.stage1_references(study)
     assert sorted(c[c.index("--split") + 1] for c in calls) == ["test", "val"]
     assert all(c[:3] == ["suite", "--sim-suite", "g1"] for c in calls)
-    assert stats == {s: {"tasks": 3, "passed": 2, "reach_goal_in_sim": 1} for s in ("val", "test")}
+    assert stats == {s: {"tasks": 3, "passed": 2, "reach_goal_in_sim": 1, "reaching": ["t0"]} for s in ("val", "test")}
     assert learning_curve.stage1_references(study)[0] == refs and len(calls) == 2  # finished splits are not redone
 
     seen = {}
@@ -106,8 +107,16 @@ def test_stage1_references_are_imagined_per_split_and_reach_only_their_split(tmp
         seen[run.name] = run.env_args.get("reference_dataset")
         eval_dir = out / "evals" / run.name
         eval_dir.mkdir(parents=True)
-        (eval_dir / "actionnav_metrics.json").write_text(json.dumps({"per_suite": {}}))
+        (eval_dir / "actionnav_metrics.json").write_text(json.dumps({"per_suite": {"g1/all": _summary(50.0)}}))
+        # the policy reaches t0 (whose reference reaches the goal) and t2 (whose reference does not)
+        (eval_dir / "actionnav_episodes.jsonl").write_text(
+            "".join(json.dumps({"task_id": f"t{i}", "success": float(i != 1)}) + "\n" for i in range(3)))
 
     monkeypatch.setattr(learning_curve, "evaluate", fake_evaluate)
-    learning_curve.eval_checkpoint(study, "p", tmp_path / "ckpt", ("open", "closed"), references=refs)
+    evals = learning_curve.eval_checkpoint(study, "p", tmp_path / "ckpt", ("open", "closed"), references=refs)
     assert seen == {f"p_{s}_{m}": tmp_path / "stage1" / s / "dataset" for s in ("val", "test") for m in ("open", "closed")}
+    by = learning_curve.split_by_reference(study, "p", stats)
+    assert by["test/closed"] == {"reaching": [1, 1], "missing": [1, 2]}
+    point = {**_point(48000, 0.0), "references": "stage1", "stage1": stats, "by_reference": by, "eval": evals}
+    rows = learning_curve._stage1_table({"points": [_point(48000, 40.0), point]}).splitlines()
+    assert len(rows) == 2 + 4 and "| g1_450 | 48000 | val | open | 2 / 3 | 1 / 3 | 50.0 | 1 / 1 | 1 / 2 |" in rows
