@@ -162,10 +162,11 @@ def _stage1_table(results: dict[str, Any]) -> str:
     for point in (p for p in results["points"] if _refs(p) == "stage1"):
         for key, suites in point["eval"].items():
             split, mode = key.split("/")
-            st, by = point["stage1"][split], point["by_reference"][key]
+            st, by = point["stage1"][split], point.get("by_reference", {}).get(key)  # absent until evaluated
+            split_cells = (f"{by['reaching'][0]} / {by['reaching'][1]} | {by['missing'][0]} / {by['missing'][1]}"
+                           if by else "- | -")
             lines.append(f"| {point['dataset']} | {point['samples']} | {split} | {mode} | {st['passed']} / {st['tasks']} | "
-                         f"{st['reach_goal_in_sim']} / {st['tasks']} | {suites['g1/all']['SR']:.1f} | "
-                         f"{by['reaching'][0]} / {by['reaching'][1]} | {by['missing'][0]} / {by['missing'][1]} |")
+                         f"{st['reach_goal_in_sim']} / {st['tasks']} | {suites['g1/all']['SR']:.1f} | {split_cells} |")
     return "\n".join(lines) if len(lines) > 2 else ""
 
 
