@@ -9,10 +9,11 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from lerobot.datasets import LeRobotDataset
 
 from actionnav import schema
-from actionnav.datasets.build_sim import BuildConfig, build, parts_dir_for, plan_episodes
+from actionnav.datasets.build_sim import BuildConfig, build, ordered_ahead, parts_dir_for, plan_episodes
 from actionnav.datasets.sim_episodes import align_progress
 
 REPO = "local/actionnav_g1_sim"
@@ -95,3 +96,29 @@ def test_a_part_with_a_short_video_is_encoded_again(tmp_path, monkeypatch):
     monkeypatch.setattr(build_sim, "_short_videos", lambda root: ["episode 1 observation.images.front"])
     with pytest.raises(RuntimeError, match="vcodec"):
         build(BuildConfig(out=tmp_path / "ds2", episodes=1, part_size=1, workers=0, perturb_fraction=0.0))
+
+
+def test_workers_run_at_most_a_few_episodes_ahead_of_the_encoder():
+    from multiprocessing.pool import ThreadPool
+
+    pulled = []
+
+    def source():
+        for i in range(20):
+            pulled.append(i)
+            yield i
+
+    with ThreadPool(2) as pool:
+        out = []
+        for value in ordered_ahead(pool, lambda x: x * x, source(), ahead=3):
+            assert len(pulled) - len(out) <= 4  # the one being handed over + 3 in flight
+            out.append(value)
+    assert out == [i * i for i in range(20)]
+
+    def boom(x):
+        if x == 2:
+            raise ValueError("episode 2 failed")
+        return x
+
+    with ThreadPool(2) as pool, pytest.raises(ValueError, match="episode 2"):
+        list(ordered_ahead(pool, boom, range(5), ahead=2))

@@ -19,10 +19,12 @@ import multiprocessing
 import shutil
 import signal
 import time
-from collections.abc import Iterator
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
+from itertools import islice
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from tqdm import tqdm
 
@@ -39,6 +41,9 @@ BUILD_VERSION = 2  # 2: textured surfaces and an absolute near plane (the render
 
 
 ENCODE_ATTEMPTS = 3
+T = TypeVar("T")
+R = TypeVar("R")
+_END = object()
 
 
 @dataclass(frozen=True)
@@ -128,7 +133,24 @@ def _episodes(plans: list[EpisodePlan], workers: int) -> Iterator[tuple[EpisodeP
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(["actionnav.datasets.sim_episodes"])
     with ctx.Pool(workers, initializer=_ignore_sigint) as pool:
-        yield from pool.imap(_simulate, plans, chunksize=1)
+        yield from ordered_ahead(pool, _simulate, plans, ahead=2 * workers)
+
+
+def ordered_ahead(pool: Any, fn: Callable[[T], R], items: Iterable[T], ahead: int) -> Iterator[R]:
+    """`pool.imap(fn, items)` that keeps at most `ahead` items in flight.
+
+    `imap` submits everything at once, so workers faster than the encoder fill the parent's memory with
+    finished episodes (about 20 MB each at 224 px: halfway through a 1050-episode build the parent held 6 GB)."""
+    pending: deque = deque()
+    source = iter(items)
+    for item in islice(source, max(1, ahead)):
+        pending.append(pool.apply_async(fn, (item,)))
+    while pending:
+        done = pending.popleft().get()
+        nxt = next(source, _END)
+        if nxt is not _END:
+            pending.append(pool.apply_async(fn, (nxt,)))
+        yield done
 
 
 def _ignore_sigint() -> None:
