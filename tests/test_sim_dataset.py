@@ -76,8 +76,6 @@ def test_resume_after_kill(tmp_path):
 
 
 def test_a_part_with_a_short_video_is_encoded_again(tmp_path, monkeypatch):
-    import pytest
-
     import actionnav.datasets.build_sim as build_sim
 
     real = build_sim._short_videos
@@ -122,3 +120,19 @@ def test_workers_run_at_most_a_few_episodes_ahead_of_the_encoder():
 
     with ThreadPool(2) as pool, pytest.raises(ValueError, match="episode 2"):
         list(ordered_ahead(pool, boom, range(5), ahead=2))
+
+
+def test_the_streaming_encoder_queue_holds_a_whole_episode(tmp_path, monkeypatch):
+    # LeRobot's streaming encoder drops frames once its queue is full; a build feeds frames faster than AV1
+    # encodes them, so every episode of a part must fit in the queue.
+    sizes = []
+    create = LeRobotDataset.create
+
+    def spy(*args, **kwargs):
+        sizes.append(kwargs.get("encoder_queue_maxsize", 30))
+        return create(*args, **kwargs)
+
+    monkeypatch.setattr(LeRobotDataset, "create", spy)
+    build(BuildConfig(out=tmp_path / "ds", episodes=2, part_size=2, workers=0, perturb_fraction=0.0))
+    longest = max(e["length"] for e in _load(tmp_path / "ds")[1]["episodes"])
+    assert sizes and min(sizes) >= longest

@@ -166,8 +166,10 @@ def _write_part(cfg: BuildConfig, part_root: Path, items: list[tuple[EpisodePlan
         repo_id=cfg.repo_id or f"local/actionnav_{cfg.recipe}", fps=schema.FPS, features=schema.dataset_features(),
         root=part_root, robot_type=robot_type, use_videos=True, video_backend=VIDEO_BACKEND,
         rgb_encoder=RGBEncoderConfig(vcodec=cfg.vcodec),
-        # Encode while frames arrive: no temporary PNGs and no encoder process pool per episode.
-        streaming_encoding=streaming,
+        # Encode while frames arrive: no temporary PNGs and no encoder process pool per episode. LeRobot's
+        # streaming encoder drops a frame when its queue is full (it was made for live recording), and here
+        # frames come faster than AV1 encodes them: a queue that holds a whole episode drops none.
+        streaming_encoding=streaming, encoder_queue_maxsize=max(data.length for _, data in items) + 1,
     )
     records: list[dict[str, Any]] = []
     try:
@@ -225,7 +227,7 @@ def build(cfg: BuildConfig) -> dict[str, Any]:
                 items.append(next(episodes))
                 bar.update(1)
             for attempt in range(1, ENCODE_ATTEMPTS + 1):
-                # the streaming encoder is fast but can lose a file's last frame; retries encode per episode
+                # a video still short of frames is encoded again, per episode (the slow, safe path)
                 records = _write_part(cfg, root, items, emb, streaming=attempt == 1)
                 short = _short_videos(root)
                 if not short:
