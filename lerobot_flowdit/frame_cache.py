@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import logging
 from collections import defaultdict
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -106,11 +107,10 @@ def load_frame_cache(root: Path, key: FrameCacheKey) -> FrameCache | None:
     return FrameCache(frames, torch.from_numpy(bounds[:, 0].copy()), torch.from_numpy(bounds[:, 1].copy()))
 
 
-def _decode_file(path: Path, lo: float, hi: float) -> list[np.ndarray]:
-    """RGB frames (H, W, 3) of one video file whose timestamps lie in [lo, hi), in order."""
+def _decode_file(path: Path, lo: float, hi: float) -> Iterator[np.ndarray]:
+    """RGB frames (H, W, 3) of one video file whose timestamps lie in [lo, hi), in order, one at a time."""
     import av
 
-    out = []
     with av.open(str(path)) as container:
         stream = container.streams.video[0]
         stream.thread_type = "AUTO"
@@ -119,8 +119,34 @@ def _decode_file(path: Path, lo: float, hi: float) -> list[np.ndarray]:
             if t >= hi:
                 break
             if t >= lo:
-                out.append(frame.to_ndarray(format="rgb24"))
-    return out
+                yield frame.to_ndarray(format="rgb24")
+
+
+def _episode_frames(path: Path, spans: list[tuple[int, int, int]], lo: float, hi: float
+                    ) -> Iterator[tuple[int, list[np.ndarray]]]:
+    """Each episode's decoded frames, streamed: `spans` holds (first frame in the file, length, episode).
+
+    A merged dataset keeps thousands of episodes in one file (the 1050-episode G1 build: 80k frames, 12 GB
+    decoded), so only one episode's frames are held at a time."""
+    todo = sorted(spans)
+    at, chunk = 0, []
+    for j, frame in enumerate(_decode_file(path, lo, hi)):
+        if at == len(todo):
+            break
+        start, length, ep = todo[at]
+        if j < start:
+            continue
+        chunk.append(frame)
+        if len(chunk) == length:
+            yield ep, chunk
+            at, chunk = at + 1, []
+            if at < len(todo) and todo[at][0] <= j:
+                raise ValueError(f"{path}: episodes {ep} and {todo[at][2]} overlap in the video; "
+                                 "the dataset's metadata is damaged; rebuild or re-convert the dataset")
+    if at < len(todo):
+        start, length, ep = todo[at]
+        raise ValueError(f"{path}: episode {ep} has {length} frames but {len(chunk)} were decoded; "
+                         f"the video is damaged; rebuild or re-convert the dataset")
 
 
 def build_frame_cache(root: Path, repo_id: str, size: int, image_size: int = schema.IMAGE_SIZE) -> FrameCache:
@@ -144,19 +170,13 @@ def build_frame_cache(root: Path, repo_id: str, size: int, image_size: int = sch
             for ep in range(meta.total_episodes):
                 by_file[root / meta.get_video_file_path(ep, cam)].append(ep)
             for path, eps in tqdm(by_file.items(), desc=f"frame cache {root.name} {cam}", unit="file"):
-                starts = [float(episodes[ep][f"videos/{cam}/from_timestamp"]) for ep in eps]
+                starts = {ep: float(episodes[ep][f"videos/{cam}/from_timestamp"]) for ep in eps}
                 ends = [float(episodes[ep][f"videos/{cam}/to_timestamp"]) for ep in eps]
-                decoded = _decode_file(path, min(starts) - half, max(ends) - half)
-                first = min(starts)
-                for ep, t0 in zip(eps, starts, strict=True):
-                    a, b = (int(v) for v in bounds[ep])
-                    k = int(round((t0 - first) * meta.fps))
-                    chunk = decoded[k:k + b - a]
-                    if len(chunk) != b - a:
-                        raise ValueError(f"{path}: episode {ep} has {b - a} frames but {len(chunk)} were decoded; "
-                                         f"the video is damaged; rebuild or re-convert the dataset")
+                first = min(starts.values())
+                spans = [(int(round((starts[ep] - first) * meta.fps)), int(bounds[ep, 1] - bounds[ep, 0]), ep) for ep in eps]
+                for ep, chunk in _episode_frames(path, spans, first - half, max(ends) - half):
                     pixels = torch.from_numpy(np.stack(chunk)).permute(0, 3, 1, 2).float().div_(255.0)
-                    out[a:b] = small_frames(pixels, size, image_size).numpy()
+                    out[bounds[ep, 0]:bounds[ep, 1]] = small_frames(pixels, size, image_size).numpy()
             out.flush()
             del out
         np.save(tmp / "episodes.npy", bounds.astype(np.int64))

@@ -134,3 +134,26 @@ def test_bf16_is_native_only_with_bf16_instructions(monkeypatch):
         monkeypatch.setattr(hardware, "cpu_flags", lambda flags=flags: flags)
         assert hardware.native_bf16("cpu") is native, flags
     assert hardware.native_bf16("meta") is False
+
+
+def test_episodes_are_decoded_one_at_a_time(monkeypatch):
+    # a merged dataset keeps every episode in one video file: decoding it whole ran the 1050-episode build OOM
+    pulled = []
+
+    def fake_decode(path, lo, hi):
+        for j in range(12):
+            pulled.append(j)
+            yield np.full((2, 2, 3), j, dtype=np.uint8)
+
+    monkeypatch.setattr(frame_cache, "_decode_file", fake_decode)
+    spans = [(6, 4, 9), (0, 3, 7), (3, 3, 8)]  # (first frame in the file, length, episode), out of order
+    got = []
+    for ep, chunk in frame_cache._episode_frames("f.mp4", spans, 0.0, 1.0):
+        got.append((ep, [int(c[0, 0, 0]) for c in chunk], len(pulled)))
+    assert [(ep, frames) for ep, frames, _ in got] == [(7, [0, 1, 2]), (8, [3, 4, 5]), (9, [6, 7, 8, 9])]
+    assert [n for _, _, n in got] == [3, 6, 10]  # nothing decoded ahead of the episode handed over
+
+    with pytest.raises(ValueError, match="episode 9 has 8 frames but 6 were decoded"):
+        list(frame_cache._episode_frames("f.mp4", [(0, 6, 8), (6, 8, 9)], 0.0, 1.0))
+    with pytest.raises(ValueError, match="overlap"):
+        list(frame_cache._episode_frames("f.mp4", [(0, 4, 1), (2, 4, 2)], 0.0, 1.0))
