@@ -25,7 +25,6 @@ import argparse
 import contextlib
 import json
 import os
-import shutil
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -35,7 +34,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere
 
 from lerobot_policy_flowdit.report import BASELINE_ENV, EvalRun, evaluate, train_baseline
-from lerobot_policy_flowdit.subprocs import entry_point, run_logged, say
+from lerobot_policy_flowdit.subprocs import entry_point, run_logged, say, train_resumable
 
 SPLITS = ("val", "test")
 MODES = ("open", "closed")
@@ -68,25 +67,10 @@ def train_to(study: Study, run: Path, steps: int, base_args: list[str], log: Pat
 
     `start` is where the policy comes from: a fresh FlowDiT, or `--policy.path=CKPT` to go on from one.
     """
-    ckpt = run / "checkpoints" / f"{steps:06d}" / "pretrained_model"
-    if (ckpt / "model.safetensors").exists():
-        return ckpt
-    last = run / "checkpoints" / "last" / "pretrained_model"
-    if (last / "train_config.json").exists():
-        cmd = [entry_point("lerobot-train"), f"--config_path={last / 'train_config.json'}", "--resume=true"]
-    else:
-        if run.exists():  # a run that died before its first checkpoint: start it again
-            shutil.rmtree(run)
-        cmd = [entry_point("lerobot-train"), *start, *base_args, *study.train_args,
-               f"--steps={steps}", f"--save_freq={min(study.save_every, steps)}", "--log_freq=100",
-               f"--batch_size={study.batch_size}", f"--output_dir={run}", "--policy.push_to_hub=false",
-               "--wandb.enable=false", f"--policy.device={study.device}"]
-    say(f"lerobot-train {run.parent.name} / {run.name}: {steps} steps")
-    run_logged(cmd, log)
-    for path in (run / "checkpoints").glob("[0-9]*"):  # crash-recovery checkpoints are no longer needed
-        if path.name != f"{steps:06d}":
-            shutil.rmtree(path)
-    return ckpt
+    return train_resumable(run, steps, [*start, *base_args, *study.train_args, "--log_freq=100",
+                                        f"--batch_size={study.batch_size}", "--policy.push_to_hub=false",
+                                        "--wandb.enable=false", f"--policy.device={study.device}"],
+                           log, study.save_every, f"{run.parent.name} / {run.name}")
 
 
 def eval_checkpoint(study: Study, name: str, policy: Path, closed_options: tuple[str, ...],
@@ -318,9 +302,11 @@ def main(argv: list[str] | None = None) -> int:
                            "by_reference": split_by_reference(study, name, stats)})
             _save(study, results)
         for kind in (k for k in a.baselines.split(",") if k) if last is not None else ():
-            ckpt = train_baseline(kind, last, out / dataset.name, a.device)
-            _add(results, {"dataset": dataset.name, "policy": kind, "samples": budgets[-1], "checkpoint": str(ckpt),
-                           "eval": eval_checkpoint(study, f"{dataset.name}_{kind}", ckpt, ("policy",), BASELINE_ENV)})
+            ckpt = train_baseline(kind, last, out / dataset.name, a.device, a.save_every)
+            _add(results, {"dataset": dataset.name, "policy": kind, "samples": steps * a.batch_size,
+                           "checkpoint": str(ckpt),
+                           "eval": eval_checkpoint(study, f"{dataset.name}_{kind}_{steps}", ckpt, ("policy",),
+                                                   BASELINE_ENV)})
             _save(study, results)
     print(_table(results))
     print(_stage1_table(results))

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from lerobot_policy_flowdit.subprocs import entry_point, run_logged, say
+from lerobot_policy_flowdit.subprocs import entry_point, run_logged, say, train_resumable
 
 METRICS = ("SR", "ATE_m", "DA")
 
@@ -74,14 +74,16 @@ def evaluate(run: EvalRun, out: Path, tasks_per_category: int, reference_dataset
 BASELINE_ENV = {"expose_pose": False}  # the env side of the zero state the baselines train with
 
 
-def train_baseline(kind: str, checkpoint: Path, out: Path, device: str) -> Path:
+def train_baseline(kind: str, checkpoint: Path, out: Path, device: str, save_every: int = 2000) -> Path:
     """Train LeRobot's `diffusion` or `multi_task_dit` on the FlowDiT checkpoint's data, steps and batch size.
 
     Both see the same cameras as FlowDiT in closed loop (live and the time-aligned reference frame) and
     (multi_task_dit) the instruction. Both must read a state; they get a zero one (`datasets.zero_state`;
     evaluate them with `BASELINE_ENV`), not the world pose, which is simulator truth and a shortcut in the
     training scenes. Sizes are scaled to FlowDiT's: one observation step, an 8-step horizon,
-    receding-horizon execution (1 action per plan) and 10 denoising steps.
+    receding-horizon execution (1 action per plan) and 10 denoising steps. A run is kept per kind and step
+    count, so a checkpoint trained for other steps is never reused, and an interrupted run resumes from its
+    last checkpoint (every `save_every` steps).
     """
     from actionnav.datasets.zero_state import build_zero_state_view
     from lerobot_flowdit.tiny_backbones import save_tiny_clip_vision
@@ -89,21 +91,22 @@ def train_baseline(kind: str, checkpoint: Path, out: Path, device: str) -> Path:
     if kind not in ("diffusion", "multi_task_dit"):
         raise ValueError(f"unknown baseline {kind!r}: use 'diffusion' or 'multi_task_dit'")
 
-    run_dir = out / "baselines" / kind
-    ckpt = run_dir / "checkpoints" / "last" / "pretrained_model"
+    train_cfg = json.loads((checkpoint / "train_config.json").read_text())
+    steps = int(train_cfg["steps"])
+    run_dir = out / "baselines" / f"{kind}_{steps}"
+    ckpt = run_dir / "checkpoints" / f"{steps:06d}" / "pretrained_model"
     if (ckpt / "model.safetensors").exists():
         return ckpt
-    train_cfg = json.loads((checkpoint / "train_config.json").read_text())
     flowdit = json.loads((checkpoint / "config.json").read_text())
     data = train_cfg["dataset"]
     view = out / "baselines" / f"{Path(data['root']).name}_zero_state"
     if not (view / "meta" / "info.json").exists():
         build_zero_state_view(Path(data["root"]), view)
     common = [f"--dataset.repo_id={data['repo_id']}", f"--dataset.root={view}",
-              f"--dataset.episodes={json.dumps(data['episodes'])}", f"--steps={train_cfg['steps']}",
-              f"--batch_size={train_cfg['batch_size']}", f"--save_freq={train_cfg['steps']}", "--log_freq=50",
+              f"--dataset.episodes={json.dumps(data['episodes'])}",
+              f"--batch_size={train_cfg['batch_size']}", "--log_freq=50",
               "--num_workers=0", "--wandb.enable=false", "--policy.push_to_hub=false", f"--policy.device={device}",
-              f"--output_dir={run_dir}", "--policy.n_obs_steps=1", "--policy.horizon=8", "--policy.n_action_steps=1",
+              "--policy.n_obs_steps=1", "--policy.horizon=8", "--policy.n_action_steps=1",
               "--policy.num_inference_steps=10"]
     if kind == "diffusion":
         specific = ["--policy.type=diffusion", "--policy.pretrained_backbone_weights=null",
@@ -118,9 +121,8 @@ def train_baseline(kind: str, checkpoint: Path, out: Path, device: str) -> Path:
                     f"--policy.hidden_dim={flowdit['hidden_dim']}", f"--policy.num_layers={flowdit['n_layers']}",
                     f"--policy.num_heads={flowdit['n_heads']}", "--policy.noise_scheduler_type=DDIM",
                     "--policy.drop_n_last_frames=0"]
-    say(f"lerobot-train --policy.type={kind} ({train_cfg['steps']} steps, batch {train_cfg['batch_size']})")
-    run_logged([entry_point("lerobot-train"), *specific, *common], out / "logs" / f"train_{kind}.log")
-    return ckpt
+    return train_resumable(run_dir, steps, [*specific, *common], out / "logs" / f"train_{kind}_{steps}.log",
+                           save_every, f"--policy.type={kind} (batch {train_cfg['batch_size']})")
 
 
 def _row(name: str, result: dict[str, float], extra: str = "") -> str:

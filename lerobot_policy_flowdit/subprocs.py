@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -30,3 +31,30 @@ def run_logged(cmd: list[str], log_file: Path) -> float:
         tail = "".join(log_file.read_text().splitlines(keepends=True)[-25:])
         raise RuntimeError(f"{' '.join(cmd[:3])} ... failed (exit {proc.returncode}); see {log_file}:\n{tail}")
     return time.perf_counter() - start
+
+
+def train_resumable(run: Path, steps: int, fresh: list[str], log: Path, save_every: int, label: str) -> Path:
+    """The final checkpoint of a `lerobot-train` run of `steps` in `run`: trained, or resumed after an interruption.
+
+    `fresh` is the run's lerobot-train flags, less the ones this sets (steps, save frequency, output dir).
+    A finished run is returned as it is; one with a saved checkpoint resumes from it (`--resume=true`);
+    one that died before its first checkpoint starts again. The crash-recovery checkpoints are removed
+    once the last step is saved. `label` names the run in the progress line.
+    """
+    ckpt = run / "checkpoints" / f"{steps:06d}" / "pretrained_model"
+    if (ckpt / "model.safetensors").exists():
+        return ckpt
+    last = run / "checkpoints" / "last" / "pretrained_model"
+    if (last / "train_config.json").exists():
+        cmd = [entry_point("lerobot-train"), f"--config_path={last / 'train_config.json'}", "--resume=true"]
+    else:
+        if run.exists():
+            shutil.rmtree(run)
+        cmd = [entry_point("lerobot-train"), *fresh, f"--steps={steps}",
+               f"--save_freq={min(save_every, steps)}", f"--output_dir={run}"]
+    say(f"lerobot-train {label}: {steps} steps{' (resumed)' if '--resume=true' in cmd else ''}")
+    run_logged(cmd, log)
+    for path in (run / "checkpoints").glob("[0-9]*"):
+        if path.name != f"{steps:06d}":
+            shutil.rmtree(path)
+    return ckpt

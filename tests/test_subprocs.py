@@ -1,0 +1,55 @@
+"""Resumable lerobot-train runs: a finished run is reused, an interrupted one resumes, a dead one restarts."""
+
+import json
+
+from lerobot_policy_flowdit import report, subprocs
+
+
+def _save(run, *names):
+    for name in names:
+        ckpt = run / "checkpoints" / name / "pretrained_model"
+        ckpt.mkdir(parents=True, exist_ok=True)
+        (ckpt / "model.safetensors").write_bytes(b"w")
+        (ckpt / "train_config.json").write_text("{}")
+
+
+def test_train_resumable_trains_resumes_and_reuses(tmp_path, monkeypatch):
+    calls = []
+    run = tmp_path / "run"
+
+    def fake(cmd, log):  # lerobot-train: saves every 2 steps of 4, then `last`
+        calls.append(cmd)
+        _save(run, "000002", "000004", "last")
+        return 0.0
+
+    monkeypatch.setattr(subprocs, "run_logged", fake)
+    (run / "stale").mkdir(parents=True)  # died before its first checkpoint
+    ckpt = subprocs.train_resumable(run, 4, ["--policy.type=flowdit"], tmp_path / "log", 2, "flowdit")
+    assert ckpt == run / "checkpoints" / "000004" / "pretrained_model"
+    assert calls[0][1:] == ["--policy.type=flowdit", "--steps=4", "--save_freq=2", f"--output_dir={run}"]
+    assert not (run / "stale").exists() and not (run / "checkpoints" / "000002").exists()
+
+    assert subprocs.train_resumable(run, 4, [], tmp_path / "log", 2, "flowdit") == ckpt and len(calls) == 1
+
+    run = tmp_path / "interrupted"
+    _save(run, "000002", "last")
+    subprocs.train_resumable(run, 4, ["--policy.type=flowdit"], tmp_path / "log", 2, "flowdit")
+    assert calls[1][1:] == [f"--config_path={run / 'checkpoints/last/pretrained_model/train_config.json'}",
+                            "--resume=true"]
+
+
+def test_a_baseline_is_never_reused_for_other_steps(tmp_path, monkeypatch):
+    ckpt = tmp_path / "ckpt"
+    ckpt.mkdir()
+    (ckpt / "train_config.json").write_text(json.dumps({"dataset": {"repo_id": "a", "root": "b", "episodes": [0]},
+                                                        "steps": 4, "batch_size": 2}))
+    (ckpt / "config.json").write_text(json.dumps({"text_encoder": "x", "hidden_dim": 64, "n_layers": 2, "n_heads": 2}))
+    out = tmp_path / "out"
+    (out / "baselines" / "b_zero_state" / "meta").mkdir(parents=True)
+    (out / "baselines" / "b_zero_state" / "meta" / "info.json").write_text("{}")
+    _save(out / "baselines" / "diffusion_2", "000002")  # the same kind, trained for fewer steps
+    runs = []
+    monkeypatch.setattr(report, "train_resumable", lambda run, steps, fresh, log, every, label: runs.append(
+        (run.name, steps, every, fresh)) or run)
+    report.train_baseline("diffusion", ckpt, out, "cpu", save_every=3)
+    assert runs[0][:3] == ("diffusion_4", 4, 3) and "--policy.type=diffusion" in runs[0][3]
