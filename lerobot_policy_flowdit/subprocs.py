@@ -45,14 +45,15 @@ def train_resumable(run: Path, steps: int, fresh: list[str], log: Path, save_eve
     if (ckpt / "model.safetensors").exists():
         return ckpt
     last = run / "checkpoints" / "last" / "pretrained_model"
-    if (last / "train_config.json").exists():
+    resumed = (last / "train_config.json").exists()
+    if resumed:
         cmd = [entry_point("lerobot-train"), f"--config_path={last / 'train_config.json'}", "--resume=true"]
     else:
         if run.exists():
             shutil.rmtree(run)
         cmd = [entry_point("lerobot-train"), *fresh, f"--steps={steps}",
                f"--save_freq={min(save_every, steps)}", f"--output_dir={run}"]
-    say(f"lerobot-train {label}: {steps} steps{' (resumed)' if '--resume=true' in cmd else ''}")
+    say(f"lerobot-train {label}: {steps} steps{' (resumed)' if resumed else ''}")
     run_logged(cmd, log)
     for path in (run / "checkpoints").glob("[0-9]*"):
         if path.name != f"{steps:06d}":
