@@ -188,6 +188,31 @@ def _refs(point: dict[str, Any]) -> str:
     return point.get("references", "expert")
 
 
+def curve_series(results: dict[str, Any], split: str, metric: str) -> list[tuple[str, str, list[int], list[float]]]:
+    """One (kind, label, samples, values) per line of a panel: FlowDiT per dataset and mode (its closed-loop
+    SR also per category), Stage I references per dataset and mode, each baseline per dataset."""
+    groups: dict[tuple[str, str], dict[int, float]] = {}
+
+    def put(kind: str, label: str, point: dict[str, Any], summary: dict[str, float]) -> None:
+        groups.setdefault((kind, label), {})[point["samples"]] = summary[metric]
+
+    for p in results["points"]:
+        run = p["eval"]
+        if p["policy"] != "flowdit":
+            if f"{split}/policy" in run:
+                put("baseline", f"{p['policy']} ({p['dataset']})", p, run[f"{split}/policy"]["g1/all"])
+            continue
+        for mode in (m for m in MODES if f"{split}/{m}" in run):
+            if _refs(p) == "stage1":
+                put("stage1", f"{p['dataset']} {mode}, Stage I references", p, run[f"{split}/{mode}"]["g1/all"])
+                continue
+            put(mode, f"{p['dataset']} {mode} (all)", p, run[f"{split}/{mode}"]["g1/all"])
+            if metric == "SR" and mode == "closed":
+                for suite in (k for k in run[f"{split}/{mode}"] if not k.endswith("/all")):
+                    put("suite", f"{p['dataset']} closed {suite.split('/')[1]}", p, run[f"{split}/{mode}"][suite])
+    return [(kind, label, sorted(v), [v[x] for x in sorted(v)]) for (kind, label), v in groups.items()]
+
+
 def plot_curve(results: dict[str, Any], path: Path) -> None:
     import matplotlib
 
@@ -195,32 +220,18 @@ def plot_curve(results: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     metrics = (("SR", "SR (%)"), ("DA", "DA (%)"), ("ATE_m", "ATE (m)"))
-    fig, axes = plt.subplots(len(SPLITS), len(metrics), figsize=(13, 7), squeeze=False)
-    flowdit = [p for p in results["points"] if p["policy"] == "flowdit" and _refs(p) == "expert"]
+    fig, axes = plt.subplots(len(SPLITS), len(metrics), figsize=(13, 8), squeeze=False)
     styles = {"open": "--", "closed": "-"}
+    look = {"open": dict(ls="--", marker="o", lw=2), "closed": dict(ls="-", marker="o", lw=2),
+            "suite": dict(ls=":", marker=".", lw=1, alpha=0.8), "stage1": dict(ls="none", marker="^", ms=8),
+            "baseline": dict(ls="-.", marker="x", ms=8, lw=1)}
+    names = list(dict.fromkeys(n for split in SPLITS for _, n, _, _ in curve_series(results, split, "SR")))
+    colour = {n: plt.get_cmap("tab10")(i % 10) for i, n in enumerate(names)}  # one colour per line in every panel
     for r, split in enumerate(SPLITS):
         for c, (metric, label) in enumerate(metrics):
             ax = axes[r][c]
-            for dataset in sorted({p["dataset"] for p in flowdit}):
-                pts = sorted((p for p in flowdit if p["dataset"] == dataset), key=lambda p: p["samples"])
-                for mode in MODES:
-                    rows = [(p["samples"], p["eval"][f"{split}/{mode}"]) for p in pts if f"{split}/{mode}" in p["eval"]]
-                    if not rows:
-                        continue
-                    xs = [x for x, _ in rows]
-                    ax.plot(xs, [s["g1/all"][metric] for _, s in rows], styles[mode], marker="o", lw=2,
-                            label=f"{dataset} {mode} (all)")
-                    if metric == "SR" and mode == "closed":
-                        for suite in [k for k in rows[-1][1] if not k.endswith("/all")]:
-                            ax.plot(xs, [s[suite][metric] for _, s in rows], ":", marker=".", lw=1, alpha=0.8,
-                                    label=f"{dataset} closed {suite.split('/')[1]}")
-            for p in results["points"]:
-                for mode in MODES if _refs(p) == "stage1" else ():
-                    ax.scatter([p["samples"]], [p["eval"][f"{split}/{mode}"]["g1/all"][metric]], marker="^", s=50,
-                               label=f"{p['dataset']} {mode}, Stage I references")
-                if p["policy"] != "flowdit" and f"{split}/policy" in p["eval"]:
-                    ax.scatter([p["samples"]], [p["eval"][f"{split}/policy"]["g1/all"][metric]], marker="x", s=60,
-                               label=f"{p['policy']} ({p['dataset']})")
+            for kind, name, xs, ys in curve_series(results, split, metric):
+                ax.plot(xs, ys, label=name, color=colour[name], **look[kind])
             for mode, target in TARGETS[metric].items():
                 ax.axhline(target, color="grey", ls=styles[mode], lw=0.8, alpha=0.6)
             ax.set_xscale("log")
@@ -231,9 +242,10 @@ def plot_curve(results: dict[str, Any], path: Path) -> None:
             ax.set_title(f"G1 {split}: {label}")
             if metric != "ATE_m":
                 ax.set_ylim(0, 100)
-    axes[0][0].legend(fontsize=6, loc="best")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=7, loc="lower center", ncol=4, frameon=False)
     fig.suptitle("grey lines: targets (closed loop solid, open loop dashed)", fontsize=8)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 

@@ -3,7 +3,7 @@
 import json
 
 from benchmarks import learning_curve
-from benchmarks.learning_curve import _add, _table, plot_curve
+from benchmarks.learning_curve import _add, _table, curve_series, plot_curve
 
 
 def _summary(sr: float) -> dict:
@@ -28,6 +28,14 @@ def test_points_are_replaced_sorted_tabled_and_plotted(tmp_path):
     assert len(table) == 2 + 3 * 4 + 2  # header, 3 FlowDiT points x 4 runs, the baseline's 2 splits
     assert "| g1_450 | flowdit | 12000 | expert | test | closed | 40.0 | 70.0 | 0.600 | 60 | turning 50 |" in table
     assert "| g1_450 | flowdit | 12000 | stage1 | val | open | 10.0 | 55.0 | 0.900 | 90 | turning 20 |" in table
+    _add(results, {"dataset": "g1_450", "policy": "diffusion", "samples": 6000, "checkpoint": "b6",
+                   "eval": {f"{s}/policy": {"g1/all": _summary(5.0)} for s in ("val", "test")}})
+    lines = {name: (kind, xs, ys) for kind, name, xs, ys in curve_series(results, "val", "SR")}
+    assert lines["diffusion (g1_450)"] == ("baseline", [6000, 12000], [5.0, 0.0])  # one line over its budgets
+    assert lines["g1_450 closed (all)"] == ("closed", [6000, 12000], [20.0, 40.0])
+    assert lines["g1_450 closed turning"] == ("suite", [6000, 12000], [30.0, 50.0])
+    assert lines["g1_450 open, Stage I references"] == ("stage1", [12000], [10.0])
+    assert "g1_450 closed turning" not in {n for _, n, _, _ in curve_series(results, "val", "DA")}
     plot_curve(results, tmp_path / "curve.png")
     assert (tmp_path / "curve.png").read_bytes()[:4] == b"\x89PNG"
 
