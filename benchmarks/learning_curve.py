@@ -221,7 +221,6 @@ def plot_curve(results: dict[str, Any], path: Path) -> None:
 
     metrics = (("SR", "SR (%)"), ("DA", "DA (%)"), ("ATE_m", "ATE (m)"))
     fig, axes = plt.subplots(len(SPLITS), len(metrics), figsize=(13, 8), squeeze=False)
-    styles = {"open": "--", "closed": "-"}
     look = {"open": dict(ls="--", marker="o", lw=2), "closed": dict(ls="-", marker="o", lw=2),
             "suite": dict(ls=":", marker=".", lw=1, alpha=0.8), "stage1": dict(ls="none", marker="^", ms=8),
             "baseline": dict(ls="-.", marker="x", ms=8, lw=1)}
@@ -233,7 +232,7 @@ def plot_curve(results: dict[str, Any], path: Path) -> None:
             for kind, name, xs, ys in curve_series(results, split, metric):
                 ax.plot(xs, ys, label=name, color=colour[name], **look[kind])
             for mode, target in TARGETS[metric].items():
-                ax.axhline(target, color="grey", ls=styles[mode], lw=0.8, alpha=0.6)
+                ax.axhline(target, color="grey", ls=look[mode]["ls"], lw=0.8, alpha=0.6)
             ax.set_xscale("log")
             budgets = sorted({p["samples"] for p in results["points"]})
             ax.set_xticks(budgets, [f"{b / 1000:g}k" for b in budgets])  # the budgets, not log-axis minor ticks
@@ -242,8 +241,8 @@ def plot_curve(results: dict[str, Any], path: Path) -> None:
             ax.set_title(f"G1 {split}: {label}")
             if metric != "ATE_m":
                 ax.set_ylim(0, 100)
-    handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, fontsize=7, loc="lower center", ncol=4, frameon=False)
+    legend = {n: h for ax in axes.flat for h, n in zip(*ax.get_legend_handles_labels(), strict=True)}
+    fig.legend(list(legend.values()), list(legend), fontsize=7, loc="lower center", ncol=4, frameon=False)
     fig.suptitle("grey lines: targets (closed loop solid, open loop dashed)", fontsize=8)
     fig.tight_layout(rect=(0, 0.1, 1, 1))
     fig.savefig(path, dpi=110)
