@@ -22,7 +22,6 @@ budgets adds its points to the same study. Run it in the background with an expl
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import sys
@@ -34,7 +33,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere
 
 from lerobot_policy_flowdit.report import BASELINE_ENV, EvalRun, evaluate, train_baseline
-from lerobot_policy_flowdit.subprocs import entry_point, run_logged, say, train_resumable
+from lerobot_policy_flowdit.subprocs import entry_point, run_logged, say, thread_limit, train_resumable
 
 SPLITS = ("val", "test")
 MODES = ("open", "closed")
@@ -88,7 +87,7 @@ def eval_checkpoint(study: Study, name: str, policy: Path, closed_options: tuple
         env_args={**(env_args or {}), **({"reference_dataset": references[split]} if references else {})})
         for split in SPLITS for mode in closed_options}
     threads = str(max(1, (os.cpu_count() or 1) // study.parallel))
-    with _thread_limit(threads), ThreadPoolExecutor(study.parallel) as pool:
+    with thread_limit(threads), ThreadPoolExecutor(study.parallel) as pool:
         list(pool.map(lambda run: evaluate(run, study.out, ALL_TASKS, None, study.device), runs.values()))
     return {key: json.loads((study.out / "evals" / run.name / "actionnav_metrics.json").read_text())["per_suite"]
             for key, run in runs.items()}
@@ -109,7 +108,7 @@ def stage1_references(study: Study) -> tuple[dict[str, Path], dict[str, Any]]:
                         "--out", str(out), "--quiet"], study.out / "logs" / f"stage1_{split}.log")
         return out
 
-    with _thread_limit("1"), ThreadPoolExecutor(len(SPLITS)) as pool:
+    with thread_limit("1"), ThreadPoolExecutor(len(SPLITS)) as pool:
         outs = dict(zip(SPLITS, pool.map(one, SPLITS), strict=True))
     stats = {}
     for split, out in outs.items():
@@ -152,22 +151,6 @@ def _stage1_table(results: dict[str, Any]) -> str:
             lines.append(f"| {point['dataset']} | {point['samples']} | {split} | {mode} | {st['passed']} / {st['tasks']} | "
                          f"{st['reach_goal_in_sim']} / {st['tasks']} | {suites['g1/all']['SR']:.1f} | {split_cells} |")
     return "\n".join(lines) if len(lines) > 2 else ""
-
-
-@contextlib.contextmanager
-def _thread_limit(threads: str):
-    """OMP/MKL thread counts for the child processes started inside (restored afterwards)."""
-    keys = ("OMP_NUM_THREADS", "MKL_NUM_THREADS")
-    saved = {k: os.environ.get(k) for k in keys}
-    os.environ.update({k: threads for k in keys})
-    try:
-        yield
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
 
 
 def _table(results: dict[str, Any]) -> str:

@@ -14,21 +14,24 @@ Every step is resumable: a finished step is skipped on a rerun with the same --o
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from lerobot_policy_flowdit.subprocs import entry_point as _bin
 from lerobot_policy_flowdit.subprocs import run_logged as _run
 from lerobot_policy_flowdit.subprocs import say as _say
+from lerobot_policy_flowdit.subprocs import thread_limit
 
 
 @dataclass(frozen=True)
 class DemoSizes:
-    episodes: int = 124  # recipe g1_sim_large's split: 118 training scenes, 6 held out
+    episodes: int = 100  # recipe g1_sim_large's split: 95 training scenes, 5 held out
     perturb_fraction: float = 0.8  # closed loop learns its corrections from the perturbed demonstrations
-    train_steps: int = 2500
+    train_steps: int = 1600  # with the 100 episodes, about 20 min end to end on 2 cores (README)
     batch_size: int = 8
     model_preset: str = "small"
     flow_image_size: int = 64
@@ -73,6 +76,7 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
     from lerobot_flowdit.hardware import native_bf16
     from lerobot_flowdit.tiny_backbones import save_tiny_backbones
 
+    started = time.perf_counter()
     sizes = QUICK if quick else DemoSizes()
     out = Path(out).resolve()
     logs = out / "logs"
@@ -124,18 +128,25 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
         results["timings_s"]["stage1"] = time.perf_counter() - start
 
     _say("[5/6] lerobot-eval on validation scenes with the imagined references, open and closed loop")
-    tables = {}
-    for mode, closed in (("open_loop", False), ("closed_loop", True)):
+    modes = {"open_loop": False, "closed_loop": True}
+
+    def evaluate(mode: str) -> None:
         eval_dir = out / f"eval_{mode}"
-        if not (eval_dir / "actionnav_metrics.json").exists():
-            results["timings_s"][f"eval_{mode}"] = _run(
-                [_bin("lerobot-eval"), f"--policy.path={ckpt}", f"--policy.closed_loop={str(closed).lower()}",
-                 "--policy.device=cpu", "--policy.use_amp=false", "--env.type=actionnav", "--env.embodiment=g1", "--env.split=val",
-                 f"--env.task_ids={json.dumps(list(range(sizes.eval_tasks)))}", f"--env.metrics_dir={eval_dir}",
-                 f"--env.reference_dataset={goal_videos}",
-                 "--eval.n_episodes=1", "--eval.batch_size=1", f"--output_dir={eval_dir}"],
-                logs / f"eval_{mode}.log")
-        report = write_report(eval_dir)
+        _run([_bin("lerobot-eval"), f"--policy.path={ckpt}", f"--policy.closed_loop={str(modes[mode]).lower()}",
+              "--policy.device=cpu", "--policy.use_amp=false", "--env.type=actionnav", "--env.embodiment=g1",
+              "--env.split=val", f"--env.task_ids={json.dumps(list(range(sizes.eval_tasks)))}",
+              f"--env.metrics_dir={eval_dir}", f"--env.reference_dataset={goal_videos}",
+              "--eval.n_episodes=1", "--eval.batch_size=1", f"--output_dir={eval_dir}"], logs / f"eval_{mode}.log")
+
+    todo = [mode for mode in modes if not (out / f"eval_{mode}" / "actionnav_metrics.json").exists()]
+    if todo:  # the modes at once, a share of the cores each: an episode is mostly single-threaded stepping
+        start = time.perf_counter()
+        with thread_limit(str(max(1, (os.cpu_count() or 1) // len(todo)))), ThreadPoolExecutor(len(todo)) as pool:
+            list(pool.map(evaluate, todo))
+        results["timings_s"]["eval"] = time.perf_counter() - start
+    tables = {}
+    for mode in modes:
+        report = write_report(out / f"eval_{mode}")
         tables[mode] = format_table(report)
         results[mode] = report["per_suite"]
 
@@ -157,7 +168,8 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
           f"over {sizes.train_steps} steps")
     for mode, table in tables.items():
         print(f"\n{mode}:\n{table}")
-    print(f"\ntimings (s): { {k: round(v, 1) for k, v in results['timings_s'].items()} }")
+    print(f"\ntimings (s): { {k: round(v, 1) for k, v in results['timings_s'].items()} }; "
+          f"this run {(time.perf_counter() - started) / 60:.1f} min")
     if "stage1" in results:
         print(f"Stage I: {results['stage1']['passed']}/{results['stage1']['tasks']} reference videos validated "
               f"(mean iterations {results['stage1']['mean_iterations']:.2f}); "

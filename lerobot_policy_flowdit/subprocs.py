@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 
@@ -17,6 +19,22 @@ def say(message: str) -> None:
 def entry_point(name: str) -> str:
     """The console script `name` of the running interpreter's environment."""
     return str(Path(sys.executable).with_name(name))
+
+
+@contextlib.contextmanager
+def thread_limit(threads: str) -> Iterator[None]:
+    """OMP/MKL thread counts for the child processes started inside (restored afterwards)."""
+    keys = ("OMP_NUM_THREADS", "MKL_NUM_THREADS")
+    saved = {k: os.environ.get(k) for k in keys}
+    os.environ.update({k: threads for k in keys})
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def run_logged(cmd: list[str], log_file: Path) -> float:

@@ -1,6 +1,9 @@
-"""Resumable lerobot-train runs: a finished run is reused, an interrupted one resumes, a dead one restarts."""
+"""Subprocess helpers: resumable lerobot-train runs (reused, resumed, restarted) and child thread limits."""
 
 import json
+import os
+import subprocess
+import sys
 
 from lerobot_policy_flowdit import report, subprocs
 
@@ -53,3 +56,13 @@ def test_a_baseline_is_never_reused_for_other_steps(tmp_path, monkeypatch):
         (run.name, steps, every, fresh)) or run)
     report.train_baseline("diffusion", ckpt, out, "cpu", save_every=3)
     assert runs[0][:3] == ("diffusion_4", 4, 3) and "--policy.type=diffusion" in runs[0][3]
+
+
+def test_thread_limit_sets_the_children_threads_and_restores(monkeypatch):
+    monkeypatch.setenv("OMP_NUM_THREADS", "2")
+    monkeypatch.delenv("MKL_NUM_THREADS", raising=False)
+    with subprocs.thread_limit("1"):
+        out = subprocess.run([sys.executable, "-c", "import os; print(os.environ['OMP_NUM_THREADS'], "
+                              "os.environ['MKL_NUM_THREADS'])"], capture_output=True, text=True, check=True)
+        assert out.stdout.split() == ["1", "1"]
+    assert os.environ["OMP_NUM_THREADS"] == "2" and "MKL_NUM_THREADS" not in os.environ
