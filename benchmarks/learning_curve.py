@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -33,7 +32,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere
 
 from lerobot_policy_flowdit.report import BASELINE_ENV, EvalRun, evaluate, train_baseline
-from lerobot_policy_flowdit.subprocs import entry_point, run_logged, say, thread_limit, train_resumable
+from lerobot_policy_flowdit.subprocs import cores_each, entry_point, run_logged, say, thread_limit, train_resumable
 
 SPLITS = ("val", "test")
 MODES = ("open", "closed")
@@ -86,8 +85,7 @@ def eval_checkpoint(study: Study, name: str, policy: Path, closed_options: tuple
         "use_amp": False, **(policy_args or {}), **({"closed_loop": mode == "closed"} if mode in MODES else {})},
         env_args={**(env_args or {}), **({"reference_dataset": references[split]} if references else {})})
         for split in SPLITS for mode in closed_options}
-    threads = str(max(1, (os.cpu_count() or 1) // study.parallel))
-    with thread_limit(threads), ThreadPoolExecutor(study.parallel) as pool:
+    with thread_limit(cores_each(study.parallel)), ThreadPoolExecutor(study.parallel) as pool:
         list(pool.map(lambda run: evaluate(run, study.out, ALL_TASKS, None, study.device), runs.values()))
     return {key: json.loads((study.out / "evals" / run.name / "actionnav_metrics.json").read_text())["per_suite"]
             for key, run in runs.items()}

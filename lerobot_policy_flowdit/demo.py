@@ -14,7 +14,6 @@ Every step is resumable: a finished step is skipped on a rerun with the same --o
 from __future__ import annotations
 
 import json
-import os
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -24,7 +23,7 @@ from pathlib import Path
 from lerobot_policy_flowdit.subprocs import entry_point as _bin
 from lerobot_policy_flowdit.subprocs import run_logged as _run
 from lerobot_policy_flowdit.subprocs import say as _say
-from lerobot_policy_flowdit.subprocs import thread_limit
+from lerobot_policy_flowdit.subprocs import cores_each, thread_limit
 
 
 @dataclass(frozen=True)
@@ -141,7 +140,7 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
     todo = [mode for mode in modes if not (out / f"eval_{mode}" / "actionnav_metrics.json").exists()]
     if todo:  # the modes at once, a share of the cores each: an episode is mostly single-threaded stepping
         start = time.perf_counter()
-        with thread_limit(str(max(1, (os.cpu_count() or 1) // len(todo)))), ThreadPoolExecutor(len(todo)) as pool:
+        with thread_limit(cores_each(len(todo))), ThreadPoolExecutor(len(todo)) as pool:
             list(pool.map(evaluate, todo))
         results["timings_s"]["eval"] = time.perf_counter() - start
     tables = {}

@@ -21,6 +21,11 @@ def entry_point(name: str) -> str:
     return str(Path(sys.executable).with_name(name))
 
 
+def cores_each(processes: int) -> str:
+    """The thread count that gives each of `processes` concurrent children an equal share of the cores."""
+    return str(max(1, (os.cpu_count() or 1) // max(1, processes)))
+
+
 @contextlib.contextmanager
 def thread_limit(threads: str) -> Iterator[None]:
     """OMP/MKL thread counts for the child processes started inside (restored afterwards)."""
