@@ -18,6 +18,7 @@ import numpy as np
 
 from actionnav.envs.tasks import make_task_variants
 from stage1_agent.config import Stage1Config
+from stage1_agent.explore import EXPLORE
 from stage1_agent.records import Task
 from stage1_agent.runner import MEMORY, run_suite, task_dir
 from stage1_agent.tasks import task_from_nav
@@ -28,7 +29,9 @@ EMB_NAMES = {"g1": "Unitree G1 (humanoid)", "drone": "Drone", "wheeled": "Mobile
 def _single_shot(report: dict[str, Any], tau: float) -> dict[str, Any]:
     if not report["history"]:  # nothing was imagined (instruction not understood, backend failed)
         return report
-    first = report["history"][0]
+    first = next((h for h in report["history"] if h.get("refinement") != EXPLORE), None)
+    if first is None:  # the loop only explored
+        return report | {"passed": False, "scores": None, "iterations": len(report["history"]), "facts": {}}
     scores = first["scores"]
     return report | {"passed": _judge_pass(first, tau), "scores": scores, "iterations": 1, "facts": first.get("facts", {})}
 

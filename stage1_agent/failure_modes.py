@@ -75,12 +75,17 @@ TABLE: tuple[FailureMode, ...] = (
     # where the clip ends against the instruction's landmark (adherence)
     FailureMode("route_stalled", "PA", None, (ARRIVAL,)),  # a miss renamed: blocked on the way, not mis-sized
     FailureMode("target_not_seen", "PA", 65.0, (ARRIVAL,)),
+    # the target is one the pixels cannot find (no paint or material names it): arrival is not verified, and
+    # an unverified clip is never accepted (it blocks, like a collision), nor refined (nothing says how)
+    FailureMode("target_unverified", "PA", 10.0, (ARRIVAL,)),
     # named from the rehearsal's physics facts, which a VLM judge cannot see
     FailureMode("clearance_violation", "PP", None, (VETO,), judged=False),
 )
 BY_NAME: dict[str, FailureMode] = {m.name: m for m in TABLE}
 PENALTY: dict[str, float] = {m.name: m.penalty for m in TABLE if m.penalty is not None}
 JUDGED: tuple[str, ...] = tuple(m.name for m in TABLE if m.judged)
+UNVERIFIED = "target_unverified"
+BLOCKING: tuple[str, ...] = (UNVERIFIED,)  # judged modes that veto acceptance whatever the mean
 
 
 def emitted_by(module: str) -> frozenset[str]:

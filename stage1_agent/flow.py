@@ -22,6 +22,9 @@ WORK_WIDTH = 128
 MIN_TRACKS = 12  # forward-backward consistent corner tracks needed to trust the sparse yaw
 MIN_TRACK_SPREAD = 0.05  # minor-axis std of the tracks / image width: below it they lie along one edge
 MIN_DENSE_FRACTION = 0.05  # consistent, textured fraction of the image needed to trust the dense flow
+# Dense flow under-reads the fast near-floor motion; this gain makes the floor's travel match the true path length
+# of sim rehearsals on training-split scenes (`benchmarks/floor_travel.py` prints the fit).
+FLOOR_GAIN = 1.15
 
 
 @dataclass
@@ -40,6 +43,7 @@ class PairMotion:
     tracks: int = 0  # consistent corner tracks
     dense: bool = True  # expansion / parallax measured (enough consistent dense flow)
     reliable: bool = True  # False = too little texture to measure this pair's motion; its values are 0
+    floor_speed: float = float("nan")  # forward travel (m per frame) from the floor's vertical flow; NaN = unknown
 
 
 @dataclass
@@ -113,8 +117,25 @@ def _track_yaw(a: np.ndarray, b: np.ndarray, focal: float) -> tuple[float | None
     return float(np.median(u / (focal * (1.0 + x**2)))), n
 
 
-def measure_clip(frames: np.ndarray, fps: int, fovy_deg: float, width: int = WORK_WIDTH) -> ClipMotion:
-    """Per-pair motion statistics of a (T, H, W, 3) uint8 clip; fovy sets the focal length in pixels."""
+def _floor_speed(vr: np.ndarray, ok: np.ndarray, yn: np.ndarray, focal: float, camera: tuple[float, float]) -> float:
+    """Forward travel (m) between two frames from the floor's vertical flow (rotation removed), with the camera's
+    known height and pitch: a floor point at ground distance Z, seen at angle t below the optical axis, moves
+    down the image by f * h * T / (cos(t)^2 (Z^2 + h^2)) when the camera moves T forward (the same in every
+    column). The median over the floor band; NaN when too little floor is measurable."""
+    height, pitch_deg = camera
+    below = np.arctan(yn) + np.deg2rad(-pitch_deg)  # angle below the horizontal
+    floor = ok & (below > np.deg2rad(8.0))
+    if floor.sum() < 20:
+        return float("nan")
+    z = height / np.tan(below[floor])
+    per_px = vr[floor] * np.cos(np.arctan(yn[floor])) ** 2 * (z ** 2 + height ** 2) / (focal * height)
+    return FLOOR_GAIN * float(np.median(per_px))
+
+
+def measure_clip(frames: np.ndarray, fps: int, fovy_deg: float, width: int = WORK_WIDTH,
+                 camera: tuple[float, float] | None = None) -> ClipMotion:
+    """Per-pair motion statistics of a (T, H, W, 3) uint8 clip; fovy sets the focal length in pixels, and the
+    camera's (height m, pitch deg), when given, the metric forward travel read from the floor."""
     grays = [_gray(f, width) for f in frames]
     h, w = grays[0].shape
     focal = (h / 2) / np.tan(np.deg2rad(fovy_deg) / 2)
@@ -174,9 +195,11 @@ def measure_clip(frames: np.ndarray, fps: int, fovy_deg: float, width: int = WOR
         fl, hz = valid & floor_band, valid & horizon_band
         lat = float(np.median(ur[fl]) - np.median(ur[hz])) if fl.sum() > 10 and hz.sum() > 10 else 0.0
         climb = float(np.median(vr[hz])) if hz.sum() > 10 else 0.0
+        speed = _floor_speed(vr, valid & floor_band, yn, float(focal), camera) if camera is not None else float("nan")
         clip.pairs.append(PairMotion(
             yaw=yaw, expansion=exp_med, expansion_spread=spread, center_expansion=center_e,
             lateral_parallax=lat, climb=climb, magnitude=float(np.hypot(u, v)[valid].mean()),
             residual=residual, brightness=float(b.mean()), sharpness=lap, valid_fraction=frac, tracks=tracks,
+            floor_speed=speed,
         ))
     return clip

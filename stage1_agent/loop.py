@@ -7,6 +7,8 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
+from stage1_agent.failure_modes import UNVERIFIED
+from stage1_agent.explore import EXPLORE, exploration, plan_after_look, turn_to_target
 from stage1_agent.intent import Intent, parse_instruction
 from stage1_agent.memory import LongTermMemory, MemoryView, ShortTermEntry, ShortTermMemory, load_rules
 from stage1_agent.priming import (PrimingPolicy, calibrate_from_memory, calibration_scope, dead_end,
@@ -19,6 +21,7 @@ from stage1_agent.refinements import BY_KEY, SWITCH_PREFIX, apply_refinement
 from stage1_agent.residency import release_others
 from stage1_agent.routing import route
 from stage1_agent.veto import DEFAULT_MARGIN_M, accepts, apply_veto
+from stage1_agent.vlms.motion_text import describe
 
 log = logging.getLogger(__name__)
 FACT_KEYS = ("collided", "reached_goal", "success", "min_clearance", "conditioned_on")
@@ -73,6 +76,11 @@ class _Search:
     def long_term(self) -> LongTermMemory:
         return self.memory.long_term
 
+    @property
+    def explored(self) -> int:
+        """1 when the first record is an exploring clip (not a candidate), else 0."""
+        return int(bool(self.records) and self.records[0].refinement == EXPLORE)
+
 
 class ImaginationLoop:
     """One instance serves many tasks; long-term memory persists across them, short-term does not."""
@@ -122,7 +130,7 @@ class ImaginationLoop:
             log.warning("%s: %s", task.task_id, why)
             return LoopResult(task.task_id, False, None, None, None, [], stopped=why)
         search, prompt = self._start(task, intent)
-        for iteration in range(1, self.config.k_max + 1):
+        for iteration in range(1 + len(search.records), self.config.k_max + 1):
             start = time.perf_counter()
             ev = self._attempt(search, prompt, iteration)
             stop = ev is None or search.passed
@@ -154,7 +162,12 @@ class ImaginationLoop:
         generator = route(task, self.generators, long_term if cfg.use_long_term_memory else None)
         release_others(self.vlm, self.components)  # one large model on the accelerator at a time
         prompt = replace(self.vlm.build_prompt(task, generator, memory), generator=generator)
+        looked = self._look(task, intent, prompt)
+        if looked is not None:
+            prompt, record = looked
         search = _Search(task, intent, task.category or intent.kind, memory, usable, estimate=prompt.motion)
+        if looked is not None:
+            search.records.append(record)
         if cfg.use_long_term_memory:
             # A wrong calibration shows up as a measured route-size miss that the judge's correction fixes;
             # a primed edit that does not fit this task has no such correction, hence the fallback.
@@ -163,6 +176,31 @@ class ImaginationLoop:
             prompt, search.primed = prime_from_memory(prompt, task, long_term, cfg.priming)
             search.fallback = unprimed if search.primed else None
         return search, prompt
+
+    def _look(self, task: Task, intent: Intent, prompt: Prompt) -> tuple[Prompt, IterationRecord] | None:
+        """Look before you plan (`explore`): when the first plan could not see its target, render an exploring
+        clip, find the target in it and plan from I_0 again. (new first prompt, the exploration's record), or
+        None when there is nothing to explore or the look found nothing (the first plan stands)."""
+        looking = exploration(prompt, intent, task)
+        if looking is None:
+            return None
+        gen = self.generators[looking.generator]
+        release_others(gen, self.components)
+        start = time.perf_counter()
+        try:
+            video = gen.generate(task, looking, seed=self.config.seed + looking.motion.seed)
+        except GenerationFailed as err:
+            log.warning("%s: exploration failed: %s", task.task_id, err)
+            return None
+        found = turn_to_target(task, video, 1.0 if looking.motion.turn_deg >= 0 else -1.0)
+        note = found[1] if found else "target not found in the exploring clip; the first plan stands"
+        record = IterationRecord(iteration=1, prompt=looking, generator=looking.generator, scores=None,
+                                 critique=Critique([EXPLORE], note), refinement=EXPLORE,
+                                 seconds=time.perf_counter() - start)
+        if found is None:
+            return prompt, record
+        plan = plan_after_look(prompt.motion, found[0], found[1])
+        return replace(prompt, text=describe(plan, task.embodiment), motion=plan), record
 
     def _attempt(self, search: _Search, prompt: Prompt, iteration: int) -> Evaluation | None:
         """Generate and judge one clip, record it, keep it if it is the best so far (None: no clip came)."""
@@ -206,7 +244,7 @@ class ImaginationLoop:
         assert search.best is not None and search.best.evaluation.scores is not None
         base_ev = search.best.evaluation
         record.bottleneck = base_ev.scores.lowest()
-        if iteration == 1 and search.fallback is not None and not last:
+        if iteration == 1 + search.explored and search.fallback is not None and not last:
             # Memory primed this first attempt with edits from other tasks and it was rejected: they may
             # not fit this one, so the next attempt goes without them (never more than this one iteration
             # behind the unprimed loop); the better of the two is refined after.
@@ -214,6 +252,11 @@ class ImaginationLoop:
             return search.fallback
         if last:
             return prompt
+        if set(base_ev.critique.failure_modes) <= {UNVERIFIED}:
+            # Nothing is wrong that the judge can see, and nothing it could see would confirm the target:
+            # no refinement can change that, so the search stops with the clip unaccepted.
+            search.stopped = "target cannot be verified from the clip's pixels"
+            return None
         why = self._known_dead_end(search, iteration)
         if why:
             search.stopped = f"memory: {why}"
@@ -229,7 +272,9 @@ class ImaginationLoop:
     def _known_dead_end(self, search: _Search, iteration: int) -> str | None:
         """Why long-term memory knows the state this task is now in as one tasks are not rescued from."""
         # memory's dropped first attempt is not a step of this task's own search
-        dropped = int(len(search.records) > 1 and search.records[0].refinement == DROP_MEMORY)
+        first = search.explored
+        dropped = int(len(search.records) > first + 1 and search.records[first].refinement == DROP_MEMORY)
+        iteration -= first  # an exploring clip is not a step of the search either
         if iteration - dropped <= 1:
             return None
         assert search.best is not None
@@ -269,7 +314,7 @@ class ImaginationLoop:
     def _remember(self, search: _Search, final_prompt: Prompt) -> None:
         """What this task teaches long-term memory (`final_prompt`: the best prompt, else the last tried)."""
         task, records, short_term = search.task, search.records, search.memory.short_term
-        first = records[0] if records else None
+        first = records[search.explored] if len(records) > search.explored else None
         search.long_term.record_task(TaskOutcome(
             embodiment=task.embodiment,
             kind=search.kind,

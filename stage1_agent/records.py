@@ -117,6 +117,7 @@ class Task:
     goal_image: np.ndarray | None = None  # (H, W, 3) uint8 I_g for keyframe interpolation
     sim_task: NavTask | None = None  # the world's task when the task lives in the sim
     category: str = ""  # straight | obstacle | path | turning | ... (for memory keys and reports)
+    depth: np.ndarray | None = None  # (H, W) float metres along the view axis: I_0's depth camera, if the robot has one
 
     def __post_init__(self) -> None:
         if self.embodiment not in EMBODIMENTS:

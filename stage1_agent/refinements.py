@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from stage1_agent.failure_modes import BY_NAME
-from stage1_agent.grounding import route_side
+from stage1_agent.targets import route_side
 from stage1_agent.intent import Intent
 from stage1_agent.records import SCORE_KEYS, Prompt, Task
 

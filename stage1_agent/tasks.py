@@ -7,7 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
+from actionnav.envs.embodiments import get_embodiment
 from actionnav.envs.rehearsal import render_route
+from actionnav.envs.sim import NavSim
 from actionnav.envs.tasks import NavTask, make_task_suite
 from stage1_agent.records import InputError, Task
 
@@ -29,6 +31,31 @@ def sim_first_frame(nav_task: NavTask) -> np.ndarray:
     """The start observation of a sim task: the first frame of an empty route."""
     render = render_route(nav_task, np.zeros((0, 3), np.float32))
     return np.asarray(render.frames[0], dtype=np.uint8)
+
+
+def sim_first_depth(nav_task: NavTask) -> np.ndarray:
+    """(H, W) depth (m, along the view axis) of the head camera at the task's start: the robot's own depth
+    sensor looking at I_0, rendered at I_0's size so its pixels line up with the RGB frame."""
+    sim = NavSim(nav_task.scene(), get_embodiment(nav_task.embodiment), nav_task.start_pose)
+    try:
+        depth, *_ = sim.render_depth()
+    finally:
+        sim.close()
+    return np.asarray(depth, dtype=np.float32)
+
+
+def first_image(task: Task) -> np.ndarray | None:
+    """I_0: the task's image, or for a sim task its rendered start view (the robot's own first look)."""
+    if task.image is not None:
+        return task.image
+    return sim_first_frame(task.sim_task) if task.sim_task is not None else None
+
+
+def first_depth(task: Task) -> np.ndarray | None:
+    """I_0's depth: the task's own depth image, or for a sim task the head camera's; None for a photo without one."""
+    if task.depth is not None:
+        return task.depth
+    return sim_first_depth(task.sim_task) if task.sim_task is not None else None
 
 
 def task_from_nav(nav_task: NavTask, *, with_image: bool = True) -> Task:

@@ -141,12 +141,12 @@ def test_imagine_on_a_sim_task_with_ground_truth(tmp_path):
 @pytest.mark.skipif(not HAS_SIM, reason="actionnav.envs.rehearsal not available")
 def test_sim_refinements_change_the_rehearsal():
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from stage1_agent.generators.sim import SimRehearsalGenerator
+    from stage1_agent.generators.sim import OracleMapRehearsalGenerator
     from stage1_agent.records import MotionPlan, Prompt
     from stage1_agent.tasks import sim_suite
 
     task = next(t for t in sim_suite("g1") if "obstacle" in t.category)
-    gen = SimRehearsalGenerator()
+    gen = OracleMapRehearsalGenerator()  # the clearance asked for is kept from what the planner knows: here, all of it
     ahead = MotionPlan(goal_forward_m=4.0, goal_left_m=0.0)
     a = gen.generate(task, Prompt("", motion=ahead), seed=0)
     b = gen.generate(task, Prompt("", motion=ahead.with_(clearance_m=0.6, speed_scale=0.6)), seed=0)

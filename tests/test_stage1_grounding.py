@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from stage1_agent.grounding import NOMINAL_RANGE_M, ground_plan, instruction_target, route_side
+from stage1_agent.grounding import NOMINAL_RANGE_M, ground_plan
+from stage1_agent.targets import instruction_target, route_side
 from stage1_agent.intent import parse_instruction
 from stage1_agent.memory import LongTermMemory
 from stage1_agent.perception import Camera, sight
@@ -23,9 +24,9 @@ def _row_for_range(rng: float) -> int:
     return int(round(111.5 + f * math.tan(math.atan2(1.2, rng) - math.radians(12.0))))
 
 
-def _image_with_blob(col: int, bottom: int, colour=(217, 31, 31)) -> np.ndarray:
+def _image_with_blob(col: int, bottom: int, colour=(217, 31, 31), height: int = 9) -> np.ndarray:
     img = np.full((224, 224, 3), 128, np.uint8)
-    img[bottom - 8:bottom + 1, col - 5:col + 6] = colour
+    img[bottom - height + 1:bottom + 1, col - 5:col + 6] = colour
     return img
 
 
@@ -156,13 +157,13 @@ def test_lighting_robust_colour_match_finds_a_shadowed_orange_as_orange() -> Non
 
 
 def test_unpainted_obstacle_is_grounded_and_the_route_ends_beyond_it() -> None:
-    from stage1_agent.grounding import BEYOND_M, OBSTACLE_DEPTH_M
+    from stage1_agent.perception.aim import BEYOND_M, obstacle_depth
 
     task = Task("t", "Walk around the pallet and stop on the other side.", "g1")
     target = instruction_target(task.instruction)
     assert (target.kind, target.look, target.beyond) == ("pallet", "cardboard", True)
     plan = ground_plan(MotionPlan(), parse_instruction(task.instruction), task, _image_with_blob(112, _row_for_range(2.0), (111, 83, 54)))
-    want = 2.0 + OBSTACLE_DEPTH_M["pallet"] + BEYOND_M
+    want = 2.0 + obstacle_depth("pallet") + 0.5 * sum(BEYOND_M)
     assert abs(plan.goal_forward_m - want) < 0.35 and plan.grounding_method == "beyond:pallet"
     assert instruction_target("Head toward the nearest pallet.").beyond is False
 
@@ -185,16 +186,18 @@ def _approach_clip(stop_x: float, face_x: float = 3.0, n: int = 24):
 
 def test_arrival_judge_checks_stopping_beyond_an_unpainted_obstacle() -> None:
     from stage1_agent.evaluators.arrival import judge_arrival
-    from stage1_agent.grounding import BEYOND_M, OBSTACLE_DEPTH_M
+    from stage1_agent.perception.aim import BEYOND_M, obstacle_depth
 
     task = Task("t", "Walk around the pallet and stop on the other side.", "g1")
     intent = parse_instruction(task.instruction)
-    goal_x = 3.0 + OBSTACLE_DEPTH_M["pallet"] + BEYOND_M
+    goal_x = 3.0 + obstacle_depth("pallet") + 0.5 * sum(BEYOND_M)
     good = judge_arrival(task, _approach_clip(goal_x), Prompt("x"), intent)
     assert not good.modes
     short = judge_arrival(task, _approach_clip(2.5), Prompt("x"), intent)
     assert "scale_mismatch_short" in short.modes
-    assert abs(short.measurements["goal_correction"][0] - goal_x) < 0.4  # the fix the loop will apply
+    far = 3.0 + obstacle_depth("pallet")  # the fix the loop will apply: into the stretch past the far face
+    assert far + BEYOND_M[0] - 0.8 < short.measurements["goal_correction"][0] < far + BEYOND_M[0] + 0.2
+    assert not judge_arrival(task, _approach_clip(far + BEYOND_M[1] - 0.1), Prompt("x"), intent).modes  # anywhere in it
     long = judge_arrival(task, _approach_clip(goal_x + 1.5), Prompt("x"), intent)
     assert "scale_mismatch_long" in long.modes
 
@@ -213,9 +216,11 @@ def test_a_sighting_against_every_instructed_turn_is_another_landmark() -> None:
     task = Task("t", "Move to the red shelf; you will need to turn left.", "g1")
     intent = parse_instruction(task.instruction)
     row = _row_for_range(3.0)
-    right = ground_plan(MotionPlan(), intent, task, _image_with_blob(190, row))
+    tall = row - 40  # a rack rises above the horizon; a blob that does not is no shelf
+    right = ground_plan(MotionPlan(), intent, task, _image_with_blob(190, row, height=tall))
     assert right.grounding_method == "corner_guess" and right.goal_left_m > 0 and "against the instructed turns" in right.grounding
-    left = ground_plan(MotionPlan(), intent, task, _image_with_blob(40, row))
+    assert "against" not in ground_plan(MotionPlan(), intent, task, _image_with_blob(190, row)).grounding  # not a shelf at all
+    left = ground_plan(MotionPlan(), intent, task, _image_with_blob(40, row, height=tall))
     assert left.grounding_method == "range:shelf" and left.goal_left_m > 0
     u_task = Task("u", "Walk ahead, turn right and then turn right, and stop at the orange door.", "g1")
     u = ground_plan(MotionPlan(), parse_instruction(u_task.instruction), u_task, np.full((224, 224, 3), 128, np.uint8))

@@ -165,15 +165,20 @@ def test_the_pixels_only_judge_sees_a_clip_stop_short_of_its_landmark():
     assert verdicts["half"].measurements["arrival_miss_m"] > 0.6
 
 
-def test_pixel_path_turns_with_the_flow_and_ends_at_the_planned_distance():
+def test_pixel_path_turns_with_the_flow_and_travels_what_the_floor_measured():
     from stage1_agent.evaluators.arrival import pixel_path
 
     yaw = np.r_[np.zeros(10), np.full(10, np.pi / 20)]  # straight, then 90 deg left
-    path = pixel_path(yaw, np.ones(20), length_m=4.0)
+    unread = np.full(20, np.nan)
+    path = pixel_path(yaw, np.ones(20), unread, length_m=4.0)  # no floor reading: the prompt's length
     assert path.shape == (21, 4) and np.allclose(path[0], 0.0)
     assert path[-1, 3] == pytest.approx(np.pi / 2)
     assert np.sum(np.hypot(*np.diff(path[:, :2], axis=0).T)) == pytest.approx(4.0)
     assert path[10, 0] == pytest.approx(2.0) and path[-1, 1] > 1.0  # forward first, then to the left
-    scaled = pixel_path(yaw, np.ones(20), length_m=4.0, goal=(3.0, 4.0))
-    assert np.hypot(*scaled[-1, :2]) == pytest.approx(5.0)
-    assert np.allclose(pixel_path(np.zeros(5), np.zeros(5), 3.0)[:, :2], 0.0)  # no forward flow: no travel
+    floor = np.r_[np.full(14, 0.1), np.zeros(6)]  # the floor says: 1.4 m, then a stall
+    stalled = pixel_path(yaw, np.ones(20), floor, length_m=4.0)
+    assert np.sum(np.hypot(*np.diff(stalled[:, :2], axis=0).T)) == pytest.approx(1.4)  # never stretched to the plan
+    gaps = floor.copy()
+    gaps[3] = np.nan  # an unread pair while the view expands travels the median of the read ones (0.1 m)
+    assert np.sum(np.hypot(*np.diff(pixel_path(yaw, np.ones(20), gaps, 4.0)[:, :2], axis=0).T)) == pytest.approx(1.4)
+    assert np.allclose(pixel_path(np.zeros(5), np.zeros(5), np.full(5, np.nan), 3.0)[:, :2], 0.0)  # no travel

@@ -401,3 +401,47 @@ def test_one_model_backed_backend_is_resident_at_a_time():
     from stage1_agent.residency import memory_plan
 
     assert "one model resident at a time" in memory_plan(loop.components)
+
+
+class UnverifiedJudge:
+    """Nothing wrong that it can see, but the target is one the pixels cannot confirm."""
+
+    name = "unverified"
+
+    def evaluate(self, task: Task, video: Video, prompt: Prompt) -> Evaluation:
+        return Evaluation(Scores(90.0, 100.0, 100.0), Critique(["target_unverified"], blocking=["target_unverified"]))
+
+
+def test_an_unverifiable_target_is_never_accepted_and_not_refined():
+    gen = ScriptedGenerator()
+    result = _loop(UnverifiedJudge(), generators={"scripted": gen}).run(_task())
+    assert not result.passed and result.best_video is not None  # the clip is returned, unaccepted
+    assert result.num_iterations == 1 and len(gen.calls) == 1  # no refinement can confirm it: the search stops
+    assert "cannot be verified" in result.stopped
+
+
+class TurnGuessPrompter:
+    """A turn in place whose target was not in I_0 (the offline grounding's guess from the words)."""
+
+    name = "turn-guess"
+
+    def build_prompt(self, task: Task, generator: str, memory: MemoryView) -> Prompt:
+        from stage1_agent.records import MotionPlan
+
+        plan = MotionPlan(forward=0.0, turn_deg=90.0, goal_forward_m=0.0, goal_left_m=0.0, target="red marker",
+                          grounding_method="turn_instruction:90")
+        return Prompt("turn left", motion=plan, generator=generator)
+
+
+def test_a_turn_whose_target_i0_hides_is_explored_first(monkeypatch):
+    import stage1_agent.loop as loop_mod
+
+    gen = ScriptedGenerator()
+    monkeypatch.setattr(loop_mod, "turn_to_target", lambda task, video, sign: (120.0, "red marker seen at +120"))
+    judge = ScriptedJudge({"PA": 90.0, "PP": 90.0, "VQ": 90.0}, {}, {})
+    loop = ImaginationLoop({"scripted": gen}, TurnGuessPrompter(), judge, RuleOrchestrator(), rules=load_rules())
+    result = loop.run(Task("t", "Turn left toward the red marker and hold still.", "g1", category="turning"))
+    assert gen.calls[0].motion.turn_deg == pytest.approx(175.0) and "explore" in gen.calls[0].edits  # the sweep
+    assert result.iterations[0].refinement == "explore" and result.iterations[0].scores is None  # never a candidate
+    assert gen.calls[1].motion.turn_deg == pytest.approx(120.0) and gen.calls[1].motion.grounding_method == "turn_explored"
+    assert result.passed and result.best_iteration == 2

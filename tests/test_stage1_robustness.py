@@ -8,7 +8,8 @@ import math
 import numpy as np
 
 from stage1_agent.evaluators.arrival import judge_arrival, plan_shortfall
-from stage1_agent.grounding import ground_plan, instruction_target, resolve_target
+from stage1_agent.grounding import ground_plan
+from stage1_agent.targets import instruction_target, resolve_target
 from stage1_agent.intent import parse_instruction
 from stage1_agent.memory import LongTermMemory, MemoryView, ShortTermMemory, load_rules
 from stage1_agent.orchestrators.candidates import allowed
@@ -50,11 +51,11 @@ def test_a_turn_in_place_that_names_a_corridor_does_not_walk() -> None:
     assert (plan.goal_forward_m, plan.goal_left_m) == (0.0, 0.0)
 
 
-def test_turn_target_never_seen_is_abstained_from() -> None:
+def test_turn_target_never_seen_is_not_verified_and_not_charged_as_a_turn_error() -> None:
     task = Task("t", "Turn left toward the red marker and hold still.", "g1")
     intent = parse_instruction(task.instruction)
     unseen = judge_arrival(task, _turn_clip(90.0), Prompt("x"), intent)
-    assert not unseen.modes and unseen.measurements.get("arrival_abstained")
+    assert set(unseen.modes) == {"target_unverified"} and unseen.measurements.get("arrival_abstained")
 
 
 def test_turn_ends_facing_a_seen_target_and_ignores_one_on_the_wrong_side() -> None:

@@ -24,7 +24,7 @@ from actionnav.envs.tasks import NavTask
 MAX_RANGE_M = 15.0  # depth beyond this (or the far plane) says nothing reliable
 FLOOR_M, CEILING_MARGIN_M = 0.08, 0.15  # points this close to the floor or the ceiling are not obstacles
 HALF_EXTENT_M = 14.0  # the grid covers this far around the start in x and y
-SHADOW_M = 1.2  # how deep an object is assumed to be behind its visible face (a pallet is ~1.1 m)
+SHADOW_M = 1.6  # how deep an object is assumed to be behind its visible face (a pallet turned off the way: ~1.4 m)
 DEPTH_SIZE = 160  # depth image side (px): finer than a 0.1 m cell at the useful ranges
 
 

@@ -4,7 +4,7 @@ The judge looks for the named landmark's colour in the clip's own frames. Seen u
 clip) its floor range is far more accurate than the first-image estimate the plan was built from, so
 each sighting, placed with the clip's camera path, re-locates the landmark; the clip is then judged
 by where it stops relative to that. The path is the rehearsal's own (oracle judge) or, from pixels
-only, `pixel_path`: the flow's headings with the prompt's path length. The verdicts are the paper's failure modes:
+only, `pixel_path`: the flow's headings with the floor's measured travel. The verdicts are the paper's failure modes:
 `scale_mismatch_short` (stopped early), `scale_mismatch_long` (passed it), `target_not_seen`, and for
 turns `under_turn` / `over_turn` from where the landmark sits in the last frame; a miss on a route
 that stopped well short of its own plan is `route_stalled`. Each comes with a measured correction (a
@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 
 from stage1_agent.failure_modes import PENALTY, Graded
-from stage1_agent.grounding import BEYOND_M, OBSTACLE_DEPTH_M, instruction_target, on_route_side, resolve_target, route_side
+from stage1_agent.perception.aim import BEYOND_M, obstacle_depth
+from stage1_agent.targets import instruction_target, on_route_side, resolve_target, route_side
 from stage1_agent.intent import Intent
 from stage1_agent.perception import camera_for, sight, sight_all
 from stage1_agent.records import Prompt, Task, Video
@@ -61,7 +62,8 @@ def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stri
     first = video.frames[0] if len(video.frames) else None
     target = resolve_target(instruction_target(task.instruction), first, camera_for(task.embodiment, _start_z(poses_raw, task)))
     if not target.look or poses_raw is None or len(poses_raw) != len(video.frames):
-        return ArrivalVerdict(note="arrival unverifiable (no landmark it can find in pixels, or no camera path)")
+        return ArrivalVerdict(modes={"target_unverified": PENALTY["target_unverified"]},
+                              note="arrival unverifiable (no landmark it can find in pixels, or no camera path)")
     poses = _start_frame(np.asarray(poses_raw, dtype=np.float64))
     moves = intent.moves
     last = len(video.frames) - 1
@@ -71,7 +73,7 @@ def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stri
         return _judge_beyond(poses, [(k, sight_all(video.frames[k], target.look, cams[k])) for k in idx], last, target)
     sightings = []
     for k in idx:
-        s = sight(video.frames[k], target.look, cams[k])
+        s = sight(video.frames[k], target.look, cams[k], kind=target.kind)
         if s is not None:
             sightings.append((k, s))
     if not moves:
@@ -85,22 +87,25 @@ def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stri
     return _judge_approach(poses, sightings, last, target)
 
 
-def pixel_path(yaw: np.ndarray, expansion: np.ndarray, length_m: float, goal: tuple[float, float] | None = None) -> np.ndarray:
-    """(N, 4) camera path (x fwd, y left, 0, yaw) estimated from pixels and the prompt, for a judge that
-    reads no generator fact: the heading integrates the flow's yaw of each of the N-1 frame pairs, and
-    the prompt's path length is shared out along it in proportion to each pair's forward expansion; with
-    the prompt's goal offset, the path is scaled to end as far out as that goal. A clip that does not go
-    where its prompt says is placed off by that factor; a landmark still in view at the end is judged
-    from the last frame's own range, which the path does not enter."""
+def pixel_path(yaw: np.ndarray, expansion: np.ndarray, travel: np.ndarray, length_m: float) -> np.ndarray:
+    """(N, 4) camera path (x fwd, y left, 0, yaw) estimated from pixels alone, for a judge that reads no
+    generator fact: the heading integrates the flow's yaw of each of the N-1 frame pairs, and each pair's
+    forward travel is what the floor's flow measured (metres, `flow.measure_clip` with the camera). Pairs the
+    floor could not be read on travel at the median of those that could while the view expands. Only when
+    most pairs have no floor reading is the prompt's path length shared out in proportion to the expansion;
+    the path is never stretched to end at the plan's goal, so a clip that stalls shows where it stalled."""
     yaw = np.asarray(yaw, dtype=np.float64)
     fwd = np.clip(np.asarray(expansion, dtype=np.float64), 0.0, None)
-    steps = fwd / fwd.sum() * length_m if fwd.sum() > 0 else np.zeros_like(fwd)
+    travel = np.asarray(travel, dtype=np.float64)
+    known = np.isfinite(travel)
+    if known.size and known.mean() >= 0.5:
+        typical = float(np.median(np.clip(travel[known], 0.0, None)))
+        steps = np.where(known, np.clip(travel, 0.0, None), np.where(fwd > 0, typical, 0.0))
+    else:
+        steps = fwd / fwd.sum() * length_m if fwd.sum() > 0 else np.zeros_like(fwd)
     heading = np.concatenate([[0.0], np.cumsum(yaw)])
     mid = 0.5 * (heading[:-1] + heading[1:])
     xy = np.vstack([[0.0, 0.0], np.cumsum(steps[:, None] * np.stack([np.cos(mid), np.sin(mid)], axis=1), axis=0)])
-    reach, planned = float(np.linalg.norm(xy[-1])), float(np.hypot(*goal)) if goal is not None else 0.0
-    if reach > 0.1 and planned > 0.1:
-        xy *= planned / reach
     return np.column_stack([xy, np.zeros(len(heading)), heading])
 
 
@@ -138,21 +143,23 @@ def _judge_approach(poses: np.ndarray, sightings: list, last: int, target) -> Ar
 
 
 def _charge_miss(v: ArrivalVerdict, goal: np.ndarray, final_xy: np.ndarray, forward: np.ndarray, k: int,
-                 where: str) -> ArrivalVerdict:
-    """Record how far the clip stops from `goal` and charge a scale mismatch beyond the tolerance."""
+                 where: str, tol_m: float = ARRIVE_TOL_M) -> ArrivalVerdict:
+    """Record how far the clip stops from `goal` and charge a scale mismatch beyond `tol_m`."""
     d = goal - final_xy
     ahead = float(d @ forward)
     miss = float(np.linalg.norm(d))
     v.measurements.update(arrival_miss_m=round(miss, 3), arrival_ahead_m=round(ahead, 3),
                           goal_correction=[round(float(goal[0]), 3), round(float(goal[1]), 3)], relocated_from_frame=int(k))
-    if miss > ARRIVE_TOL_M:
+    if miss > tol_m:
         mode = "scale_mismatch_short" if ahead > 0 else "scale_mismatch_long"
-        v.modes[mode] = MISSED_GOAL(miss - ARRIVE_TOL_M)
+        v.modes[mode] = MISSED_GOAL(miss - tol_m)
         v.note = f"{mode}: stops {miss:.2f} m from {where}"
     return v
 
 
 TRACK_RADIUS_M = 1.5  # a later blob within this of the first sighting's floor point is the same obstacle
+BEYOND_TOL_M = 0.6  # what a flat-ground range of the near face and a floor-read path may be off by (the stretch is widened by it)
+STRETCH_TOL_M = 0.1  # a stop this far outside the widened stretch is a miss
 
 
 def _floor_point(pose: np.ndarray, s) -> np.ndarray:
@@ -187,12 +194,19 @@ def _judge_beyond(poses: np.ndarray, per_frame: list, last: int, target) -> Arri
         return v
     k, s = min(track, key=lambda ks: (ks[1].range_m, -ks[0]))
     # The way in is the obstacle's direction as first seen (a close look from beside it sees a side face);
-    # the closest look fixes how far along that line its near face is.
+    # the closest look fixes how far along that line its near face is. The words say only "the other side",
+    # so any stop in the stretch such routes end in (BEYOND_M past the far face, widened by what a pixel
+    # range can tell) arrives; a stop outside it is charged against the stretch's nearer end.
     u = anchor - poses[0, :2]
     u = u / max(float(np.linalg.norm(u)), 1e-6)
-    along = float((_floor_point(poses[k], s) - poses[0, :2]) @ u)
-    goal = poses[0, :2] + u * (along + OBSTACLE_DEPTH_M.get(target.kind or "", 1.0) + BEYOND_M)
-    return _charge_miss(v, goal, poses[last, :2], u, k, f"{BEYOND_M:.1f} m past the re-located {target.label}")
+    far = float((_floor_point(poses[k], s) - poses[0, :2]) @ u) + obstacle_depth(target.kind or "")
+    lo, hi = far + BEYOND_M[0] - BEYOND_TOL_M, far + BEYOND_M[1] + BEYOND_TOL_M
+    final = poses[last, :2] - poses[0, :2]
+    along = float(final @ u)
+    v.measurements["beyond_stretch_m"] = [round(lo, 3), round(hi, 3)]
+    goal = poses[0, :2] + u * float(np.clip(along, lo, hi))
+    return _charge_miss(v, goal, poses[last, :2], u, k, f"the stretch {lo:.1f}-{hi:.1f} m past the re-located {target.label}",
+                        tol_m=STRETCH_TOL_M)
 
 
 MIN_ASKED_TURN_DEG = 20.0  # "turn left toward X": X lies at least this far round on the asked side
@@ -214,7 +228,8 @@ def _judge_turn(poses: np.ndarray, sightings: list, last: int, prompt: Prompt, l
         # the turn is judged from the instruction by the flow checks alone; charging a turn error here
         # only makes the loop keep turning past a target it cannot see.
         v.measurements.update(turned_deg=round(turned, 1), arrival_abstained=True)
-        v.note = f"{label} never in view; facing it is not verifiable, arrival abstained"
+        v.modes["target_unverified"] = PENALTY["target_unverified"]
+        v.note = f"{label} never in view; facing it is not verifiable"
         return v
     final = [s for k, s in sightings if k == last]
     if final:
@@ -234,12 +249,13 @@ def _judge_turn(poses: np.ndarray, sightings: list, last: int, prompt: Prompt, l
 STALL_M = 1.0  # a clip ending this much short of its own plan's goal (past any asked stop distance) stalled
 
 
-def plan_shortfall(video: Video, prompt: Prompt, intent: Intent) -> float | None:
+def plan_shortfall(video: Video, prompt: Prompt, intent: Intent, path: np.ndarray | None = None) -> float | None:
     """How far (m) the clip stops short of the goal its own prompt plans (start frame, less the asked
-    stopping distance); None when the route does not move or has no planned goal or camera path.
-    Compares the clip with its prompt only (prompt adherence), never with the task's goal."""
+    stopping distance); None when the route does not move or has no planned goal or camera path (`path`
+    stands in for a rehearsal's, as in `judge_arrival`). Compares the clip with its prompt only (prompt
+    adherence), never with the task's goal."""
     m = prompt.motion
-    poses_raw = video.info.get("poses")
+    poses_raw = video.info.get("poses") if path is None else path
     if not intent.moves or m.goal_forward_m is None or m.goal_left_m is None or poses_raw is None or len(poses_raw) < 2:
         return None
     goal = np.array([m.goal_forward_m, m.goal_left_m], dtype=np.float64)

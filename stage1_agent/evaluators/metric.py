@@ -16,10 +16,11 @@ from typing import Any
 import numpy as np
 
 from stage1_agent.evaluators.arrival import judge_arrival, name_stall, pixel_path, plan_shortfall
-from stage1_agent.failure_modes import BY_NAME, PENALTY, Graded
+from stage1_agent.failure_modes import BLOCKING, BY_NAME, PENALTY, Graded
 from stage1_agent.flow import ClipMotion, measure_clip
 from stage1_agent.intent import Intent, parse_instruction
 from stage1_agent.kinematics import Limits, limits_for
+from stage1_agent.perception import camera_for
 from stage1_agent.records import SCORE_KEYS, Critique, Evaluation, Prompt, Scores, Task, Video
 
 
@@ -43,7 +44,9 @@ class MetricThresholds:
 
 # Charges that grow with how far past its threshold a measurement is (fixed charges are the table's).
 TURN_SIZE = Graded(base=12.0, slope=50.0, cap=45.0)  # per log2(measured / asked turn) past turn_tolerance
-UNWANTED_TURN = Graded(base=15.0, slope=0.6, cap=45.0)  # per degree of turn past 25
+UNWANTED_TURN = Graded(base=15.0, slope=0.6, cap=45.0)  # per degree of turn past 25 (a route along a path)
+STRAIGHT_TURN_MAX_DEG = 12.0  # a straight instruction's clip may turn less than this (aiming, gait sway)
+STRAIGHT_TURN = Graded(base=62.0, slope=1.0, cap=80.0)  # per degree past it: fails adherence alone
 YAW_RATE = Graded(base=20.0, slope=20.0, cap=40.0)  # per fraction of yaw rate over margin * omega_max
 INCOHERENCE = Graded(base=10.0, slope=6.0, cap=45.0)  # per unit of warp residual past residual_ok
 FLICKER = Graded(base=10.0, slope=8.0, cap=40.0)  # per unit of flicker past flicker_ok
@@ -86,8 +89,12 @@ def turn_penalties(intent: Intent, turn: float, tolerance: float) -> dict[str, f
         return {}
     if intent.stay:  # asked not to move: any clear turn fails adherence
         return {"unwanted_turn": STAY_MOVED} if abs(turn) > 15.0 else {}
-    if abs(turn) > (70.0 if intent.avoid or intent.follow_path else 25.0):
-        return {"unwanted_turn": UNWANTED_TURN(abs(turn) - 25.0)}
+    if intent.avoid:  # a route round an obstacle ends heading wherever the way past it leads
+        return {}
+    if intent.follow_path:
+        return {"unwanted_turn": UNWANTED_TURN(abs(turn) - 25.0)} if abs(turn) > 70.0 else {}
+    if abs(turn) >= STRAIGHT_TURN_MAX_DEG:  # a straight route that turns this much ends somewhere else
+        return {"unwanted_turn": STRAIGHT_TURN(abs(turn) - STRAIGHT_TURN_MAX_DEG)}
     return {}
 
 
@@ -145,7 +152,9 @@ class MetricEvaluator:
         if not self.use_sim_facts:  # pixels only: nothing the generator reported about its clip is read
             video = Video(video.frames, video.fps, video.generator)
         lim = limits_for(task.embodiment)
-        flow = measure_clip(video.frames, video.fps, lim.fovy_deg)
+        cam = camera_for(task.embodiment)
+        flow = measure_clip(video.frames, video.fps, lim.fovy_deg,
+                            camera=None if task.embodiment == "drone" else (cam.height_m, cam.pitch_deg))
         yaw, exp, lat = (flow.series(k) for k in ("yaw", "expansion", "lateral_parallax"))
         c = _Clip(task, video, prompt, parse_instruction(task.instruction), lim, flow,
                   active=flow.series("magnitude") > self.th.active_px, turn=float(np.rad2deg(yaw.sum())),
@@ -281,16 +290,15 @@ def _arrival(c: _Clip, modes: dict[str, float]) -> dict[str, Any]:
     frames, into `modes`; a miss on a route that stalled short of its own plan is renamed for that."""
     path = None
     if "poses" not in c.video.info and c.task.embodiment != "drone":  # pixels only: the path from the flow
-        plan = c.prompt.motion
-        goal = None if plan.goal_forward_m is None or plan.goal_left_m is None else (plan.goal_forward_m, plan.goal_left_m)
-        path = pixel_path(c.flow.series("yaw"), c.flow.series("expansion"), plan.distance_m, goal)
+        path = pixel_path(c.flow.series("yaw"), c.flow.series("expansion"), c.flow.series("floor_speed"),
+                          c.prompt.motion.distance_m)
     arrival = judge_arrival(c.task, c.video, c.prompt, c.intent, path=path)
     for mode, pen in arrival.modes.items():
         _charge_max(modes, mode, pen)
     m = dict(arrival.measurements)
     if arrival.note:
         m["arrival"] = arrival.note
-    shortfall = plan_shortfall(c.video, c.prompt, c.intent)
+    shortfall = plan_shortfall(c.video, c.prompt, c.intent, path=path)
     m["plan_shortfall_m"] = None if shortfall is None else round(shortfall, 3)
     name_stall(modes, shortfall)
     return m
@@ -308,7 +316,10 @@ def _verdict(modes: dict[str, float], m: dict[str, Any]) -> Evaluation:
     notes = "; ".join(f"{k} (-{modes[k]:.0f})" for k in ordered) or "no failure mode detected"
     if m["abstained"]:  # not enough texture to tell: no penalty, but said out loud
         notes += "; abstained (flow unreliable): " + ", ".join(m["abstained"])
-    return Evaluation(scores=scores, critique=Critique(ordered, notes, m), raw="")
+    blocking = [k for k in ordered if k in BLOCKING]
+    if blocking:
+        notes += f"; not acceptable ({', '.join(blocking)})"
+    return Evaluation(scores=scores, critique=Critique(ordered, notes, m, blocking), raw="")
 
 
 class OracleMetricEvaluator(MetricEvaluator):

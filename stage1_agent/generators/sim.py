@@ -27,13 +27,14 @@ from actionnav.envs.expert import KnownMap
 from actionnav.envs.first_view import first_view_grid, first_view_points
 from actionnav.envs.planning import build_grid
 from actionnav.envs.rehearsal import plan_route, render_route
-from actionnav.envs.tasks import NavTask
+from actionnav.envs.tasks import PLANNER_CLEARANCE, NavTask
 from actionnav.schema import FPS
 from stage1_agent.records import GenerationFailed, Prompt, Task, Video
 
 WORLDS = ("first_view", "oracle")  # what the route is planned on: the first frame's obstacles, or the true map
 GOALS = ("plan", "oracle")  # where it ends: the plan's goal estimate, or the task's true goal
 UNGROUNDED = "ungrounded_plan"
+GOAL_SHIFT_M = 1.5  # how far a goal inside a known obstacle may move to the nearest free spot
 
 
 class SimRehearsalGenerator:
@@ -75,7 +76,8 @@ class SimRehearsalGenerator:
         c, s = math.cos(yaw), math.sin(yaw)
         gx = x + c * plan.goal_forward_m - s * plan.goal_left_m
         gy = y + s * plan.goal_forward_m + c * plan.goal_left_m
-        gx, gy = _reachable(nav_task, (x, y), (gx, gy), known_map)
+        margin = PLANNER_CLEARANCE if plan.clearance_m is None else plan.clearance_m
+        gx, gy = _reachable(nav_task, (x, y), (gx, gy), known_map, margin)
         goal = nav_task.goal
         yaw_goal = None
         if math.hypot(plan.goal_forward_m, plan.goal_left_m) < 1e-6 and plan.turn_deg:
@@ -139,16 +141,30 @@ class OracleGoalRehearsalGenerator(SimRehearsalGenerator):
 
 
 def _reachable(nav_task: NavTask, start: tuple[float, float], goal: tuple[float, float],
-               known_map: KnownMap | None = None) -> tuple[float, float]:
-    """Pull an estimated goal that lies inside a known wall or obstacle back toward the start until free.
+               known_map: KnownMap | None = None, margin_m: float = PLANNER_CLEARANCE) -> tuple[float, float]:
+    """Move an estimated goal that lies inside a known wall or obstacle to the nearest free spot around it.
 
-    A monocular estimate can land behind a shelf face; a planner asked to go there would give up and
-    drive straight at it, so the rehearsal stops at the nearest free point on the way instead. Only the
-    obstacles the planner knows count (`known_map`; default: the true scene).
+    A monocular estimate can land behind a shelf face or in the shadow an obstacle casts in the first view; a
+    planner asked to go there would give up and drive straight at it. The goal moves to the nearest free cell
+    (round the obstacle, not back toward the start, which would stop the route in front of it), or, when no
+    free cell lies within `GOAL_SHIFT_M`, to the last free point on the way. Free means free for the planner
+    (the robot's radius plus the clearance `margin_m` it will keep), and only the obstacles it knows count
+    (`known_map`; default: the true scene).
     """
-    inflate = get_embodiment(nav_task.embodiment).radius + 0.05
+    inflate = get_embodiment(nav_task.embodiment).radius + margin_m
     grid = known_map(inflate) if known_map is not None else build_grid(nav_task.scene(), inflate)
     s, g = np.asarray(start, float), np.asarray(goal, float)
+    if grid.clearance_at(g) >= grid.inflate:
+        return float(g[0]), float(g[1])
+    gi, gj = grid.to_cell(g)
+    r = int(math.ceil(GOAL_SHIFT_M / grid.resolution))
+    ii, jj = np.mgrid[max(0, gi - r):gi + r + 1, max(0, gj - r):gj + r + 1]
+    ii, jj = np.clip(ii, 0, grid.shape[0] - 1), np.clip(jj, 0, grid.shape[1] - 1)
+    free = grid.clearance[ii, jj] >= grid.inflate
+    if free.any():
+        d = np.hypot(ii - gi, jj - gj)
+        k = int(np.argmin(np.where(free, d, np.inf)))
+        return tuple(float(v) for v in grid.to_world(int(ii.flat[k]), int(jj.flat[k])))
     for t in np.linspace(1.0, 0.0, 41):
         p = s + t * (g - s)
         if grid.clearance_at(p) >= grid.inflate:

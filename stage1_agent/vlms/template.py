@@ -6,18 +6,8 @@ from stage1_agent.grounding import ground_plan
 from stage1_agent.intent import parse_instruction
 from stage1_agent.memory import MemoryView
 from stage1_agent.records import Prompt, Task
+from stage1_agent.tasks import first_depth, first_image
 from stage1_agent.vlms.motion_text import BASE_NEGATIVE, describe, plan_from_intent
-
-
-def first_image(task: Task):
-    """I_0: the task's image, or for a sim task its rendered start view (the robot's own first look)."""
-    if task.image is not None:
-        return task.image
-    if task.sim_task is not None:
-        from stage1_agent.tasks import sim_first_frame
-
-        return sim_first_frame(task.sim_task)
-    return None
 
 
 class TemplatePrompter:
@@ -32,7 +22,7 @@ class TemplatePrompter:
         intent = parse_instruction(task.instruction)
         plan = plan_from_intent(intent, task.embodiment)
         if self.ground:
-            plan = ground_plan(plan, intent, task, first_image(task))
+            plan = ground_plan(plan, intent, task, first_image(task), first_depth(task))
         negatives = [BASE_NEGATIVE, *memory.long_term.negatives(task.embodiment)[: self.max_memory_negatives]]
         seen: list[str] = []
         for phrase in ", ".join(negatives).split(","):

@@ -1,0 +1,118 @@
+"""Where a route that ends at a landmark should stop, from what I_0's depth shows around it.
+
+"At the shelf" is not inside it: the robot stops at the free spot nearest the landmark's middle that keeps a
+comfortable clearance from everything depth shows (a marker's centre, since a pad is walked onto; the aisle
+beside a rack's middle; a doorway). Seen faces are taken to hide up to `SHADOW_M` of object behind them, so
+a goal never lands in what could be the back of a pallet.
+"""
+
+from __future__ import annotations
+
+
+import cv2
+import numpy as np
+
+from actionnav.envs.first_view import SHADOW_M  # the depth of object assumed behind a seen face, as the world's planner
+from stage1_agent.perception.instances import free_run
+
+RESOLUTION_M = 0.1
+COMFORT_M = 0.27  # clearance beyond the robot's radius at which "at the landmark" ends
+SEARCH_M = 2.5  # how far from the landmark's middle a stopping spot may be
+# Footprint sides (m) of unpainted obstacles an instruction may name; the one across the line of sight is
+# measured, the other is then the depth the route must pass.
+FOOTPRINT_M = {"pallet": (1.2, 1.0), "box": (0.7, 0.7), "chair": (0.48, 0.48), "table": (0.8, 1.6),
+               "cart": (1.0, 0.6), "bed": (0.96, 2.0)}
+BEYOND_M = (1.3, 2.6)  # "stop on the other side": how far past the far face such a route ends
+AISLE_END_PAST_M = 0.8  # an aisle's end lies this far past the last rack face beside the way
+CORRIDOR_END_SHORT_M = 0.3  # a corridor's end is this far before its far wall
+
+
+class ViewMap:
+    """Obstacles of I_0 (with their shadows) on a grid in the start frame, and each cell's clearance."""
+
+    def __init__(self, obstacles: np.ndarray, extent_m: float = 16.0) -> None:
+        self.obstacles = obstacles
+        self.origin = np.array([-2.0, -extent_m])
+        n_x, n_y = int((extent_m + 2.0) / RESOLUTION_M) + 1, int(2 * extent_m / RESOLUTION_M) + 1
+        occ = np.zeros((n_y, n_x), np.uint8)
+        if len(obstacles):
+            away = obstacles / np.maximum(np.linalg.norm(obstacles, axis=1, keepdims=True), 1e-6)
+            steps = np.arange(0.0, SHADOW_M + 1e-9, RESOLUTION_M)
+            pts = (obstacles[:, None] + away[:, None] * steps[None, :, None]).reshape(-1, 2)
+            j, i = self._cells(pts)
+            ok = (i >= 0) & (i < n_y) & (j >= 0) & (j < n_x)
+            occ[i[ok], j[ok]] = 1
+        free = np.where(occ > 0, 0, 255).astype(np.uint8)
+        cells = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) if occ.any() else np.full(occ.shape, 1e6)
+        self.clearance = np.maximum(cells.astype(np.float64) - 0.5, 0.0) * RESOLUTION_M
+
+    def _cells(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ij = np.round((pts - self.origin) / RESOLUTION_M).astype(int)
+        return ij[:, 0], ij[:, 1]
+
+    def stop_near(self, centre: np.ndarray, radius_m: float, cone_deg: float = 180.0,
+                  comfort_m: float | None = None, ahead_weight: float = 0.0) -> np.ndarray | None:
+        """The spot nearest `centre` with `radius_m` + COMFORT_M (or `comfort_m`) of clearance, within SEARCH_M
+        of it and `cone_deg` of straight ahead; `ahead_weight` (per metre off the way ahead) favours spots
+        on the line of a straight route."""
+        ny, nx = self.clearance.shape
+        jj, ii = np.meshgrid(np.arange(nx), np.arange(ny))
+        xy = np.stack([self.origin[0] + jj * RESOLUTION_M, self.origin[1] + ii * RESOLUTION_M], axis=-1)
+        d = np.linalg.norm(xy - centre[None, None], axis=-1)
+        ok = (self.clearance >= radius_m + (COMFORT_M if comfort_m is None else comfort_m)) & (d <= SEARCH_M) & (xy[..., 0] > 0.0)
+        ok &= np.abs(np.degrees(np.arctan2(xy[..., 1], xy[..., 0]))) <= cone_deg
+        if not ok.any():
+            return None
+        # Nearest the middle; between equally near spots, the one nearer the robot (the side it sees).
+        score = np.where(ok, d + 0.01 * np.linalg.norm(xy, axis=-1) + ahead_weight * np.abs(xy[..., 1]), np.inf)
+        i, j = np.unravel_index(int(np.argmin(score)), score.shape)
+        return xy[i, j]
+
+    def hit(self, bearing_deg: float, radius_m: float) -> float:
+        """How far ahead along `bearing_deg` the robot's disc meets a seen obstacle."""
+        return free_run(self.obstacles, bearing_deg, radius_m)
+
+
+def corridor_end(view: ViewMap, radius_m: float, aisle: bool) -> tuple[np.ndarray, str]:
+    """The end of the aisle or corridor the robot faces: past the last rack face beside the way (an aisle;
+    racks end a cross aisle's width, 2.4-2.9 m, before the far wall), or just short of the far wall (a corridor)."""
+    wall = view.hit(0.0, radius_m) + radius_m
+    if not aisle:
+        return np.array([wall - CORRIDOR_END_SHORT_M, 0.0]), f"far wall {wall:.2f} m ahead"
+    obs = view.obstacles
+    ends = []
+    for sign in (1.0, -1.0):
+        side = np.sort(obs[(obs[:, 0] > 0.3) & (obs[:, 0] < wall - 1.0) & (sign * obs[:, 1] > radius_m) & (sign * obs[:, 1] < 2.0), 0])
+        if len(side):
+            gaps = np.flatnonzero(np.diff(side) > 0.6)  # the side structure runs on without a break up to here
+            ends.append(float(side[gaps[0]] if len(gaps) else side[-1]))
+    end = float(np.clip(max(ends) + AISLE_END_PAST_M, wall - 2.1, wall - 1.6)) if ends else wall - 1.85
+    return np.array([end, 0.0]), f"far wall {wall:.2f} m ahead, rack faces beside the way end {max(ends, default=float('nan')):.2f} m"
+
+
+def object_ahead(view: ViewMap, half_width_m: float) -> tuple[np.ndarray, float] | None:
+    """The first thing depth shows in a lane of `half_width_m` either side of the way ahead: (its near face's
+    middle, forward / left), and its distance; None when the lane is clear."""
+    obs = view.obstacles
+    lane = obs[(obs[:, 0] > 0.2) & (np.abs(obs[:, 1]) < half_width_m)]
+    if not len(lane):
+        return None
+    near = float(lane[:, 0].min())
+    face = lane[lane[:, 0] < near + 0.5]
+    return np.array([near, float(np.median(face[:, 1]))]), near
+
+
+def beyond(view: ViewMap, kind: str) -> tuple[float, float] | None:
+    """(near face, depth along the way) of the obstacle a route goes past: the first thing depth shows
+    straight ahead, as deep as the kind's footprint turned a little off the way (its mean side, +0.1 m)."""
+    near = view.hit(0.0, 0.02) + 0.05
+    if near >= 12.0:
+        return None
+    return near, obstacle_depth(kind)
+
+
+def obstacle_depth(kind: str) -> float:
+    """How deep (m) an obstacle of this kind is along a route past it: its footprint's mean side, turned a
+    little off the way (+0.1 m)."""
+    sides = FOOTPRINT_M.get(kind, (1.0, 1.0))
+    return 0.5 * (sides[0] + sides[1]) + 0.1

@@ -1,0 +1,114 @@
+"""Perception for Stage I: I_0's depth lifted into the start frame, instances by paint, kind and ordinal, where
+a route stops at them, what a clip's pixels say about a blob's kind, and the floor's measured travel."""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import pytest
+
+from actionnav.envs.tasks import NavTask, make_task_suite
+from stage1_agent.depth_grounding import ground_in_depth
+from stage1_agent.intent import parse_instruction
+from stage1_agent.perception import Camera, camera_for, lift, sight_all
+from stage1_agent.perception.aim import ViewMap
+from stage1_agent.perception.instances import find_instances, obstacle_points
+from stage1_agent.perception.sighting import horizon_row
+from stage1_agent.records import MotionPlan
+from stage1_agent.targets import instruction_target
+from stage1_agent.tasks import first_depth, first_image, task_from_nav
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def _start_frame(task: NavTask, xy: tuple[float, float]) -> np.ndarray:
+    """World (x, y) -> (forward, left) from the task's start pose (the test's truth, never the code's)."""
+    x, y, _, yaw = task.start_pose
+    c, s = math.cos(yaw), math.sin(yaw)
+    dx, dy = xy[0] - x, xy[1] - y
+    return np.array([c * dx + s * dy, -s * dx + c * dy])
+
+
+def _by_id(task_id: str) -> NavTask:
+    split, cat = task_id.split("_")[1], task_id.split("_", 2)[2].rsplit("_", 1)[0]
+    return next(t for t in make_task_suite("g1", split, cat) if t.task_id == task_id)
+
+
+def _seen(nav: NavTask):
+    task = task_from_nav(nav, with_image=False)
+    image, depth = first_image(task), first_depth(task)
+    return task, image, depth, lift(depth, camera_for(nav.embodiment))
+
+
+def test_lifted_depth_puts_the_floor_at_zero_and_a_marker_where_the_scene_has_it():
+    nav = next(t for t in make_task_suite("g1", "train", "straight_line") if t.landmark and t.landmark.startswith("marker"))
+    _, image, depth, points = _seen(nav)
+    assert depth.shape == image.shape[:2] and points.shape == (*depth.shape, 3)
+    assert abs(float(np.nanmedian(points[-10:, :, 2]))) < 0.02  # the bottom rows see the floor
+    colour = nav.landmark.split("_")[1]
+    markers = [i for i in find_instances(image, points, colour) if i.kind == "marker"]
+    truth = _start_frame(nav, nav.scene().landmark(nav.landmark).position)
+    assert markers and min(np.linalg.norm(np.asarray(i.centre) - truth) for i in markers) < 0.25
+
+
+def test_one_paint_on_a_door_and_on_a_floor_pad_is_told_apart_by_shape():
+    # In this hospital start view the blue door frame and the blue marker are both in sight.
+    nav = _by_id("g1_train_path_following_001")
+    _, image, _, points = _seen(nav)
+    kinds = {i.kind: i for i in find_instances(image, points, "blue")}
+    assert {"marker", "door"} <= set(kinds)
+    assert kinds["marker"].top_m < 0.06 and kinds["door"].top_m > 2.0
+    for name, inst in (("marker_blue", kinds["marker"]),):
+        assert np.linalg.norm(np.asarray(inst.centre) - _start_frame(nav, nav.scene().landmark(name).position)) < 0.3
+
+
+def test_two_racks_of_one_row_are_two_shelves_and_the_ordinal_picks_one():
+    nav = _by_id("g1_train_straight_line_005")  # "the first orange shelf": its row is split in two racks
+    task, image, depth, points = _seen(nav)
+    shelves = [i for i in find_instances(image, points, "orange") if i.kind == "shelf"]
+    assert len(shelves) == 2
+    first = ground_in_depth(MotionPlan(), parse_instruction(task.instruction), task, instruction_target(task.instruction),
+                            image, depth, camera_for("g1"))
+    truth = _start_frame(nav, nav.goal.position)
+    assert first is not None and first.grounding_method == "depth:shelf"
+    assert math.hypot(first.goal_forward_m - truth[0], first.goal_left_m - truth[1]) < 0.5
+
+
+@pytest.mark.parametrize("task_id", ["g1_train_straight_line_003", "g1_train_obstacle_avoidance_004"])
+def test_depth_grounding_lands_near_the_true_goal(task_id):
+    nav = _by_id(task_id)
+    task, image, depth, _ = _seen(nav)
+    plan = ground_in_depth(MotionPlan(), parse_instruction(task.instruction), task, instruction_target(task.instruction),
+                           image, depth, camera_for("g1"))
+    truth = _start_frame(nav, nav.goal.position)
+    assert plan is not None and plan.grounding_method.startswith("depth")
+    assert math.hypot(plan.goal_forward_m - truth[0], plan.goal_left_m - truth[1]) < 0.6
+
+
+def test_a_stopping_spot_keeps_clear_of_what_depth_shows_and_of_its_shadow():
+    wall = np.stack([np.full(40, 3.0), np.linspace(-2.0, 2.0, 40)], axis=1)  # a face 3 m ahead
+    view = ViewMap(wall)
+    spot = view.stop_near(np.array([3.5, 0.0]), radius_m=0.25)  # a landmark behind the face
+    assert spot is not None and spot[0] < 3.0 - 0.5  # in front of it, not in the shadow behind
+    assert view.hit(0.0, 0.25) == pytest.approx(3.0 - 0.25, abs=0.06)
+    assert ViewMap(np.zeros((0, 2))).hit(0.0, 0.25) > 10.0
+
+
+def test_a_blob_above_the_horizon_is_no_floor_pad():
+    cam = Camera(75.0, 1.2, -12.0)
+    row = int(horizon_row(cam, 224))
+    img = np.full((224, 224, 3), 128, np.uint8)
+    img[row + 30:row + 40, 100:124] = (217, 31, 31)  # a pad on the floor
+    img[row - 40:row + 20, 20:30] = (217, 31, 31)  # a tall jamb
+    assert len(sight_all(img, "red", cam)) == 2
+    pads = sight_all(img, "red", cam, kind="marker")
+    tall = sight_all(img, "red", cam, kind="door")
+    assert len(pads) == 1 and abs(pads[0].bearing_deg) < 5.0
+    assert len(tall) == 1 and tall[0].bearing_deg > 20.0
+
+
+def test_obstacle_points_leave_out_what_is_overhead():
+    pts = np.array([[[2.0, 0.0, 0.5], [2.0, 0.0, 2.5], [2.0, 0.0, 0.0], [np.nan, np.nan, np.nan]]])
+    assert obstacle_points(pts, 1.5).tolist() == [[2.0, 0.0]]
