@@ -7,7 +7,10 @@
 
 Each argument is SPLIT=DIR (the run's `--out`); the world (non-privileged, or the oracle generator it used)
 and the judge (pixels only, or the oracle judge that reads a rehearsal's facts) are read from the run's own
-results.json.
+results.json. A second table splits each run's agentic condition by task category (from its task reports):
+how many returned clips reach the goal in the simulator (sim truth, read after the loop), how many the
+judge accepted and how many of those are true (precision), and the judge's precision, recall and
+agreement with the truth over every candidate clip.
 """
 
 from __future__ import annotations
@@ -40,6 +43,44 @@ def row(split: str, run: Path) -> str:
     return "| " + " | ".join(cells) + " |"
 
 
+def _pct(num: int, den: int) -> str:
+    return f"{100.0 * num / den:.0f}%" if den else "n/a"
+
+
+def category_rows(split: str, run: Path) -> list[str]:
+    """Per-category lines of one run's agentic condition, from its task reports, plus an "all" line."""
+    results = json.loads((run / "results.json").read_text())
+    tau = float(results.get("config", {}).get("tau", 80.0))
+    world = "oracle" if any("oracle" in g for g in results["config"]["generators"]) else "I_0 only"
+    judge = "oracle" if "oracle" in results["config"]["evaluator"] else "pixels"
+    cats: dict[str, dict[str, int]] = {}
+    for report in sorted((run / "agentic" / "tasks").glob("*/report.json")):
+        r = json.loads(report.read_text())
+        cat = str(r.get("category") or r["task_id"].split("_", 2)[-1].rsplit("_", 1)[0])
+        c = cats.setdefault(cat, dict.fromkeys(("n", "true", "acc", "acc_true", "iters", "tp", "fp", "fn", "tn"), 0))
+        truth = bool(r.get("facts", {}).get("success"))
+        c["n"] += 1
+        c["true"] += truth
+        c["acc"] += bool(r["passed"])
+        c["acc_true"] += bool(r["passed"]) and truth
+        c["iters"] += int(r["iterations"])
+        for h in r.get("history", []):
+            if "success" not in h.get("facts", {}):
+                continue  # an exploring clip, or a clip with no rehearsal: no candidate to check
+            j = h["mean"] is not None and h["mean"] >= tau and not h.get("critique", {}).get("blocking")
+            t = bool(h["facts"]["success"])
+            c["tp" if j and t else "fp" if j else "fn" if t else "tn"] += 1
+    if cats:
+        cats["all"] = {k: sum(c[k] for c in cats.values()) for k in next(iter(cats.values()))}
+    lines = []
+    for cat, c in cats.items():
+        cand = c["tp"] + c["fp"] + c["fn"] + c["tn"]
+        lines.append(f"| {split} | {world} | {judge} | {cat} | {c['n']} | {_pct(c['true'], c['n'])} | {_pct(c['acc'], c['n'])} | "
+                     f"{_pct(c['acc_true'], c['acc'])} | {c['iters'] / c['n']:.2f} | {_pct(c['tp'], c['tp'] + c['fp'])} | "
+                     f"{_pct(c['tp'], c['tp'] + c['fn'])} | {_pct(c['tp'] + c['tn'], cand)} (n={cand}) |")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", metavar="SPLIT=DIR")
@@ -54,6 +95,12 @@ def main(argv: list[str] | None = None) -> int:
         if not (Path(folder) / "results.json").is_file():
             parser.error(f"{folder} has no results.json: run `action-agent experiment --out {folder}` first")
         print(row(split, Path(folder)))
+    print("\n| split | world | judge | category | tasks | returned clip true (sim) | judge accepted | accepted that are true | "
+          "iters | judge precision, every candidate | recall | agreement |")
+    print("|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for item in args.runs:
+        split, _, folder = item.partition("=")
+        print("\n".join(category_rows(split, Path(folder))))
     return 0
 
 

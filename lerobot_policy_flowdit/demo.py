@@ -170,6 +170,11 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
     print(f"\ntimings (s): { {k: round(v, 1) for k, v in results['timings_s'].items()} }; "
           f"this run {(time.perf_counter() - started) / 60:.1f} min")
     if "stage1" in results:
+        allsuite = {mode: results[mode].get("g1/all", {}) for mode in modes}
+        print(f"END TO END (instruction -> Stage I reference -> FlowDiT velocities, {results['stage1']['tasks']} val "
+              f"tasks): closed-loop SR {allsuite['closed_loop'].get('SR', float('nan')):.1f}%, open-loop SR "
+              f"{allsuite['open_loop'].get('SR', float('nan')):.1f}%; {results['stage1']['reach_goal_in_sim']} of "
+              f"{results['stage1']['tasks']} references reach the goal")
         print(f"Stage I: {results['stage1']['passed']}/{results['stage1']['tasks']} reference videos validated "
               f"(mean iterations {results['stage1']['mean_iterations']:.2f}); "
               f"the simulator, checking them after the loop, finds {results['stage1']['reach_goal_in_sim']} of "

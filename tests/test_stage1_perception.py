@@ -112,3 +112,57 @@ def test_a_blob_above_the_horizon_is_no_floor_pad():
 def test_obstacle_points_leave_out_what_is_overhead():
     pts = np.array([[[2.0, 0.0, 0.5], [2.0, 0.0, 2.5], [2.0, 0.0, 0.0], [np.nan, np.nan, np.nan]]])
     assert obstacle_points(pts, 1.5).tolist() == [[2.0, 0.0]]
+
+
+@pytest.mark.parametrize("task_id", ["g1_train_turning_002", "g1_train_turning_005"])
+def test_a_sweep_finds_a_turn_target_i0_does_not_show(task_id):
+    from stage1_agent.explore import SWEEP_DEG, exploration, turn_to_target
+    from stage1_agent.generators.sim import SimRehearsalGenerator
+    from stage1_agent.memory import LongTermMemory, MemoryView, ShortTermMemory
+    from stage1_agent.vlms.template import TemplatePrompter
+
+    nav = _by_id(task_id)  # "turn around / face the ... door behind you": 150-180 deg away, out of I_0
+    task = task_from_nav(nav, with_image=False)
+    first = TemplatePrompter().build_prompt(task, "sim", MemoryView("", LongTermMemory(None), ShortTermMemory()))
+    sweep = exploration(first, parse_instruction(task.instruction), task)
+    assert sweep is not None and abs(sweep.motion.turn_deg) == SWEEP_DEG
+    video = SimRehearsalGenerator().generate(task, sweep, seed=0)
+    found = turn_to_target(task, _pixels(video), 1.0 if sweep.motion.turn_deg > 0 else -1.0)
+    truth = math.degrees(math.atan2(math.sin(nav.goal.yaw - nav.start_pose[3]), math.cos(nav.goal.yaw - nav.start_pose[3])))
+    assert found is not None and abs(found[0] - truth) < 15.0  # the task's own yaw tolerance
+
+
+def _pixels(video):
+    """The clip as a judge sees it: frames only, no generator facts."""
+    from stage1_agent.records import Video
+
+    return Video(video.frames, video.fps, video.generator)
+
+
+def test_a_goal_inside_a_known_obstacle_moves_round_it_not_back_to_the_start():
+    import cv2
+
+    from actionnav.envs.planning import OccupancyGrid
+    from stage1_agent.generators.sim import _reachable
+
+    nav = make_task_suite("g1", "train", "obstacle_avoidance")[0]
+    occ = np.zeros((81, 81), np.uint8)
+    occ[35:46, 45:56] = 1  # a 1 m block 0.5-1.5 m in front of a start at (0, 0)
+    dist = cv2.distanceTransform(np.where(occ > 0, 0, 255).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * 0.1
+
+    def known(inflate: float) -> OccupancyGrid:
+        return OccupancyGrid((-4.0, -4.0), 0.1, dist.astype(np.float64), inflate)
+
+    gx, gy = _reachable(nav, (0.0, 0.0), (1.5, 0.0), known, margin_m=0.12)  # a goal at the block's far face
+    assert gx > 1.4  # round the block, past its near face (not pulled back toward the start)
+    assert known(0.37).clearance_at(np.array([gx, gy])) >= 0.37
+    assert _reachable(nav, (0.0, 0.0), (-2.0, 0.0), known) == (-2.0, 0.0)  # a free goal stays
+
+
+def test_a_straight_instruction_may_not_turn_twelve_degrees_a_route_round_an_obstacle_may():
+    from stage1_agent.evaluators.metric import STRAIGHT_TURN_MAX_DEG, turn_penalties
+
+    straight = parse_instruction("Walk straight to the red marker and stop.")
+    assert turn_penalties(straight, 8.0, 0.45) == {}
+    assert turn_penalties(straight, -STRAIGHT_TURN_MAX_DEG, 0.45)["unwanted_turn"] >= 62.0  # fails adherence alone
+    assert turn_penalties(parse_instruction("Go around the pallet and stop on the other side."), 100.0, 0.45) == {}

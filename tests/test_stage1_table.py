@@ -25,7 +25,32 @@ def test_rows_name_an_oracle_world_or_judge_and_the_honest_default(tmp_path, cap
     honest = _run(tmp_path, "honest", ["sim", "egomotion"], "metric")
     oracle = _run(tmp_path, "oracle", ["sim-oracle", "egomotion"], "metric-oracle")
     assert stage1_table.main([f"val={honest}", f"val={oracle}"]) == 0
-    header, _, first, second = capsys.readouterr().out.strip().splitlines()
+    header, _, first, second = capsys.readouterr().out.strip().split("\n\n")[0].splitlines()
     assert header.count("|") == first.count("|") == second.count("|")
     assert "| val | I_0 only (`sim`) | `metric` | 50 | 50% | 50% | - | 2.50 | 30% | 90% (n=10) | 50% (n=2) |" == first
     assert "**oracle** (sim-oracle) | **oracle** (metric-oracle)" in second
+
+
+def test_the_category_table_counts_truth_acceptance_and_every_candidate(tmp_path, capsys):
+    run = _run(tmp_path, "honest", ["sim"], "metric")
+    tasks = run / "agentic" / "tasks"
+
+    def report(name, passed, truth, history):
+        (tasks / name).mkdir(parents=True)
+        (tasks / name / "report.json").write_text(json.dumps({
+            "task_id": f"g1_val_{name}", "category": name.rsplit("_", 1)[0], "passed": passed, "iterations": len(history),
+            "facts": {"success": truth}, "history": history}))
+
+    def cand(mean, ok, blocking=()):
+        return {"mean": mean, "facts": {"success": ok}, "critique": {"blocking": list(blocking)}}
+
+    explore = {"mean": None, "facts": {}, "critique": {}}
+    report("turning_000", True, True, [explore, cand(90, True)])
+    report("turning_001", True, False, [cand(95, False)])
+    report("straight_line_000", False, True, [cand(97, True, ["target_unverified"])])
+    assert stage1_table.main([f"val={run}"]) == 0
+    lines = capsys.readouterr().out.strip().split("\n\n")[1].splitlines()
+    rows = {line.split(" | ")[3]: line for line in lines[2:]}
+    assert rows["turning"].endswith("| 2 | 50% | 100% | 50% | 1.50 | 50% | 100% | 50% (n=2) |")
+    assert "| 0% | n/a | 1.00 | n/a | 0% | 0% (n=1) |" in rows["straight_line"]  # blocked: not accepted
+    assert "| all | 3 |" in rows["all"]

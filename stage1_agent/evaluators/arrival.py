@@ -28,6 +28,11 @@ from stage1_agent.perception import camera_for, sight, sight_all
 from stage1_agent.records import Prompt, Task, Video
 
 ARRIVE_TOL_M = 0.6  # stop within this of the re-located goal point
+# Landmarks whose stopping spot a flat-ground sighting cannot place: a rack's middle (its paint is on uprights
+# along a row, the nearest upright is not where "at the shelf" ends) and a doorway (a frame seen from inside a
+# room or along a corridor meets the floor off the spot). A route ending at one is not verified from pixels;
+# facing one after a turn in place is.
+UNPLACEABLE = ("shelf", "door")
 FACING_TOL_DEG = 14.0  # a turn ends facing the landmark when it sits this close to the image centre
 MIN_RANGE_M = 0.8  # closer floor contacts are cut off by the image border; not trusted
 # A clip ending in the wrong place is charged enough that it cannot be accepted on the other scores.
@@ -64,8 +69,11 @@ def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stri
     if not target.look or poses_raw is None or len(poses_raw) != len(video.frames):
         return ArrivalVerdict(modes={"target_unverified": PENALTY["target_unverified"]},
                               note="arrival unverifiable (no landmark it can find in pixels, or no camera path)")
-    poses = _start_frame(np.asarray(poses_raw, dtype=np.float64))
     moves = intent.moves
+    if moves and target.kind in UNPLACEABLE:
+        return ArrivalVerdict(modes={"target_unverified": PENALTY["target_unverified"]},
+                              note=f"arrival at a {target.kind} unverifiable from pixels (its middle is not where its paint meets the floor)")
+    poses = _start_frame(np.asarray(poses_raw, dtype=np.float64))
     last = len(video.frames) - 1
     idx = sorted(set(range(0, last + 1, stride)) | {last})
     cams = {k: camera_for(task.embodiment, float(poses[k, 2]) if task.embodiment == "drone" else None) for k in idx}

@@ -71,8 +71,9 @@ def _charge_max(modes: dict[str, float], mode: str, penalty: float) -> None:
     modes[mode] = max(modes.get(mode, 0.0), penalty)
 
 
-def turn_penalties(intent: Intent, turn: float, tolerance: float) -> dict[str, float]:
-    """Failure modes (with penalties) of a measured total turn in degrees against the instruction."""
+def turn_penalties(intent: Intent, turn: float, tolerance: float, aim_deg: float = 0.0) -> dict[str, float]:
+    """Failure modes (with penalties) of a measured total turn in degrees against the instruction; `aim_deg`
+    is the bearing of the prompt's own goal, the turn a straight route needs to face it."""
     if intent.turn_sign:
         asked = intent.turn_deg or 90.0
         if intent.turn_any:
@@ -93,8 +94,8 @@ def turn_penalties(intent: Intent, turn: float, tolerance: float) -> dict[str, f
         return {}
     if intent.follow_path:
         return {"unwanted_turn": UNWANTED_TURN(abs(turn) - 25.0)} if abs(turn) > 70.0 else {}
-    if abs(turn) >= STRAIGHT_TURN_MAX_DEG:  # a straight route that turns this much ends somewhere else
-        return {"unwanted_turn": STRAIGHT_TURN(abs(turn) - STRAIGHT_TURN_MAX_DEG)}
+    if abs(turn - aim_deg) >= STRAIGHT_TURN_MAX_DEG:  # a straight route turning this much more ends elsewhere
+        return {"unwanted_turn": STRAIGHT_TURN(abs(turn - aim_deg) - STRAIGHT_TURN_MAX_DEG)}
     return {}
 
 
@@ -176,10 +177,13 @@ class MetricEvaluator:
         unc = float(np.rad2deg(np.sum(unreliable) * c.lim.omega_max / max(c.video.fps, 1)))
         m: dict[str, Any] = {"turn_uncertainty_deg": round(unc, 1)}
         abstained: list[str] = []
-        turn_modes = turn_penalties(intent, c.turn, th.turn_tolerance)
+        plan = c.prompt.motion
+        aim = 0.0 if plan.goal_forward_m is None or plan.goal_left_m is None or plan.goal_forward_m <= 0 else \
+            float(np.degrees(np.arctan2(plan.goal_left_m, plan.goal_forward_m)))
+        turn_modes = turn_penalties(intent, c.turn, th.turn_tolerance, aim)
         if turn_modes and unc > 0.0:
             band = np.linspace(c.turn - unc, c.turn + unc, 21)
-            if not all(turn_penalties(intent, t, th.turn_tolerance) for t in band):
+            if not all(turn_penalties(intent, t, th.turn_tolerance, aim) for t in band):
                 abstained += list(turn_modes)
                 turn_modes = {}
         modes.update(turn_modes)
