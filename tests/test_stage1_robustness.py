@@ -133,3 +133,12 @@ def test_stop_earlier_first_steps_back_from_the_goal_itself_and_repeats() -> Non
     twice = apply_refinement(once, "stop_earlier", intent)
     assert once.motion.stop_distance_m < 0.6 - 0.2  # inside the arrival tolerance: still at the landmark
     assert twice.motion.stop_distance_m > once.motion.stop_distance_m
+
+
+def test_a_route_to_a_rack_or_a_doorway_is_not_verified_from_pixels_but_a_marker_is() -> None:
+    for words in ("Walk straight to the blue shelf.", "Walk directly to the green door."):
+        verdict = judge_arrival(Task("t", words, "g1"), _walk(3.0), Prompt("x"), parse_instruction(words))
+        assert set(verdict.modes) == {"target_unverified"}, words
+    marker = "Walk straight to the red marker."
+    assert "target_unverified" not in judge_arrival(Task("t", marker, "g1"), _walk(3.0), Prompt("x"),
+                                                    parse_instruction(marker)).modes
