@@ -106,14 +106,19 @@ def find_instances(image: np.ndarray, points: np.ndarray, look: str) -> list[Ins
         for j in range(i + 1, len(blobs)):
             if tall[i] and tall[j] and _footprint_gap(blobs[i], blobs[j]) <= RACK_SPACING_M:
                 group[root(j)] = root(i)
-    merged: dict[int, list[np.ndarray]] = {}
-    for i, b in enumerate(blobs):
-        merged.setdefault(root(i), []).append(b)
+    merged: dict[int, list[int]] = {}
+    for i in range(len(blobs)):
+        merged.setdefault(root(i), []).append(i)
     out = []
-    for bs in merged.values():
-        pts = np.concatenate(bs)
-        pieces = _split_at_gaps(pts, solid) if len(bs) > 1 or tall[0] else [pts]
-        out += [_summarise(look, piece, len(piece), len(bs) if len(pieces) == 1 else 2) for piece in pieces]
+    for idx in merged.values():
+        pts = np.concatenate([blobs[i] for i in idx])
+        if not any(tall[i] for i in idx):
+            out.append(_summarise(look, pts, len(pts), len(idx)))
+            continue
+        # A row of tall blobs (one image blob can hold several uprights, even of two racks seen along an aisle)
+        # is cut where its structure breaks; a piece of a row counts as a row of uprights.
+        pieces = _split_at_gaps(pts, solid)
+        out += [_summarise(look, piece, len(piece), len(idx) if len(pieces) == 1 else max(2, len(idx))) for piece in pieces]
     return sorted(out, key=lambda inst: inst.near_m)
 
 
