@@ -47,8 +47,9 @@ def _pct(num: int, den: int) -> str:
     return f"{100.0 * num / den:.0f}%" if den else "n/a"
 
 
-def category_rows(split: str, run: Path) -> list[str]:
-    """Per-category lines of one run's agentic condition, from its task reports, plus an "all" line."""
+def category_rows(split: str, run: Path, first: int | None = None) -> list[str]:
+    """Per-category lines of one run's agentic condition, from its task reports, plus an "all" line; with
+    `first`, only each category's first tasks (the demo evaluates the first four of each)."""
     results = json.loads((run / "results.json").read_text())
     tau = float(results.get("config", {}).get("tau", 80.0))
     world = "oracle" if any("oracle" in g for g in results["config"]["generators"]) else "I_0 only"
@@ -56,6 +57,8 @@ def category_rows(split: str, run: Path) -> list[str]:
     cats: dict[str, dict[str, int]] = {}
     for report in sorted((run / "agentic" / "tasks").glob("*/report.json")):
         r = json.loads(report.read_text())
+        if first is not None and int(r["task_id"].rsplit("_", 1)[-1]) >= first:
+            continue
         cat = str(r.get("category") or r["task_id"].split("_", 2)[-1].rsplit("_", 1)[0])
         c = cats.setdefault(cat, dict.fromkeys(("n", "true", "acc", "acc_true", "iters", "tp", "fp", "fn", "tn"), 0))
         truth = bool(r.get("facts", {}).get("success"))
@@ -84,6 +87,7 @@ def category_rows(split: str, run: Path) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("runs", nargs="+", metavar="SPLIT=DIR")
+    parser.add_argument("--first", type=int, help="category table over each category's first N tasks only")
     args = parser.parse_args(argv)
     print("| split | world | judge | tasks | single-shot pass | agentic pass | + memory pass | agentic iters | "
           "sim truth (agentic) | judge vs truth, every candidate | video-only judge vs truth, returned |")
@@ -100,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for item in args.runs:
         split, _, folder = item.partition("=")
-        print("\n".join(category_rows(split, Path(folder))))
+        print("\n".join(category_rows(split, Path(folder), args.first)))
     return 0
 
 

@@ -34,12 +34,15 @@ COMFORT_M = {"door": 0.12}  # a doorway is walked into: less room kept than besi
 FURNITURE_BEARING_DEG = 25.0  # a straight route's unpainted landmark: the nearest furniture about this close ahead
 
 
+def _fits(inst: Instance, target: Target) -> bool:
+    """Whether an instance's shape can be what the words name."""
+    noun = target.kind or target.noun or ""
+    return inst.kind in SHAPES.get(noun, ("marker", "door", "shelf", "object")) and inst.top_m >= MIN_TOP_M.get(noun, 0.0)
+
+
 def _pick(found: list[Instance], target: Target, straight: bool, side: int) -> Instance | None:
     """The instance the words name among those of its paint, or None."""
-    noun = target.kind or target.noun
-    shapes = SHAPES.get(noun or "", ("marker", "door", "shelf", "object"))
-    ok = [i for i in found if i.kind in shapes and i.top_m >= MIN_TOP_M.get(noun or "", 0.0)]
-    ok = [i for i in ok if on_route_side(i.bearing_deg, side)]
+    ok = [i for i in found if _fits(i, target) and on_route_side(i.bearing_deg, side)]
     if straight:
         ahead = [i for i in ok if abs(i.bearing_deg) <= STRAIGHT_BEARING_DEG]
         ok = ahead or ok
@@ -124,10 +127,8 @@ def _face(plan: MotionPlan, intent: Intent, target: Target, image: np.ndarray, p
     """A turn in place toward a landmark already in view: face it (else the caller's instructed turn)."""
     if not target.look or not intent.turn_sign:
         return None
-    noun = target.kind or target.noun or ""
     seen = [i for i in find_instances(image, points, target.look)
-            if i.kind in SHAPES.get(noun, ("marker", "door", "shelf", "object")) and i.top_m >= MIN_TOP_M.get(noun, 0.0)
-            and np.sign(i.bearing_deg) == intent.turn_sign and abs(i.bearing_deg) > FACE_MIN_DEG]
+            if _fits(i, target) and np.sign(i.bearing_deg) == intent.turn_sign and abs(i.bearing_deg) > FACE_MIN_DEG]
     if not seen:
         return None
     inst = max(seen, key=lambda i: i.pixels)

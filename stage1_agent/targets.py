@@ -18,7 +18,6 @@ _KINDS = ("marker", "door", "shelf")
 # Unpainted landmarks found by their material instead of a paint colour (perception.MATERIALS).
 UNPAINTED = {"pallet": "cardboard", "box": "cardboard"}
 OBSTACLES = ("pallet", "box", "chair", "table", "cart", "bed")  # what a route may end beyond
-BEYOND_M = 2.0
 
 
 @dataclass(frozen=True)

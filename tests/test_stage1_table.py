@@ -54,3 +54,6 @@ def test_the_category_table_counts_truth_acceptance_and_every_candidate(tmp_path
     assert rows["turning"].endswith("| 2 | 50% | 100% | 50% | 1.50 | 50% | 100% | 50% (n=2) |")
     assert "| 0% | n/a | 1.00 | n/a | 0% | 0% (n=1) |" in rows["straight_line"]  # blocked: not accepted
     assert "| all | 3 |" in rows["all"]
+    assert stage1_table.main(["--first", "1", f"val={run}"]) == 0  # only each category's task 000
+    first = {line.split(" | ")[3]: line for line in capsys.readouterr().out.strip().split("\n\n")[1].splitlines()[2:]}
+    assert "| turning | 1 | 100% |" in first["turning"] and "| all | 2 |" in first["all"]

@@ -158,13 +158,6 @@ def obstacle_points(points: np.ndarray, top_m: float) -> np.ndarray:
     return p[ok, :2]
 
 
-def floor_points(points: np.ndarray) -> np.ndarray:
-    """(N, 2) ground positions of the floor that depth shows (seen free space)."""
-    p = points.reshape(-1, 3)
-    ok = np.isfinite(p[:, 0]) & (np.abs(p[:, 2]) <= OBSTACLE_Z_M) & (np.linalg.norm(p[:, :2], axis=1) < MAX_RANGE_M)
-    return p[ok, :2]
-
-
 def low_objects(points: np.ndarray, cell_m: float = 0.2) -> list[tuple[np.ndarray, float]]:
     """Free-standing furniture in view: connected footprints of depth points whose whole column stays below
     LOW_TOP_M (walls and racks rise above it). Each as (footprint middle (2,), nearest distance), nearest first."""
