@@ -33,3 +33,24 @@ def check_actions(root: str | Path, key: str = schema.ACTION) -> None:
         more = f" and {len(bad) - 8} more" if len(bad) > 8 else ""
         raise ValueError(f"the dataset at {root} has NaN/inf in {key!r} in {len(bad)} row(s): {shown}{more}; "
                          "drop or repair those frames (the converters drop non-finite samples) before training")
+
+
+def missing_files(root: str | Path, repo_id: str) -> list[str]:
+    """Data and video files the dataset's metadata names that are not on disk, relative to `root`.
+
+    LeRobot would try to download them from the Hub (and fail offline without naming them)."""
+    from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
+
+    meta = LeRobotDatasetMetadata(repo_id, root=root)
+    wanted = {meta.get_data_file_path(ep) for ep in range(meta.total_episodes)}
+    wanted |= {meta.get_video_file_path(ep, key) for ep in range(meta.total_episodes) for key in meta.video_keys}
+    return sorted(str(p) for p in wanted if not (Path(root) / p).is_file())
+
+
+def check_files(root: str | Path, repo_id: str) -> None:
+    """Raise `FileNotFoundError` naming the dataset files that are missing under `root`."""
+    missing = missing_files(root, repo_id)
+    if missing:
+        more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
+        raise FileNotFoundError(f"the dataset at {root} lacks {len(missing)} file(s) its metadata names: "
+                                f"{', '.join(missing[:5])}{more}; copy them back or rebuild the dataset")

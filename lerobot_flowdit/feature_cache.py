@@ -194,12 +194,14 @@ def build_cache(
     from lerobot.datasets import LeRobotDataset
     from transformers import AutoTokenizer
 
+    from lerobot_flowdit.dataset_checks import check_files
     from lerobot_flowdit.encoders import FrozenEncoders, prepare_frames
 
     root = Path(root)
     key = CacheKey.for_dataset(root, vision_backbone, text_encoder, image_size)
     if (found := load_cache(root, key)) is not None:
         return found
+    check_files(root, repo_id)
     dataset = LeRobotDataset(repo_id, root=root)
     cameras = [c for c in CAMERAS if c in dataset.meta.features]
     encoders = FrozenEncoders(vision_backbone, text_encoder, batch_size)
@@ -246,8 +248,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--batch-size", type=int, default=32)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO)
-    cache = build_cache(args.root, args.repo_id or f"local/{args.root.name}", args.vision_backbone,
-                        args.text_encoder, args.image_size, args.batch_size)
+    if not (args.root / "meta" / "info.json").is_file():
+        parser.error(f"--root {args.root} is not a LeRobot dataset (no meta/info.json)")
+    try:
+        cache = build_cache(args.root, args.repo_id or f"local/{args.root.name}", args.vision_backbone,
+                            args.text_encoder, args.image_size, args.batch_size)
+    except FileNotFoundError as err:
+        parser.error(str(err))
     print(f"{len(cache.episode_from)} episodes, " + ", ".join(f"{k}: {tuple(v.shape)}" for k, v in cache.frames.items()))
     return 0
 

@@ -153,10 +153,13 @@ def build_frame_cache(root: Path, repo_id: str, size: int, image_size: int = sch
     """Decode every video of the dataset at `root` once, in file order, and store the entry atomically."""
     from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
 
+    from lerobot_flowdit.dataset_checks import check_files
+
     root = Path(root)
     key = FrameCacheKey.for_dataset(root, size, image_size)
     if (found := load_frame_cache(root, key)) is not None:
         return found
+    check_files(root, repo_id)
     meta = LeRobotDatasetMetadata(repo_id, root=root)
     cameras = [c for c in CAMERAS if c in meta.video_keys]
     episodes = meta.episodes

@@ -235,12 +235,17 @@ class FlowDiTModel(nn.Module):
 
     def encode_reference(self, video: Tensor, length: Tensor, language: Tensor) -> ReferenceFeatures:
         """(B, T, ...) whole reference video -> per-frame and per-pair features (once per episode)."""
-        if video.shape[1] == 0 or bool((length < 1).any()):
+        length = length.reshape(video.shape[0]).to(torch.float64)
+        known = length[torch.isfinite(length)]  # a non-finite length is a stop (`select_action`), not an error
+        if video.shape[1] == 0 or bool((known < 1).any()):
             raise ValueError(f"the reference video has length 0 (shape {tuple(video.shape)}, lengths "
-                             f"{length.flatten().tolist()}): give at least one frame, e.g. Stage I's accepted clip")
+                             f"{length.tolist()}): give at least one frame, e.g. Stage I's accepted clip")
+        if bool((known > video.shape[1]).any()):
+            raise ValueError(f"reference_length {known.max().item():g} is longer than the reference video's "
+                             f"{video.shape[1]} frames: give the number of real frames (padding excluded)")
         frames = prepare_frames(video, self.config.image_size)  # (B, T, 3, S, S)
         b, t = frames.shape[:2]
-        length = length.reshape(b).long().clamp(1, t)
+        length = torch.nan_to_num(length, nan=t, posinf=t, neginf=t).long().clamp(1, t).to(frames.device)
         vision = self.encoders.encode_images(frames)  # (B, T, Dv)
         small = self._flow_frames(frames)  # (B, T, 3, f, f)
         steps = torch.arange(t, device=frames.device)
@@ -508,6 +513,11 @@ class FlowDiTPolicy(PreTrainedPolicy):
         if self._servo is not None:  # heading correction (closed loop with servo_gain > 0), in normalised omega
             action = action.clone()
             action[:, 2] = action[:, 2] + self._servo.to(action.dtype)
+        length = batch.get(schema.REFERENCE_LENGTH)
+        if isinstance(length, Tensor) and not bool(torch.isfinite(length).all()):
+            # a non-finite reference length: those rows stop (post-processing turns NaN into a counted stop)
+            bad = ~torch.isfinite(length.reshape(-1)).to(action.device)
+            action = torch.where(bad[:, None], torch.full_like(action, float("nan")), action)
         return self.postprocess(action)
 
 

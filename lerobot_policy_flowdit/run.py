@@ -15,6 +15,7 @@ import argparse
 import csv
 import json
 import re
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -25,21 +26,15 @@ import torch
 
 def make_task(args: argparse.Namespace) -> Any:
     """The Stage I task from --task, or from --instruction / --image / --embodiment (`InputError` if unusable)."""
-    from stage1_agent.records import Task
-    from stage1_agent.tasks import read_image, sim_task_by_id
+    from stage1_agent.tasks import task_from_flags
 
-    if args.task:
-        return sim_task_by_id(args.task)
-    return Task(task_id=Path(args.image).stem, instruction=args.instruction, embodiment=args.embodiment,
-                image=read_image(args.image))
+    return task_from_flags(task=args.task, instruction=args.instruction, image=args.image, embodiment=args.embodiment)
 
 
-def imagine(args: argparse.Namespace, task: Any, out: Path) -> tuple[dict[str, Any], np.ndarray, int]:
-    """Run the Stage I loop on `task`; returns (report, frames (T, H, W, 3), fps)."""
-    from stage1_agent.config import Stage1Config
+def imagine(args: argparse.Namespace, cfg: Any, task: Any, out: Path) -> tuple[dict[str, Any], np.ndarray, int]:
+    """Run the Stage I loop (settings `cfg`) on `task`; returns (report, frames (T, H, W, 3), fps)."""
     from stage1_agent.runner import imagine_task, loop_for
 
-    cfg = Stage1Config.from_args(args)
     result, report = imagine_task(loop_for(cfg, out), task, out / "stage1", cfg)
     if result.best_video is None:
         raise SystemExit(f"Stage I produced no video for {task.task_id} ({result.stopped or 'no clip came back'}); "
@@ -69,9 +64,25 @@ def policy_problem(path: str) -> str | None:
         return f"--policy {path}: config.json is not a policy configuration"
     if kind != "flowdit":
         return f"--policy {path} is a {kind!r} policy; action-agent run executes FlowDiT checkpoints"
-    missing = [n for n in ("policy_preprocessor.json", "policy_postprocessor.json") if not (folder / n).is_file()]
+    missing = [n for n in ("model.safetensors", "policy_preprocessor.json", "policy_postprocessor.json")
+               if not (folder / n).is_file()]
     if missing:
-        return f"--policy {path} lacks {', '.join(missing)}: save it with lerobot-train, which writes its processors"
+        return f"--policy {path} lacks {', '.join(missing)}: save it with lerobot-train, which writes the weights and processors"
+    return weights_problem(folder / "model.safetensors")
+
+
+def weights_problem(weights: Path) -> str | None:
+    """Why a checkpoint's `model.safetensors` cannot drive a robot (truncated, or non-finite weights), or None."""
+    from safetensors import SafetensorError, safe_open
+
+    try:
+        with safe_open(str(weights), framework="pt") as fh:
+            for name in fh.keys():
+                if not bool(torch.isfinite(fh.get_tensor(name)).all()):
+                    return (f"--policy {weights.parent}: weight {name} in model.safetensors is not finite (NaN/inf); "
+                            "the checkpoint would only command stops: train again or pick an earlier checkpoint")
+    except (SafetensorError, OSError, RuntimeError) as err:
+        return f"--policy {weights.parent}: model.safetensors is truncated or damaged ({err}); copy or save it again"
     return None
 
 
@@ -157,7 +168,7 @@ def execute_in_sim(policy, pre, post, nav_task, frames: np.ndarray, out: Path, s
 
 def main(argv: list[str] | None = None) -> int:
     from stage1_agent.cli import output_problem
-    from stage1_agent.config import add_backend_args
+    from stage1_agent.config import Stage1Config, add_backend_args
     from stage1_agent.records import InputError
 
     from actionnav import schema
@@ -176,10 +187,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--allow-unvalidated", action="store_true", help="use Stage I's best video even if it failed")
     add_backend_args(parser)
     args = parser.parse_args(argv)
-    if args.instruction is not None and not args.instruction.strip():
-        parser.error("--instruction is empty or only whitespace: give the task in words")
-    if not args.task and not (args.instruction and args.image and args.embodiment):
-        parser.error("give --task TASK_ID, or --instruction, --image and --embodiment")
     if args.closed_loop and not args.task:
         parser.error("--closed-loop needs a live camera: use it with --task (a sim task)")
     from stage1_agent.video_io import resample
@@ -188,18 +195,20 @@ def main(argv: list[str] | None = None) -> int:
     if problem:
         parser.error(problem)
     try:
+        cfg = Stage1Config.from_args(args)
         task = make_task(args)
     except InputError as err:
         parser.error(str(err))
     policy, pre, post = load_policy(args.policy, args.closed_loop)  # before Stage I spends minutes imagining
     args.out.mkdir(parents=True, exist_ok=True)
-    report, frames, fps = imagine(args, task, args.out)
+    report, frames, fps = imagine(args, cfg, task, args.out)
     reference = resample(frames, fps, schema.FPS) if fps != schema.FPS else frames  # one frame per control step
     start = time.perf_counter()
     with torch.no_grad():
         normalised = policy.open_loop_commands(pre(reference_observation(reference, task.instruction)))[0]
         commands = post(normalised).numpy()
     seconds = time.perf_counter() - start
+    stops = np.all((commands == 0) & np.signbit(commands), axis=1)
     emb = get_embodiment(task.embodiment)
     write_commands(args.out, commands, schema.FPS,
                    {"vx_max": emb.vx_max, "vy_max": emb.vy_max, "omega_max": emb.omega_max})
@@ -207,7 +216,11 @@ def main(argv: list[str] | None = None) -> int:
         "task_id": task.task_id, "instruction": task.instruction, "embodiment": task.embodiment,
         "stage1": {k: report[k] for k in ("passed", "iterations", "scores", "generator")},
         "commands": len(commands), "control_hz": schema.FPS, "flowdit_seconds": round(seconds, 3),
+        "stop_commands": int(stops.sum()),  # non-finite outputs turned into safety stops (-0.0 on every axis)
     }
+    if stops.any():
+        print(f"action-agent run: warning: {int(stops.sum())} of {len(commands)} commands are safety stops "
+              "(the policy gave NaN/inf there); see run.json", file=sys.stderr)
     if args.task:
         summary["execution"] = execute_in_sim(policy, pre, post, task.sim_task, reference, args.out,
                                               report.get("history", []), args.max_steps)

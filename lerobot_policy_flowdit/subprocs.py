@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import subprocess
@@ -42,13 +43,14 @@ def thread_limit(threads: str) -> Iterator[None]:
                 os.environ[k] = v
 
 
-def run_logged(cmd: list[str], log_file: Path) -> float:
-    """Run `cmd` with its output in `log_file`; return seconds taken; raise with the log's tail on failure."""
+def run_logged(cmd: list[str], log_file: Path, append: bool = False) -> float:
+    """Run `cmd` with its output in `log_file` (after what it holds with `append`); return seconds taken;
+    raise with the log's tail on failure."""
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "HF_HUB_OFFLINE": "1",
            "WANDB_MODE": "disabled"}
     log_file.parent.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    with log_file.open("w") as fh:
+    with log_file.open("a" if append else "w") as fh:
         proc = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env)
     if proc.returncode:
         tail = "".join(log_file.read_text().splitlines(keepends=True)[-25:])
@@ -68,7 +70,7 @@ def train_resumable(run: Path, steps: int, fresh: list[str], log: Path, save_eve
     if (ckpt / "model.safetensors").exists():
         return ckpt
     last = run / "checkpoints" / "last" / "pretrained_model"
-    resumed = (last / "train_config.json").exists()
+    resumed = (last / "train_config.json").exists() and _saved_steps(last / "train_config.json") == steps
     if resumed:
         cmd = [entry_point("lerobot-train"), f"--config_path={last / 'train_config.json'}", "--resume=true"]
     else:
@@ -77,8 +79,19 @@ def train_resumable(run: Path, steps: int, fresh: list[str], log: Path, save_eve
         cmd = [entry_point("lerobot-train"), *fresh, f"--steps={steps}",
                f"--save_freq={min(save_every, steps)}", f"--output_dir={run}"]
     say(f"lerobot-train {label}: {steps} steps{' (resumed)' if resumed else ''}")
-    run_logged(cmd, log)
+    run_logged(cmd, log, append=resumed)  # a resumed run keeps the log of the one that died
+    if not (ckpt / "model.safetensors").exists():
+        raise RuntimeError(f"lerobot-train in {run} ended without the checkpoint of step {steps} ({ckpt}); see {log}")
     for path in (run / "checkpoints").glob("[0-9]*"):
         if path.name != f"{steps:06d}":
             shutil.rmtree(path)
     return ckpt
+
+
+def _saved_steps(train_config: Path) -> int | None:
+    """The step count a saved lerobot-train config was run for (None if unreadable): a run folder reused for
+    another count (another batch size at the same sample budget, say) starts again instead of resuming."""
+    try:
+        return int(json.loads(train_config.read_text())["steps"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None

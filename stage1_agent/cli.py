@@ -31,7 +31,7 @@ def output_problem(out: Path) -> str | None:
 
 
 def _suite_tasks(args: argparse.Namespace) -> list[Task]:
-    from stage1_agent.tasks import load_task_file, sim_suite
+    from stage1_agent.tasks import load_task_file, sim_suite, unique_ids
 
     tasks: list[Task] = []
     if args.tasks:
@@ -41,25 +41,16 @@ def _suite_tasks(args: argparse.Namespace) -> list[Task]:
             tasks += sim_suite(emb.strip(), args.split, with_image=args.with_images)
     if not tasks:
         raise InputError("give --tasks FILE and/or --sim-suite g1,drone,wheeled")
-    return tasks
+    return unique_ids(tasks)
 
 
 def cmd_imagine(args: argparse.Namespace) -> int:
     from stage1_agent.runner import loop_for, run_task, setup_logging
-    from stage1_agent.tasks import read_image, sim_task_by_id
+    from stage1_agent.tasks import task_from_flags
 
     cfg = Stage1Config.from_args(args)
-    if args.instruction is not None and not args.instruction.strip():
-        raise InputError("--instruction is empty or only whitespace: give the task in words")
-    if args.task:
-        task = sim_task_by_id(args.task)
-        if args.instruction:
-            task.instruction = args.instruction
-    else:
-        if not (args.instruction and args.image and args.embodiment):
-            raise InputError("imagine needs --task TASK_ID, or --instruction, --image and --embodiment")
-        task = Task(task_id=args.task_id or Path(args.image).stem, instruction=args.instruction, embodiment=args.embodiment,
-                    image=read_image(args.image), goal_image=read_image(args.goal_image) if args.goal_image else None)
+    task = task_from_flags(task=args.task, instruction=args.instruction, image=args.image, embodiment=args.embodiment,
+                           goal_image=args.goal_image, task_id=args.task_id)
     out: Path = args.out
     setup_logging(out)
     report = run_task(loop_for(cfg, out), task, out, cfg, resume=False)

@@ -139,6 +139,8 @@ class ImaginationLoop:
             if following is None:
                 break
             prompt = following
+        if not search.passed and not search.stopped:
+            search.stopped = f"k_max: {len(search.records)} iterations without a pass"
         best = search.best
         self._remember(search, best.prompt if best is not None else prompt)
         if flush:

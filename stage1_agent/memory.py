@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from actionnav.files import atomic_write_json
-from stage1_agent.records import TaskOutcome
+from stage1_agent.records import InputError, TaskOutcome
 
 try:  # POSIX advisory locks; on other platforms atomic replace alone still prevents corruption
     import fcntl
@@ -63,6 +63,7 @@ def _add_counts(into: dict[str, Any], delta: dict[str, Any]) -> None:
 
 
 SIGNED_LEAVES = ("sum_log",)  # calibration's log-ratio sums; every other number is a count or a sum of counts
+PARTS = (("attempts", "passes"), ("tries", "wins"), ("tasks", "rescued"), ("n", "n_up"), ("n", "n_down"))  # part <= whole
 
 
 def _schema_problem(data: dict[str, Any]) -> str | None:
@@ -96,26 +97,33 @@ def _leaf_problem(node: dict[str, Any], where: str) -> str | None:
                 return f"{at} is {value}"
             if value < 0 and key not in SIGNED_LEAVES:
                 return f"{at} is a negative count ({value})"
+    for whole, part in PARTS:
+        counts = node.get(whole), node.get(part)
+        if all(isinstance(c, int | float) for c in counts) and counts[1] > counts[0]:
+            return f"{where}.{part} ({counts[1]}) is more than {where}.{whole} ({counts[0]})"
     return None
 
 
 def _read_json(path: Path) -> dict[str, Any]:
     if not path.exists():
         return _empty()
+    away = "fix or move the file away (a new one starts empty)"
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
+        data = json.loads(text)
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise ValueError(f"long-term memory {path} is not valid JSON: {err}") from err
+        what = "is empty" if not path.read_bytes().strip() else f"is not valid JSON (truncated?): {err}"
+        raise InputError(f"long-term memory {path} {what}; {away}") from None
     version = data.get("version") if isinstance(data, dict) else None
     if isinstance(version, int) and not isinstance(version, bool) and version > LTM_VERSION:
-        raise ValueError(f"long-term memory {path} has format version {version}, newer than this code reads "
+        raise InputError(f"long-term memory {path} has format version {version}, newer than this code reads "
                          f"(up to {LTM_VERSION}): update stage1_agent, or give another memory file")
     if version not in READABLE_VERSIONS:
-        raise ValueError(f"long-term memory {path} has an unknown format")
+        raise InputError(f"long-term memory {path} is not a memory file (an object with 'version' "
+                         f"{' or '.join(map(str, READABLE_VERSIONS))} and its sections); {away}")
     problem = _schema_problem(data)
     if problem:
-        raise ValueError(f"long-term memory {path}: {problem}; fix or move the file away "
-                         "(a new one starts empty)")
+        raise InputError(f"long-term memory {path}: {problem}; {away}")
     base = _empty()
     _add_counts(base, {k: v for k, v in data.items() if k != "version"})
     base["version"] = LTM_VERSION

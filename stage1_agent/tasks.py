@@ -10,13 +10,18 @@ import numpy as np
 from actionnav.envs.embodiments import get_embodiment
 from actionnav.envs.rehearsal import render_route
 from actionnav.envs.sim import NavSim
-from actionnav.envs.tasks import NavTask, make_task_suite
-from stage1_agent.records import InputError, Task
+from actionnav.envs.tasks import SPLITS, SUITES, NavTask, make_task_suite
+from stage1_agent.records import EMBODIMENTS, InputError, Task
+
+
+MIN_IMAGE_SIDE = 32  # pixels: a smaller "photo" holds no route to imagine
 
 
 def read_image(path: str | Path) -> np.ndarray:
-    """(H, W, 3) uint8 RGB of an image file, or an `InputError` that says whether it is missing or not an image."""
+    """(H, W, 3) uint8 RGB of an image file, or an `InputError` that says whether it is missing, not an image,
+    truncated or too small."""
     import cv2
+    from PIL import Image, UnidentifiedImageError
 
     path = Path(path)
     if not path.is_file():
@@ -24,6 +29,17 @@ def read_image(path: str | Path) -> np.ndarray:
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if img is None:
         raise InputError(f"image {path} is not an image OpenCV can read (give a PNG or JPEG photo)")
+    try:  # OpenCV decodes a truncated JPEG with a grey bottom and only a warning; Pillow refuses it
+        with Image.open(path) as check:
+            check.load()
+    except UnidentifiedImageError:
+        pass  # a format only OpenCV reads
+    except (OSError, SyntaxError) as err:
+        raise InputError(f"image {path} is truncated or damaged ({err}); give the whole file") from None
+    h, w = img.shape[:2]
+    if min(h, w) < MIN_IMAGE_SIDE:
+        raise InputError(f"image {path} is {w}x{h} pixels: give a photo at least {MIN_IMAGE_SIDE} pixels on each "
+                         "side (the robot's first view)")
     return np.ascontiguousarray(img[..., ::-1])
 
 
@@ -75,17 +91,48 @@ def sim_suite(embodiment: str, split: str = "train", *, with_image: bool = False
 
 
 def sim_task_by_id(task_id: str) -> Task:
-    for emb in ("g1", "drone", "wheeled"):
-        for split in ("train", "val", "test"):
-            try:
-                suite = make_task_suite(emb, split)
-            except (ValueError, KeyError):
-                continue
-            for t in suite:
-                if str(t.task_id) == task_id:
-                    return task_from_nav(t)
+    """The sim task with id `<embodiment>_<split>_<category>_<index>`; only that category's suite is drawn."""
+    emb, _, rest = task_id.partition("_")
+    split, _, rest = rest.partition("_")
+    category = rest.rpartition("_")[0]
+    if emb in SUITES and split in SPLITS and category in SUITES[emb]:
+        for t in make_task_suite(emb, split, category):
+            if str(t.task_id) == task_id:
+                return task_from_nav(t)
     raise InputError(f"no sim task {task_id!r}: ids read <embodiment>_<split>_<category>_<index>, "
                      "e.g. g1_val_straight_line_000 (embodiments g1, drone, wheeled; splits train, val, test)")
+
+
+def task_from_flags(*, task: str | None, instruction: str | None, image: str | Path | None, embodiment: str | None,
+                    goal_image: str | Path | None = None, task_id: str | None = None) -> Task:
+    """The task of `imagine` / `run`: a sim task (`--task`, its wording replaceable with `--instruction`), or a
+    photo with its instruction and embodiment; conflicting or missing flags are an `InputError`."""
+    if instruction is not None and not instruction.strip():
+        raise InputError("--instruction is empty or only whitespace: give the task in words")
+    if task:
+        given = [flag for flag, value in (("--image", image), ("--goal-image", goal_image), ("--embodiment", embodiment))
+                 if value]
+        if given:
+            raise InputError(f"--task {task} is a sim task with its own first view and embodiment: drop "
+                             f"{', '.join(given)}, or drop --task to imagine from your photo")
+        sim = sim_task_by_id(task)
+        if instruction:  # another wording of the same task; the simulator still checks the task's own goal
+            sim.instruction = instruction
+        return sim
+    if not (instruction and image and embodiment):
+        raise InputError("give --task TASK_ID, or --instruction, --image and --embodiment")
+    return Task(task_id=task_id or Path(image).stem, instruction=instruction, embodiment=embodiment,
+                image=read_image(image), goal_image=read_image(goal_image) if goal_image else None)
+
+
+def unique_ids(tasks: list[Task]) -> list[Task]:
+    """`tasks`, or an `InputError` naming ids that occur twice (a rerun would skip the second as finished)."""
+    seen: set[str] = set()
+    twice = sorted({t.task_id for t in tasks if t.task_id in seen or seen.add(t.task_id)})
+    if twice:
+        raise InputError(f"task ids occur more than once: {twice[:5]}{' ...' if len(twice) > 5 else ''}; give each "
+                         "task its own 'task_id' (each names its output folder)")
+    return tasks
 
 
 def load_task_file(path: str | Path) -> list[Task]:
@@ -114,11 +161,18 @@ def load_task_file(path: str | Path) -> list[Task]:
         if "sim_task" in row:
             tasks.append(sim_task_by_id(str(row["sim_task"])))
             continue
-        image = read_image(path.parent / row["image"]) if row.get("image") else None
+        embodiment = str(row.get("embodiment", "g1"))
+        if embodiment not in EMBODIMENTS:
+            raise InputError(f"task file {path}, task {i}: unknown embodiment {embodiment!r}; choose from "
+                             f"{list(EMBODIMENTS)}")
+        if not row.get("image"):
+            raise InputError(f"task file {path}, task {i}: give an 'image' (the robot's first view, a path relative "
+                             "to the file), or a 'sim_task' id")
+        image = read_image(path.parent / row["image"])
         goal = read_image(path.parent / row["goal_image"]) if row.get("goal_image") else None
         tasks.append(Task(
             task_id=str(row.get("task_id", f"task_{i:04d}")), instruction=str(row["instruction"]),
-            embodiment=str(row.get("embodiment", "g1")), image=image, goal_image=goal, category=str(row.get("category", "")),
+            embodiment=embodiment, image=image, goal_image=goal, category=str(row.get("category", "")),
         ))
     return tasks
 
@@ -129,10 +183,10 @@ def parse_shard(spec: str | None) -> tuple[int, int]:
         return 0, 1
     try:
         i, n = (int(x) for x in spec.split("/"))
-    except ValueError as err:
-        raise ValueError(f"--shard must look like I/N, got {spec!r}") from err
+    except ValueError:
+        raise InputError(f"--shard must look like I/N, got {spec!r}") from None
     if n < 1 or not 0 <= i < n:
-        raise ValueError(f"--shard {spec!r}: need 0 <= I < N")
+        raise InputError(f"--shard {spec!r}: need 0 <= I < N")
     return i, n
 
 

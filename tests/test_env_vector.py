@@ -23,7 +23,7 @@ def test_registered_with_features():
     assert pf[schema.LIVE_IMAGE].shape == (3, 224, 224) and pf[schema.STATE].shape == (4,)
     assert pf[schema.REFERENCE_IMAGE].shape == (3, 224, 224)  # the clock-aligned reference frame
     assert cfg.gym_kwargs["episode_length"] == cfg.episode_length
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="banking"):
         ActionNavEnvConfig(embodiment="g1", suite="banking")
 
 
@@ -163,3 +163,19 @@ def test_non_finite_commands_are_stops_and_counted(tmp_path):
         env.close()
     records = [json.loads(line) for line in (tmp_path / gym_env.METRICS_FILE).read_text().splitlines()]
     assert aggregate(records)["g1/all"]["nonfinite_stops"] == 4
+
+
+def test_a_nan_on_one_axis_stops_every_axis():
+    from actionnav.envs.gym_env import ActionNavEnv
+    from actionnav.envs.tasks import make_task_suite
+
+    env = ActionNavEnv(make_task_suite("g1", "val")[0], suite="g1/all", episode_length=5, image_size=16)
+    try:
+        env.reset(seed=0)
+        start = env._sim.pose.copy()
+        for _ in range(5):
+            *_, info = env.step(np.array([0.8, np.nan, 0.0]))  # full speed ahead with a broken lateral axis
+        assert info["nonfinite_stops"] == 5
+        assert np.hypot(*(env._sim.pose[:2] - start[:2])) < 0.01  # it stood (the axis-wise rule walked 0.12 m)
+    finally:
+        env.close()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -10,6 +11,7 @@ from pathlib import Path
 import pytest
 import torch
 from lerobot.policies.factory import make_pre_post_processors
+from safetensors.torch import load_file
 
 from actionnav import schema
 from lerobot_flowdit.modeling_flowdit import FlowDiTPolicy
@@ -146,7 +148,20 @@ def test_accelerate_launch_two_cpu_processes(toy_dataset, tiny_backbones, tmp_pa
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "Effective batch size: 2 x 2 = 4" in proc.stdout + proc.stderr
-    assert FlowDiTPolicy.from_pretrained(out / "checkpoints" / "last" / "pretrained_model") is not None
+    last = out / "checkpoints" / "last"
+    # Both steps ran, on two ranks of batch 2 (the state a resume would check the world size against).
+    state = json.loads((last / "training_state" / "training_step.json").read_text())
+    assert state == {"step": 2, "num_processes": 2, "batch_size": 2}
+    assert last.resolve().name == "000002"
+    optimizer = load_file(last / "training_state" / "optimizer_state.safetensors")
+    assert {float(v) for k, v in optimizer.items() if k.endswith("step")} == {2.0}  # two AdamW updates
+    trained = FlowDiTPolicy.from_pretrained(last / "pretrained_model")
+    assert all(torch.isfinite(p).all() for p in trained.parameters())
+    # The DiT's read-out starts at exactly zero (adaLN-Zero; a fresh policy's is) and only an optimiser step on
+    # a real gradient moves it (the warm-up's first step has lr 0: this is the second update's doing).
+    fresh, weights = FlowDiTPolicy(trained.config).state_dict(), trained.state_dict()
+    for name in ("model.dit.final.linear.weight", "model.dit.final.linear.bias"):
+        assert not fresh[name].any() and weights[name].any(), name
 
 
 def test_checkpoint_processors_load_with_only_the_policy_module(trained_checkpoint):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,8 +19,10 @@ from tests.helpers import policy_features, tiny_config, toy_frames, window_batch
 def test_paper_preset_parameter_budget():
     table = parameter_table(FlowDiTConfig(device="cpu"))
     assert table["condition dim"] == 768 + 256 + 768 + 512
-    assert abs(table["total trainable"] - 43e6) <= 3e6
-    assert abs(table["flow CNN"] - 5.2e6) <= 0.5e6
+    assert table["total trainable"] == 45_542_723 and table["flow CNN"] == 5_624_640
+    for doc in ("README.md", "docs/flowdit.md"):  # the number the docs give is this one
+        text = (Path(__file__).resolve().parents[1] / doc).read_text()
+        assert f"paper preset: {table['total trainable'] / 1e6:.2f}M" in text, doc
 
 
 def test_paper_defaults():
@@ -543,6 +546,26 @@ def test_one_frame_rule_for_dtype_range_and_layout():
     corrupt = unit.clone()
     corrupt[0, 0, 0, 0, 0] = float("nan")
     assert prepare_frames(corrupt, 16)[0, 0].isnan().any()  # passed on, to end as a stop command
+
+
+@pytest.mark.parametrize("length", [float("nan"), float("inf")])
+def test_a_non_finite_reference_length_is_a_stop(policy, length):
+    from lerobot_flowdit.processor_flowdit import VelocityLimitProcessorStep
+
+    policy.reset()
+    action = policy.select_action({**_env_batch(policy), schema.REFERENCE_LENGTH: torch.tensor([[length]])})
+    assert torch.isnan(action).all()  # kept non-finite, so that the last processor step stops the robot
+    stop = VelocityLimitProcessorStep().action(action)
+    assert not stop.any() and torch.signbit(stop).all()
+    policy.reset()
+    assert torch.isfinite(policy.select_action(_env_batch(policy))).all()  # a real length still moves
+
+
+@pytest.mark.parametrize("length", [25.0, 1e9])
+def test_a_reference_length_past_the_video_is_refused(policy, length):
+    policy.reset()
+    with pytest.raises(ValueError, match=r"longer than the reference video's 24 frames"):
+        policy.select_action({**_env_batch(policy), schema.REFERENCE_LENGTH: torch.tensor([[length]])})
 
 
 def test_a_zero_length_reference_is_refused_by_the_policy_and_the_env(policy):

@@ -1,6 +1,7 @@
 """The package layout's one-way arrows: the world imports neither stage, and the stages import each other not."""
 
 import ast
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -45,3 +46,14 @@ def test_the_world_loads_without_either_stage():
             "('lerobot_flowdit', 'stage1_agent', 'lerobot_policy_flowdit')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def test_tests_write_no_hugging_face_cache_of_the_user():
+    import tempfile
+
+    from huggingface_hub import constants as hub
+    from lerobot.utils.constants import HF_LEROBOT_HOME
+
+    scratch = Path(tempfile.gettempdir()).resolve()
+    for path in (os.environ["HF_HOME"], hub.HF_HOME, hub.HF_HUB_CACHE, HF_LEROBOT_HOME):
+        assert scratch in Path(path).resolve().parents, path

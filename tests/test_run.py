@@ -8,6 +8,7 @@ import json
 import cv2
 import numpy as np
 import pytest
+import torch
 
 from lerobot_policy_flowdit.cli import main
 from tests.helpers import save_tiny_checkpoint
@@ -46,8 +47,22 @@ def test_run_checks_the_policy_before_imagining(checkpoint, tmp_path, capsys):
     bare = tmp_path / "bare"
     shutil.copytree(checkpoint, bare)
     (bare / "policy_postprocessor.json").unlink()
+    from safetensors.torch import load_file, save_file
+
+    weightless, cut, nan = tmp_path / "weightless", tmp_path / "cut", tmp_path / "nan"
+    for folder in (weightless, cut, nan):
+        shutil.copytree(checkpoint, folder)
+    (weightless / "model.safetensors").unlink()
+    data = (checkpoint / "model.safetensors").read_bytes()
+    (cut / "model.safetensors").write_bytes(data[: len(data) // 2])
+    weights = load_file(nan / "model.safetensors")
+    name = sorted(weights)[0]
+    weights[name] = torch.full_like(weights[name], float("nan"))
+    save_file(weights, nan / "model.safetensors")
     for policy, message in ((tmp_path / "nowhere", "no such folder"), (tmp_path, "no config.json"),
-                            (other, "'diffusion' policy"), (bare, "lacks policy_postprocessor.json")):
+                            (other, "'diffusion' policy"), (bare, "lacks policy_postprocessor.json"),
+                            (weightless, "lacks model.safetensors"), (cut, "truncated or damaged"),
+                            (nan, f"weight {name} in model.safetensors is not finite")):
         with pytest.raises(SystemExit) as err:
             main(["run", "--task", "g1_val_straight_line_000", "--policy", str(policy), "--out", str(tmp_path / "o")])
         assert err.value.code == 2 and message in capsys.readouterr().err
@@ -57,7 +72,12 @@ def test_run_checks_the_policy_before_imagining(checkpoint, tmp_path, capsys):
     for argv, message in ((["--task", "g1_val_straight_line_000", "--out", str(tmp_path / "a_file")], "is a file"),
                           (["--task", "g1_val_nowhere_000", "--out", str(tmp_path / "o")], "no sim task"),
                           ([*photo, "--image", str(tmp_path / "none.png"), "--out", str(tmp_path / "o")], "no such file"),
-                          ([*photo, "--image", str(tmp_path / "text.png"), "--out", str(tmp_path / "o")], "not an image")):
+                          ([*photo, "--image", str(tmp_path / "text.png"), "--out", str(tmp_path / "o")], "not an image"),
+                          (["--task", "g1_val_straight_line_000", "--image", str(tmp_path / "text.png"), "--out",
+                            str(tmp_path / "o")], "drop --image"),
+                          ([*photo[:2], "--out", str(tmp_path / "o")], "give --task TASK_ID"),
+                          (["--task", "g1_val_straight_line_000", "--tau", "nan", "--out", str(tmp_path / "o")],
+                           "tau (the pass threshold")):
         with pytest.raises(SystemExit) as err:
             main(["run", *argv, "--policy", str(checkpoint)])
         assert err.value.code == 2 and message in capsys.readouterr().err
@@ -76,6 +96,7 @@ def test_run_on_a_sim_task_executes_and_records(checkpoint, tmp_path):
     assert rc == 0
     summary = json.loads((out / "run.json").read_text())
     assert summary["execution"]["mode"] == "closed_loop"
+    assert summary["stop_commands"] == 0 and summary["execution"]["nonfinite_stops"] == 0
     assert {"success", "collided"} <= set(summary["execution"])
     entities = {str(e) for e in RrdReader(str(out / "episode.rrd")).store().schema().entity_paths()}
     assert f"/episodes/{task.task_id}/map/expert_path" in entities

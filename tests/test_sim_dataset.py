@@ -67,12 +67,24 @@ def test_resume_after_kill(tmp_path):
     os.killpg(proc.pid, signal.SIGKILL)  # no chance to clean up: worst case
     proc.wait()
     assert not (out / schema.SIDECAR_FILE).exists()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    finished = len(list(parts_dir_for(out).glob("part_*/done.json")))
+    rerun = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    lines = rerun.stdout.splitlines()
+    summary = json.loads("\n".join(lines[max(i for i, line in enumerate(lines) if line == "{"):]))
+    assert summary["this_run_episodes"] == 3 - finished  # finished parts (part 0 at least) were reused, not rebuilt
     ds, side = _load(out)
     plans = plan_episodes(BuildConfig(out=out, episodes=3, part_size=1, perturb_fraction=0.0))
     assert ds.num_episodes == 3 and [e["task_id"] for e in side["episodes"]] == [p.task.task_id for p in plans]
     assert sorted({int(x) for x in ds.hf_dataset["episode_index"]}) == [0, 1, 2]
     assert len(ds.hf_dataset) == ds.num_frames == sum(e["length"] for e in side["episodes"])
+    # the finished dataset is not silently reused for other settings, and bad counts are refused
+    info = (out / "meta" / "info.json").read_bytes()
+    for change, message in ((["--episodes", "4"], "episodes 3 -> 4"), (["--embodiment", "wheeled"], "embodiment g1 -> wheeled"),
+                            (["--episodes", "0"], "--episodes 0: give at least 1"), (["--episodes", "-3"], "--episodes -3"),
+                            (["--part-size", "0"], "--part-size 0")):
+        proc = subprocess.run([*cmd, *change], capture_output=True, text=True)
+        assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr, (change, proc.stderr)
+    assert (out / "meta" / "info.json").read_bytes() == info
 
 
 def test_a_part_with_a_short_video_is_encoded_again(tmp_path, monkeypatch):

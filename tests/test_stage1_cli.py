@@ -6,12 +6,14 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
+from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
 from stage1_agent.cli import main
+from stage1_agent.config import Stage1Config
 from stage1_agent.synthetic import render_room
 
 HAS_SIM = importlib.util.find_spec("actionnav.envs.rehearsal") is not None
@@ -40,6 +42,74 @@ def test_imagine_on_a_photo_writes_video_and_report(tmp_path, photo_tasks):
     it = report["history"][0]
     assert {"prompt", "generator", "scores", "critique", "bottleneck", "seconds"} <= set(it)
     assert report["iterations"] == len(report["history"]) <= 5
+
+
+
+def _bad_files(root: Path, photo: Path) -> dict[str, Path]:
+    """One file per kind of bad input of round two (images, memories, configs, task files)."""
+    files: dict[str, Path] = {}
+    _, jpeg = cv2.imencode(".jpg", cv2.imread(str(photo)))
+    files["truncated.jpg"] = root / "truncated.jpg"
+    files["truncated.jpg"].write_bytes(jpeg.tobytes()[: len(jpeg) // 2])
+    files["tiny.png"] = root / "tiny.png"
+    cv2.imwrite(str(files["tiny.png"]), np.zeros((1, 1, 3), np.uint8))
+    texts = {
+        "empty.json": "", "truncated.json": '{"version": 2, "pairings": {"g1"', "object.json": "{}", "list.json": "[]",
+        "newer.json": '{"version": 99}',
+        "nan.json": '{"version": 2, "calibration": {"g1": {"distance": {"sum_log": NaN, "sum_sq": 0, "n": 1}}}}',
+        "more.json": '{"version": 2, "pairings": {"g1": {"sim": {"attempts": 1, "passes": 4}}}}',
+        "unknown.yaml": "taus: 80\n", "toplist.yaml": "- tau\n- 80\n", "tau.yaml": "tau: high\n",
+        "emb.jsonl": json.dumps({"instruction": "walk forward", "embodiment": "tank", "image": "p.png"}) + "\n",
+        "noimage.jsonl": json.dumps({"instruction": "walk forward", "embodiment": "g1"}) + "\n",
+        "twice.jsonl": "".join(json.dumps({"task_id": "a", "instruction": f"walk {w}", "embodiment": "g1",
+                                           "image": str(photo)}) + "\n" for w in ("forward", "ahead")),
+    }
+    for name, text in texts.items():
+        files[name] = root / name
+        files[name].write_text(text)
+    return files
+
+
+def test_round_two_inputs_get_one_line_and_exit_2_and_write_nothing(tmp_path, photo_tasks, capsys):
+    photo = photo_tasks / "straight.png"
+    f = _bad_files(tmp_path, photo)
+    img = ["--instruction", "walk forward", "--embodiment", "g1", "--image", str(photo)]
+    cases = [
+        (["--tau", "-5"], "tau"), (["--tau", "nan"], "tau"), (["--tau", "200"], "in [0, 100]"),
+        (["--k-max", "0"], "k_max"), (["--k-max", "-1"], "at least 1"), (["--generator", ","], "no generator named"),
+        *[(["--memory", str(f[n])], m) for n, m in [
+            ("empty.json", "is empty"), ("truncated.json", "not valid JSON"), ("object.json", "not a memory file"),
+            ("list.json", "not a memory file"), ("newer.json", "newer than this code"), ("nan.json", "sum_log is nan"),
+            ("more.json", "passes (4) is more than")]],
+        *[(["--config", str(f[n])], m) for n, m in [
+            ("unknown.yaml", "unknown Stage I config keys: ['taus']"), ("toplist.yaml", "mapping of keys"),
+            ("tau.yaml", "tau (the pass threshold")]],
+    ]
+    runs = [(["imagine", *img, *extra], message) for extra, message in cases]
+    runs += [
+        (["imagine", "--task", "g1_val_straight_line_000", "--image", str(photo), "--instruction", "go"], "drop --image"),
+        (["imagine", *img[:4], "--image", str(f["truncated.jpg"])], "truncated or damaged"),
+        (["imagine", *img[:4], "--image", str(f["tiny.png"])], "1x1 pixels"),
+        (["suite", "--tasks", str(f["emb.jsonl"])], "unknown embodiment 'tank'"),
+        (["suite", "--tasks", str(f["noimage.jsonl"])], "give an 'image'"),
+        (["suite", "--tasks", str(f["twice.jsonl"])], "task ids occur more than once: ['a']"),
+        (["suite", "--sim-suite", "g1", "--split", "val", "--shard", "3/2"], "need 0 <= I < N"),
+    ]
+    for k, (argv, message) in enumerate(runs):
+        out = tmp_path / f"out{k}"
+        with pytest.raises(SystemExit) as err:
+            main([*argv, "--out", str(out)])
+        stderr = capsys.readouterr().err
+        assert err.value.code == 2 and message in stderr and "Traceback" not in stderr, (argv, stderr)
+        assert len(stderr.strip().splitlines()) <= 2, stderr  # usage line + one error line
+        assert not list(out.rglob("*.json")), argv  # no report, and no failure learnt into a memory file
+
+
+def test_a_generator_pool_given_as_one_string_is_one_generator(tmp_path):
+    (tmp_path / "c.yaml").write_text("generators: egomotion\n")
+    assert Stage1Config.load(tmp_path / "c.yaml").generators == ["egomotion"]
+    assert Stage1Config(generators=" sim, egomotion ").generators == ["sim", "egomotion"]
+    assert Stage1Config(tau=100, k_max=1).loop_config().tau == 100.0
 
 
 @pytest.mark.parametrize("text", ["", "   ", "\t\n"])

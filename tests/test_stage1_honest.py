@@ -182,3 +182,37 @@ def test_pixel_path_turns_with_the_flow_and_travels_what_the_floor_measured():
     gaps[3] = np.nan  # an unread pair while the view expands travels the median of the read ones (0.1 m)
     assert np.sum(np.hypot(*np.diff(pixel_path(yaw, np.ones(20), gaps, 4.0)[:, :2], axis=0).T)) == pytest.approx(1.4)
     assert np.allclose(pixel_path(np.zeros(5), np.zeros(5), np.full(5, np.nan), 3.0)[:, :2], 0.0)  # no travel
+
+
+def _history(nav: NavTask) -> tuple[list, np.ndarray | None]:
+    from stage1_agent.config import Stage1Config
+    from stage1_agent.runner import build_loop
+
+    result = build_loop(Stage1Config(k_max=3), LongTermMemory(None)).run(task_from_nav(nav))
+    steps = [(r.prompt.text, r.generator, r.scores, r.critique.failure_modes, r.refinement, r.accepted)
+             for r in result.iterations]
+    return steps, None if result.best_video is None else result.best_video.frames
+
+
+def test_the_default_loop_runs_only_honest_backends():
+    from stage1_agent.config import Stage1Config
+    from stage1_agent.runner import build_loop
+
+    loop = build_loop(Stage1Config(), LongTermMemory(None))
+    names = [*loop.generators, loop.vlm.name, loop.evaluator.name, loop.orchestrator.name]
+    assert names == ["sim", "egomotion", "template", "metric", "rule"]
+    assert not [type(c).__name__ for c in loop.components if "oracle" in type(c).__name__.lower()]
+
+
+def test_the_whole_loop_is_blind_to_the_true_goal_and_to_unseen_boxes(g1_task):
+    """Every iteration (prompt, scores, verdict, refinement) and the returned clip are the same when the
+    true goal moves or a box appears where I_0 cannot see; a second run gives them again (a fixed seed)."""
+    moved = replace(g1_task, goal=replace(g1_task.goal, position=(g1_task.goal.position[0] + 2.0,
+                                                                   g1_task.goal.position[1] - 1.5)))
+    changed = SceneWithBox(**{**g1_task.__dict__, "extra": _beside(g1_task)})
+    base_steps, base_clip = _history(g1_task)
+    assert base_steps and base_clip is not None
+    for nav in (g1_task, moved, changed):
+        steps, clip = _history(nav)
+        assert steps == base_steps
+        np.testing.assert_array_equal(clip, base_clip)

@@ -74,7 +74,7 @@ def test_rejects_just_below_tau_and_stops_at_k_max():
     judge = ScriptedJudge({"PA": 79.0, "PP": 79.0, "VQ": 79.9}, {}, {"PA": ["no_stop"]})
     result = _loop(judge, k_max=5).run(_task())
     assert not result.passed
-    assert result.num_iterations <= 5
+    assert result.num_iterations == 5 and result.stopped == "k_max: 5 iterations without a pass"
     assert result.best_video is not None  # the best video found is still returned
 
 
@@ -177,7 +177,7 @@ def test_long_term_memory_concurrent_shards_lose_nothing(tmp_path):
 def test_long_term_memory_rejects_corrupt_file(tmp_path):
     bad = tmp_path / "ltm.json"
     bad.write_text("{not json")
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="is not valid JSON"):
         LongTermMemory(bad)
 
 

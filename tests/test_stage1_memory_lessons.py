@@ -321,5 +321,5 @@ def test_a_memory_file_of_a_newer_format_is_refused_saying_so(tmp_path) -> None:
     with pytest.raises(ValueError, match=f"format version {LTM_VERSION + 1}, newer than this code reads"):
         LongTermMemory(path)
     path.write_text(json.dumps({**V2_FILE, "version": "2"}))
-    with pytest.raises(ValueError, match="unknown format"):
+    with pytest.raises(ValueError, match="is not a memory file"):
         LongTermMemory(path)

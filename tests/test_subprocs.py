@@ -8,20 +8,21 @@ import sys
 from lerobot_policy_flowdit import report, subprocs
 
 
-def _save(run, *names):
+def _save(run, *names, steps=4):
     for name in names:
         ckpt = run / "checkpoints" / name / "pretrained_model"
         ckpt.mkdir(parents=True, exist_ok=True)
         (ckpt / "model.safetensors").write_bytes(b"w")
-        (ckpt / "train_config.json").write_text("{}")
+        (ckpt / "train_config.json").write_text(json.dumps({"steps": steps}))
 
 
 def test_train_resumable_trains_resumes_and_reuses(tmp_path, monkeypatch):
-    calls = []
+    calls, appends = [], []
     run = tmp_path / "run"
 
-    def fake(cmd, log):  # lerobot-train: saves every 2 steps of 4, then `last`
+    def fake(cmd, log, append=False):  # lerobot-train: saves every 2 steps of 4, then `last`
         calls.append(cmd)
+        appends.append(append)
         _save(run, "000002", "000004", "last")
         return 0.0
 
@@ -39,6 +40,12 @@ def test_train_resumable_trains_resumes_and_reuses(tmp_path, monkeypatch):
     subprocs.train_resumable(run, 4, ["--policy.type=flowdit"], tmp_path / "log", 2, "flowdit")
     assert calls[1][1:] == [f"--config_path={run / 'checkpoints/last/pretrained_model/train_config.json'}",
                             "--resume=true"]
+    assert appends == [False, True]  # the resumed run's log follows the one of the run that died
+
+    run = tmp_path / "other_steps"  # the folder of a run for another step count: started again, not resumed
+    _save(run, "000002", "last", steps=8)
+    subprocs.train_resumable(run, 4, ["--policy.type=flowdit"], tmp_path / "log", 2, "flowdit")
+    assert calls[2][1:] == ["--policy.type=flowdit", "--steps=4", "--save_freq=2", f"--output_dir={run}"]
 
 
 def test_a_baseline_is_never_reused_for_other_steps(tmp_path, monkeypatch):

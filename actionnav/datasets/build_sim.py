@@ -64,6 +64,10 @@ RECIPES: dict[str, Recipe] = {
 }
 
 
+class SettingsMismatch(ValueError):
+    """`--out` holds a build (finished or not) made with other settings; nothing there is changed."""
+
+
 @dataclass(frozen=True)
 class BuildConfig:
     out: Path
@@ -76,6 +80,24 @@ class BuildConfig:
     workers: int = 2
     repo_id: str | None = None
     vcodec: str = "libsvtav1"
+
+    def __post_init__(self) -> None:
+        if self.recipe not in RECIPES:
+            raise ValueError(f"unknown recipe {self.recipe!r}; choose from {sorted(RECIPES)}")
+        if self.episodes is not None and self.episodes < 1:
+            raise ValueError(f"--episodes {self.episodes}: give at least 1 (or leave it out for the recipe's)")
+        if self.part_size < 1:
+            raise ValueError(f"--part-size {self.part_size}: give at least 1 episode per part")
+        if self.workers < 0:
+            raise ValueError(f"--workers {self.workers}: give 0 or more")
+        if self.perturb_fraction is not None and not 0.0 <= self.perturb_fraction <= 1.0:  # NaN fails too
+            raise ValueError(f"--perturb-fraction {self.perturb_fraction}: give a share in [0, 1]")
+
+    def settings(self) -> dict[str, Any]:
+        """What decides the episodes a build makes (its plan digest), for messages."""
+        emb, n_train, n_val, frac = self.resolved()
+        return {"recipe": self.recipe, "embodiment": emb, "episodes": n_train + n_val, "perturb_fraction": frac,
+                "seed": self.seed, "part_size": self.part_size, "vcodec": self.vcodec}
 
     def resolved(self) -> tuple[str, int, int, float]:
         r = RECIPES[self.recipe]
@@ -197,18 +219,24 @@ def _write_part(cfg: BuildConfig, part_root: Path, items: list[tuple[EpisodePlan
 def build(cfg: BuildConfig) -> dict[str, Any]:
     """Build (or resume) the dataset at `cfg.out`; returns a summary."""
     out = Path(cfg.out)
-    if (out / schema.SIDECAR_FILE).exists() and json.loads((out / schema.SIDECAR_FILE).read_text()).get("complete"):
-        logger.info("%s is already complete", out)
-        return json.loads((out / schema.SIDECAR_FILE).read_text())["summary"]
     t_start = time.time()
     plans = plan_episodes(cfg)
     emb = plans[0].task.embodiment if plans else (cfg.embodiment or RECIPES[cfg.recipe].embodiment)
     digest = _plan_digest(cfg, plans)
+    if (out / schema.SIDECAR_FILE).exists() and json.loads((out / schema.SIDECAR_FILE).read_text()).get("complete"):
+        done = json.loads((out / schema.SIDECAR_FILE).read_text())["summary"]
+        if done.get("plan_digest") != digest:
+            old = done.get("settings", {})
+            changed = [f"{k} {old[k]} -> {v}" for k, v in cfg.settings().items() if k in old and old[k] != v]
+            raise SettingsMismatch(f"{out} already holds a finished dataset built with other settings "
+                             f"({', '.join(changed) or 'another plan'}); remove it or choose another --out")
+        logger.info("%s is already complete", out)
+        return done
     parts = parts_dir_for(out)
     parts.mkdir(parents=True, exist_ok=True)
     plan_file = parts / "plan.json"
     if plan_file.exists() and json.loads(plan_file.read_text())["digest"] != digest:
-        raise SystemExit(f"{parts} holds a build with different settings; remove it or choose another --out")
+        raise SettingsMismatch(f"{parts} holds an unfinished build with other settings; remove it or choose another --out")
     plan_file.write_text(json.dumps({"digest": digest, "episodes": len(plans)}))
 
     chunks = [plans[i:i + cfg.part_size] for i in range(0, len(plans), cfg.part_size)]
@@ -287,7 +315,7 @@ def _merge(cfg: BuildConfig, out: Path, parts: Path, n_parts: int, digest: str) 
     aggregate_datasets(repo_ids=[repo] * n_parts, aggr_repo_id=repo, roots=roots, aggr_root=out)
     records = [r for root in roots for r in json.loads((root / DONE_MARKER).read_text())["episodes"]]
     return {"recipe": cfg.recipe, "repo_id": repo, "episodes": len(records),
-            "frames": sum(r["length"] for r in records), "plan_digest": digest}
+            "frames": sum(r["length"] for r in records), "plan_digest": digest, "settings": cfg.settings()}
 
 
 def _write_sidecar(out: Path, summary: dict[str, Any], parts: Path, n_parts: int, complete: bool) -> None:
@@ -317,10 +345,16 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--vcodec", default="libsvtav1")
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s")
-    cfg = BuildConfig(out=a.out, recipe=a.recipe, episodes=a.episodes, embodiment=a.embodiment,
-                      perturb_fraction=a.perturb_fraction, seed=a.seed, part_size=a.part_size, workers=a.workers,
-                      repo_id=a.repo_id, vcodec=a.vcodec)
-    summary = build(cfg)
+    try:
+        cfg = BuildConfig(out=a.out, recipe=a.recipe, episodes=a.episodes, embodiment=a.embodiment,
+                          perturb_fraction=a.perturb_fraction, seed=a.seed, part_size=a.part_size, workers=a.workers,
+                          repo_id=a.repo_id, vcodec=a.vcodec)
+    except ValueError as err:
+        ap.error(str(err))
+    try:
+        summary = build(cfg)
+    except SettingsMismatch as err:
+        ap.error(str(err))
     print(json.dumps(summary, indent=1))
 
 

@@ -152,10 +152,12 @@ class ActionNavEnv(gym.Env):
     def step(self, action: np.ndarray):
         assert self._sim is not None, "call reset() first"
         a = np.asarray(action, dtype=np.float64).reshape(3)
-        # A non-finite command, or the policy's stop mark for one (-0.0 on every axis), is a stop, and counted.
+        # A non-finite value on any axis, or the policy's stop mark for one (-0.0 on every axis), stops the
+        # robot on every axis, and is counted.
         if not np.isfinite(a).all() or (not a.any() and np.signbit(a).all()):
             self._nonfinite_stops += 1
-        a = np.clip(np.where(np.isfinite(a), a, 0.0), -1.0, 1.0)
+            a = np.zeros(3)
+        a = np.clip(a, -1.0, 1.0)
         info_step = self._sim.step(a)
         self._commands.append(a)
         self._steps += 1
