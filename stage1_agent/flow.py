@@ -156,7 +156,10 @@ def measure_clip(frames: np.ndarray, fps: int, fovy_deg: float, width: int = WOR
         mx, my = xs + fwd[..., 0], ys + fwd[..., 1]
         back = cv2.remap(bwd, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=1e3)
         consistent = np.hypot(fwd[..., 0] + back[..., 0], fwd[..., 1] + back[..., 1]) < 0.7
-        grad = cv2.magnitude(cv2.Sobel(a, cv2.CV_32F, 1, 0), cv2.Sobel(a, cv2.CV_32F, 0, 1))
+        # numpy's square root, not cv2.magnitude: OpenCV's SIMD path rounds differently with the buffer's
+        # alignment, so the same clip measured twice could flip a pixel across the threshold below.
+        gx, gy = cv2.Sobel(a, cv2.CV_32F, 1, 0), cv2.Sobel(a, cv2.CV_32F, 0, 1)
+        grad = np.sqrt(gx * gx + gy * gy)
         valid = consistent & border & (grad > max(8.0, float(np.percentile(grad[border], 50))))
         u, v = fwd[..., 0], fwd[..., 1]
         warped = cv2.remap(b, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
