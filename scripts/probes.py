@@ -318,3 +318,7 @@ def round_two(tmp: Path, backbones: tuple[Path, Path]) -> list[tuple[str, str, s
     ]
     assert built.startswith("exit 0"), built
     return rows
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

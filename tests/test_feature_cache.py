@@ -129,3 +129,21 @@ def test_a_dataset_with_non_finite_actions_is_refused_before_training(dataset_co
     assert non_finite_actions(root) == expected
     with pytest.raises(ValueError, match=f"episode {expected[0][0]} frame {expected[0][1]}"):
         FlowDiTPolicy(tiny_config(tiny_backbones), dataset_meta=meta)
+
+
+def test_a_deleted_video_is_named_before_any_cache_is_built(dataset_copy, tiny_backbones):
+    from lerobot_flowdit.dataset_checks import missing_files
+    from lerobot_flowdit.frame_cache import build_frame_cache
+
+    repo_id, root = dataset_copy
+    assert missing_files(root, repo_id) == []
+    video = sorted((root / "videos").rglob("*.mp4"))[0]
+    video.unlink()
+    name = str(video.relative_to(root))
+    assert missing_files(root, repo_id) == [name]
+    vision, text = tiny_backbones
+    with pytest.raises(FileNotFoundError, match=f"lacks 1 file.*{name}.*copy them back or rebuild"):
+        fc.build_cache(root, repo_id, str(vision), str(text))
+    with pytest.raises(FileNotFoundError, match=name):
+        build_frame_cache(root, repo_id, 32)
+    assert not (root / fc.CACHE_DIR).exists()

@@ -37,11 +37,12 @@ def test_imagine_on_a_photo_writes_video_and_report(tmp_path, photo_tasks):
                "--embodiment", "g1", "--out", str(out), "--generator", "egomotion"])
     folder = out / "tasks" / "straight"
     report = json.loads((folder / "report.json").read_text())
-    assert rc == (0 if report["passed"] else 2)
+    # no landmark named: the judge checks the walk and the left turn, and accepts the first clip
+    assert rc == 0 and report["passed"] and report["stopped"] == ""
     assert (folder / "video.mp4").stat().st_size > 1000 and (out / "stage1.log").exists()
     it = report["history"][0]
     assert {"prompt", "generator", "scores", "critique", "bottleneck", "seconds"} <= set(it)
-    assert report["iterations"] == len(report["history"]) <= 5
+    assert report["iterations"] == len(report["history"]) == 1 and it["generator"] == "egomotion"
 
 
 

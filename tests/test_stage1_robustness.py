@@ -142,3 +142,9 @@ def test_a_route_to_a_rack_or_a_doorway_is_not_verified_from_pixels_but_a_marker
     marker = "Walk straight to the red marker."
     assert "target_unverified" not in judge_arrival(Task("t", marker, "g1"), _walk(3.0), Prompt("x"),
                                                     parse_instruction(marker)).modes
+
+
+def test_an_instruction_without_a_landmark_is_not_charged_an_unverifiable_target() -> None:
+    for words in ("Walk forward three meters and stop.", "Do not move.", "Turn left and walk forward."):
+        verdict = judge_arrival(Task("t", words, "g1"), _walk(3.0), Prompt("x"), parse_instruction(words))
+        assert verdict.modes == {} and "no landmark named" in verdict.note, words

@@ -63,9 +63,12 @@ def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stri
                   path: np.ndarray | None = None) -> ArrivalVerdict:
     """The verdict on where the clip ends; `path` (N, 4) stands in for a rehearsal's camera path when
     the clip has none (`pixel_path`)."""
+    named = instruction_target(task.instruction)
+    if named.noun is None and named.colour is None:  # "walk forward 3 m", "do not move": nothing to arrive at
+        return ArrivalVerdict(note="no landmark named: the distance, turn and stop checks judge where it ends")
     poses_raw = video.info.get("poses") if path is None else path
     first = video.frames[0] if len(video.frames) else None
-    target = resolve_target(instruction_target(task.instruction), first, camera_for(task.embodiment, _start_z(poses_raw, task)))
+    target = resolve_target(named, first, camera_for(task.embodiment, _start_z(poses_raw, task)))
     if not target.look or poses_raw is None or len(poses_raw) != len(video.frames):
         return ArrivalVerdict(modes={"target_unverified": PENALTY["target_unverified"]},
                               note="arrival unverifiable (no landmark it can find in pixels, or no camera path)")
