@@ -38,6 +38,22 @@ def cli(*args: str) -> str:
     return f"exit {proc.returncode}{tb}: {lines[-1][:200] if lines else ''}"
 
 
+def env_steps(command: list[float], times: int) -> str:
+    """How far the robot moves, and how many stops the env counts, for `command` sent `times` times."""
+    from actionnav.envs.gym_env import ActionNavEnv
+    from actionnav.envs.tasks import make_task_suite
+
+    env = ActionNavEnv(make_task_suite("g1", "val")[0], suite="g1/all", episode_length=times, image_size=16)
+    try:
+        env.reset(seed=0)
+        start = env._sim.pose[:2].copy()
+        for _ in range(times):
+            *_, info = env.step(np.array(command))
+        return f"moved {np.hypot(*(env._sim.pose[:2] - start)):.3f} m, nonfinite_stops {info['nonfinite_stops']:.0f}"
+    finally:
+        env.close()
+
+
 def call(fn: Callable[[], object]) -> str:
     try:
         return f"returns {fn()}"
@@ -91,20 +107,6 @@ def main() -> int:
 
         return resize_frames(np.zeros((0, 8, 8, 3), np.uint8), 8).shape
 
-    def env_nan() -> str:
-        from actionnav.envs.gym_env import ActionNavEnv
-        from actionnav.envs.tasks import make_task_suite
-
-        env = ActionNavEnv(make_task_suite("g1", "val")[0], suite="g1/all", episode_length=3, image_size=16)
-        try:
-            env.reset(seed=0)
-            start = env._sim.pose[:2].copy()
-            for _ in range(3):
-                *_, info = env.step(np.array([np.nan, 0.0, 0.0]))
-            return f"moved {np.hypot(*(env._sim.pose[:2] - start)):.3f} m, nonfinite_stops {info['nonfinite_stops']:.0f}"
-        finally:
-            env.close()
-
     def memory_file() -> str:
         from stage1_agent.memory import LongTermMemory
 
@@ -115,7 +117,7 @@ def main() -> int:
     rows = [
         ("Non-finite command, asymmetric action range", "post(NaN) with min (0, -0.2, -1), max (0.8, 0.2, 1)",
          call(post_nan)),
-        ("NaN command in the env", "ActionNavEnv.step([nan, 0, 0]) x3", call(env_nan)),
+        ("NaN command in the env", "ActionNavEnv.step([nan, 0, 0]) x3", call(lambda: env_steps([np.nan, 0.0, 0.0], 3))),
         ("Float frame in [0, 1] (converters)", "as_rgb_uint8(float32 0.5)", call(float_frame)),
         ("Frame scale vs layout", "prepare_frames(0..255 channel-first)", call(layout_rule)),
         ("1-channel frame into the policy", "prepare_frames((1, 1, 8, 8))", call(grey_frame)),
@@ -195,20 +197,6 @@ def round_two(tmp: Path, backbones: tuple[Path, Path]) -> list[tuple[str, str, s
     def out(name: str) -> list[str]:
         return ["--out", str(tmp / name)]
 
-    def env_one_axis() -> str:
-        from actionnav.envs.gym_env import ActionNavEnv
-        from actionnav.envs.tasks import make_task_suite
-
-        env = ActionNavEnv(make_task_suite("g1", "val")[0], suite="g1/all", episode_length=5, image_size=16)
-        try:
-            env.reset(seed=0)
-            start = env._sim.pose[:2].copy()
-            for _ in range(5):
-                *_, info = env.step(np.array([0.8, np.nan, 0.0]))
-            return f"moved {np.hypot(*(env._sim.pose[:2] - start)):.3f} m, nonfinite_stops {info['nonfinite_stops']:.0f}"
-        finally:
-            env.close()
-
     ckpt = save_tiny_checkpoint(backbones, tmp / "ckpt")
 
     def reference_length(value: float) -> Callable[[], str]:
@@ -263,7 +251,7 @@ def round_two(tmp: Path, backbones: tuple[Path, Path]) -> list[tuple[str, str, s
         return f"exit {proc.returncode}{' (traceback)' if 'Traceback' in proc.stderr else ''}: {error[0][:200]}"
 
     rows = [
-        ("NaN on one axis in the env", "ActionNavEnv.step([0.8, nan, 0]) x5", call(env_one_axis)),
+        ("NaN on one axis in the env", "ActionNavEnv.step([0.8, nan, 0]) x5", call(lambda: env_steps([0.8, np.nan, 0.0], 5))),
         ("NaN reference length", "select_action(reference_length NaN)", call(reference_length(float("nan")))),
         ("Reference length 1e9", "select_action(reference_length 1e9)", call(reference_length(1e9))),
         ("Reference length past the video", "select_action(reference_length 25, 24 frames)",
