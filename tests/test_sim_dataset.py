@@ -14,6 +14,7 @@ from lerobot.datasets import LeRobotDataset
 
 from actionnav import schema
 from actionnav.datasets.build_sim import BuildConfig, build, ordered_ahead, parts_dir_for, plan_episodes
+from actionnav.datasets.build_sim import main as build_sim_main
 from actionnav.datasets.sim_episodes import align_progress
 
 REPO = "local/actionnav_g1_sim"
@@ -24,7 +25,7 @@ def _load(root: Path) -> tuple[LeRobotDataset, dict]:
     return ds, json.loads((root / schema.SIDECAR_FILE).read_text())
 
 
-def test_round_trip_small_build(tmp_path):
+def test_round_trip_small_build(tmp_path, capsys):
     out = tmp_path / "ds"
     summary = build(BuildConfig(out=out, episodes=3, part_size=2, workers=0, perturb_fraction=0.5))
     assert summary["episodes"] == 3 and not parts_dir_for(out).exists()
@@ -46,6 +47,18 @@ def test_round_trip_small_build(tmp_path):
     f = ds[start + 5]
     assert float((f[schema.LIVE_IMAGE] - f[schema.REFERENCE_IMAGE]).abs().mean()) < 0.02
     assert build(BuildConfig(out=out, episodes=3, part_size=2, workers=0, perturb_fraction=0.5))["episodes"] == 3
+    # the finished dataset is not reused for other settings, and bad counts are refused, in one line, exit 2
+    flags = ["--out", str(out), "--episodes", "3", "--part-size", "2", "--workers", "0", "--perturb-fraction", "0.5"]
+    info = (out / "meta" / "info.json").read_bytes()
+    for change, message in ((["--episodes", "4"], "episodes 3 -> 4"), (["--embodiment", "wheeled"], "embodiment g1 -> wheeled"),
+                            (["--episodes", "0"], "--episodes 0: give at least 1"), (["--episodes", "-3"], "--episodes -3"),
+                            (["--part-size", "0"], "--part-size 0"), (["--perturb-fraction", "nan"], "in [0, 1]")):
+        capsys.readouterr()
+        with pytest.raises(SystemExit) as err:
+            build_sim_main([*flags, *change])
+        stderr = capsys.readouterr().err
+        assert err.value.code == 2 and message in stderr, (change, stderr)
+    assert (out / "meta" / "info.json").read_bytes() == info  # nothing was rebuilt or touched
 
 
 def test_align_progress_is_monotone_nearest():
@@ -77,14 +90,6 @@ def test_resume_after_kill(tmp_path):
     assert ds.num_episodes == 3 and [e["task_id"] for e in side["episodes"]] == [p.task.task_id for p in plans]
     assert sorted({int(x) for x in ds.hf_dataset["episode_index"]}) == [0, 1, 2]
     assert len(ds.hf_dataset) == ds.num_frames == sum(e["length"] for e in side["episodes"])
-    # the finished dataset is not silently reused for other settings, and bad counts are refused
-    info = (out / "meta" / "info.json").read_bytes()
-    for change, message in ((["--episodes", "4"], "episodes 3 -> 4"), (["--embodiment", "wheeled"], "embodiment g1 -> wheeled"),
-                            (["--episodes", "0"], "--episodes 0: give at least 1"), (["--episodes", "-3"], "--episodes -3"),
-                            (["--part-size", "0"], "--part-size 0")):
-        proc = subprocess.run([*cmd, *change], capture_output=True, text=True)
-        assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr, (change, proc.stderr)
-    assert (out / "meta" / "info.json").read_bytes() == info
 
 
 def test_a_part_with_a_short_video_is_encoded_again(tmp_path, monkeypatch):
