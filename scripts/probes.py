@@ -169,28 +169,13 @@ def round_two(tmp: Path, backbones: tuple[Path, Path]) -> list[tuple[str, str, s
     import cv2
 
     from actionnav import schema
-    from tests.helpers import save_tiny_checkpoint
+    from tests.helpers import save_tiny_checkpoint, write_bad_inputs
 
     photo = tmp / "room.png"
     from stage1_agent.synthetic import render_room
 
     cv2.imwrite(str(photo), render_room(0, (96, 96))[..., ::-1])
-    _, jpeg = cv2.imencode(".jpg", cv2.imread(str(photo)))
-    (tmp / "truncated.jpg").write_bytes(jpeg.tobytes()[: len(jpeg) // 2])
-    cv2.imwrite(str(tmp / "tiny.png"), np.zeros((1, 1, 3), np.uint8))
-    files = {
-        "empty.json": "", "truncated.json": '{"version": 2, "pairings": {"g1"', "object.json": "{}", "list.json": "[]",
-        "newer.json": '{"version": 99}',
-        "nan.json": '{"version": 2, "calibration": {"g1": {"distance": {"sum_log": NaN, "sum_sq": 0, "n": 1}}}}',
-        "more.json": '{"version": 2, "pairings": {"g1": {"sim": {"attempts": 1, "passes": 4}}}}',
-        "unknown.yaml": "taus: 80\n", "toplist.yaml": "- tau\n- 80\n", "tau.yaml": "tau: high\n",
-        "string.yaml": "generators: egomotion\n",
-        "twice.jsonl": "".join(json.dumps({"sim_task": "g1_val_straight_line_000"}) + "\n" for _ in range(2)),
-        "emb.jsonl": json.dumps({"instruction": "walk forward", "embodiment": "tank", "image": "room.png"}) + "\n",
-        "noimage.jsonl": json.dumps({"instruction": "walk forward", "embodiment": "g1"}) + "\n",
-    }
-    for name, text in files.items():
-        (tmp / name).write_text(text)
+    write_bad_inputs(tmp, photo)
     task = ["imagine", "--task", "g1_val_straight_line_000"]
     img = ["imagine", "--instruction", "walk forward", "--embodiment", "g1"]
 

@@ -101,3 +101,32 @@ def save_tiny_checkpoint(backbones, path: Path, **overrides) -> Path:
     pre.save_pretrained(path)
     post.save_pretrained(path)
     return path
+
+
+def write_bad_inputs(root: Path, photo: Path) -> dict[str, Path]:
+    """One file per kind of bad input of the second robustness round (images, memories, configs, task files),
+    written into `root`; shared by the CLI tests and `scripts/probes.py`."""
+    import json
+
+    import cv2
+
+    files: dict[str, Path] = {"truncated.jpg": root / "truncated.jpg", "tiny.png": root / "tiny.png"}
+    _, jpeg = cv2.imencode(".jpg", cv2.imread(str(photo)))
+    files["truncated.jpg"].write_bytes(jpeg.tobytes()[: len(jpeg) // 2])
+    cv2.imwrite(str(files["tiny.png"]), np.zeros((1, 1, 3), np.uint8))
+    texts = {
+        "empty.json": "", "truncated.json": '{"version": 2, "pairings": {"g1"', "object.json": "{}", "list.json": "[]",
+        "newer.json": '{"version": 99}',
+        "nan.json": '{"version": 2, "calibration": {"g1": {"distance": {"sum_log": NaN, "sum_sq": 0, "n": 1}}}}',
+        "more.json": '{"version": 2, "pairings": {"g1": {"sim": {"attempts": 1, "passes": 4}}}}',
+        "unknown.yaml": "taus: 80\n", "toplist.yaml": "- tau\n- 80\n", "tau.yaml": "tau: high\n",
+        "string.yaml": "generators: egomotion\n",
+        "emb.jsonl": json.dumps({"instruction": "walk forward", "embodiment": "tank", "image": "p.png"}) + "\n",
+        "noimage.jsonl": json.dumps({"instruction": "walk forward", "embodiment": "g1"}) + "\n",
+        "twice.jsonl": "".join(json.dumps({"task_id": "a", "instruction": f"walk {w}", "embodiment": "g1",
+                                           "image": str(photo)}) + "\n" for w in ("forward", "ahead")),
+    }
+    for name, text in texts.items():
+        files[name] = root / name
+        files[name].write_text(text)
+    return files

@@ -6,7 +6,6 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -15,6 +14,7 @@ import pytest
 from stage1_agent.cli import main
 from stage1_agent.config import Stage1Config
 from stage1_agent.synthetic import render_room
+from tests.helpers import write_bad_inputs
 
 HAS_SIM = importlib.util.find_spec("actionnav.envs.rehearsal") is not None
 
@@ -46,34 +46,9 @@ def test_imagine_on_a_photo_writes_video_and_report(tmp_path, photo_tasks):
 
 
 
-def _bad_files(root: Path, photo: Path) -> dict[str, Path]:
-    """One file per kind of bad input of round two (images, memories, configs, task files)."""
-    files: dict[str, Path] = {}
-    _, jpeg = cv2.imencode(".jpg", cv2.imread(str(photo)))
-    files["truncated.jpg"] = root / "truncated.jpg"
-    files["truncated.jpg"].write_bytes(jpeg.tobytes()[: len(jpeg) // 2])
-    files["tiny.png"] = root / "tiny.png"
-    cv2.imwrite(str(files["tiny.png"]), np.zeros((1, 1, 3), np.uint8))
-    texts = {
-        "empty.json": "", "truncated.json": '{"version": 2, "pairings": {"g1"', "object.json": "{}", "list.json": "[]",
-        "newer.json": '{"version": 99}',
-        "nan.json": '{"version": 2, "calibration": {"g1": {"distance": {"sum_log": NaN, "sum_sq": 0, "n": 1}}}}',
-        "more.json": '{"version": 2, "pairings": {"g1": {"sim": {"attempts": 1, "passes": 4}}}}',
-        "unknown.yaml": "taus: 80\n", "toplist.yaml": "- tau\n- 80\n", "tau.yaml": "tau: high\n",
-        "emb.jsonl": json.dumps({"instruction": "walk forward", "embodiment": "tank", "image": "p.png"}) + "\n",
-        "noimage.jsonl": json.dumps({"instruction": "walk forward", "embodiment": "g1"}) + "\n",
-        "twice.jsonl": "".join(json.dumps({"task_id": "a", "instruction": f"walk {w}", "embodiment": "g1",
-                                           "image": str(photo)}) + "\n" for w in ("forward", "ahead")),
-    }
-    for name, text in texts.items():
-        files[name] = root / name
-        files[name].write_text(text)
-    return files
-
-
 def test_round_two_inputs_get_one_line_and_exit_2_and_write_nothing(tmp_path, photo_tasks, capsys):
     photo = photo_tasks / "straight.png"
-    f = _bad_files(tmp_path, photo)
+    f = write_bad_inputs(tmp_path, photo)
     img = ["--instruction", "walk forward", "--embodiment", "g1", "--image", str(photo)]
     cases = [
         (["--tau", "-5"], "tau"), (["--tau", "nan"], "tau"), (["--tau", "200"], "in [0, 100]"),
