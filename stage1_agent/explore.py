@@ -3,22 +3,32 @@
 A turn of 60-180 degrees ends facing something that is outside the first view. Instead of guessing the turn,
 the loop's first candidate turns in place the instructed way and sweeps the room; the judge's own pixel
 reading (paint blobs, `perception.sight`) finds the target in its frames, and the flow's measured yaw up to
-that frame says how far round it stands. The route the loop then plans is again one clip from I_0. The
-exploration clip is recorded as an iteration (it costs a generation) but is never a candidate.
+that frame says how far round it stands. A route whose goal is round a corner ("... turn left, and stop at
+the red marker") first walks ahead as far as I_0's depth shows free floor and turns to look round the
+corner; the target is found in those frames and placed with the camera path read from the flow (its
+headings, and the floor's travel) and the sighting's floor range. The route the loop then plans is again
+one clip from I_0. The exploration clip is recorded as an iteration (it costs a generation) but is never a
+candidate.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
 
+from actionnav.envs.embodiments import get_embodiment
+from stage1_agent.evaluators.arrival import MIN_RANGE_M, pixel_path
 from stage1_agent.flow import measure_clip
-from stage1_agent.intent import Intent
+from stage1_agent.intent import Intent, parse_instruction
 from stage1_agent.kinematics import limits_for
-from stage1_agent.perception import camera_for, sight_all
+from stage1_agent.perception import camera_for, lift, sight_all
+from stage1_agent.perception.aim import ViewMap
+from stage1_agent.perception.instances import obstacle_points
 from stage1_agent.records import MotionPlan, Prompt, Task, Video
-from stage1_agent.targets import instruction_target
+from stage1_agent.targets import instruction_target, route_side
+from stage1_agent.tasks import first_depth
 from stage1_agent.vlms.motion_text import describe
 
 EXPLORE = "explore"  # the refinement key of an exploration clip
@@ -26,20 +36,98 @@ SWEEP_DEG = 175.0  # how far the exploring turn goes (under 180, so a planner tu
 CENTRED_DEG = 20.0  # sightings this close to the image centre are trusted for the bearing (less lens edge)
 MIN_FRACTION = 0.0015  # a blob smaller than this share of the image is too small to be the target
 UNGROUNDED_TURNS = ("turn_instruction",)  # grounding methods that only read the turn from the words
+CORNER_GUESSES = ("corner_guess", "u_turn_guess")  # ... that guess a goal round a corner
+LOOK_MAX_M = 3.5  # the corner look walks ahead at most this far ...
+LOOK_SHORT_M = 0.6  # ... stopping this far before what I_0's depth shows ahead ...
+LOOK_TURN_DEG = 100.0  # ... and turns this far the instructed way (a little past square: round the corner)
+VIA_MIN_M = 0.5  # a look from closer to the start than this adds no point to pass
+GOAL_SIDE_MIN_DEG = 10.0  # a goal round the corner lies at least this far to the asked side of the start heading
 
 
 def exploration(prompt: Prompt, intent: Intent, task: Task) -> Prompt | None:
     """The exploring prompt for a task whose first plan could not see its target, or None."""
     m = prompt.motion
-    if intent.moves or not m.grounding_method.startswith(UNGROUNDED_TURNS):
-        return None
     if not instruction_target(task.instruction).look:
-        return None  # nothing the pixels can find: sweeping would not settle the turn
+        return None  # nothing the pixels can find: looking would not settle the goal
+    if intent.moves:
+        return _corner_look(prompt, intent, task) if m.grounding_method in CORNER_GUESSES else None
+    if not m.grounding_method.startswith(UNGROUNDED_TURNS):
+        return None
     sign = 1.0 if m.turn_deg >= 0 else -1.0
     plan = m.with_(turn_deg=sign * SWEEP_DEG, goal_forward_m=0.0, goal_left_m=0.0, forward=0.0, stop=True,
                    grounding=f"exploring: sweep {sign * SWEEP_DEG:+.0f} deg to find the {m.target or 'target'}",
                    grounding_method=m.grounding_method)
     return replace(prompt, text=describe(plan, task.embodiment), motion=plan, edits=(*prompt.edits, EXPLORE))
+
+
+def _corner_look(prompt: Prompt, intent: Intent, task: Task) -> Prompt | None:
+    """Walk ahead over the floor I_0's depth shows free, then turn the instructed way to look round the corner
+    (None without a depth image: a photo's warp shows nothing I_0 does not)."""
+    depth = first_depth(task)
+    if depth is None:
+        return None
+    camera = camera_for(task.embodiment)
+    emb = get_embodiment(task.embodiment)
+    view = ViewMap(obstacle_points(lift(depth, camera), max(emb.body_height, camera.height_m) + 0.2))
+    ahead = float(np.clip(view.hit(0.0, emb.radius + 0.1) - LOOK_SHORT_M, 0.0, LOOK_MAX_M))
+    sign = float(route_side(task.instruction) or intent.turn_sign or 1.0)
+    m = prompt.motion
+    plan = m.with_(goal_forward_m=round(ahead, 2), goal_left_m=0.0, distance_m=round(ahead, 2), turn_deg=sign * LOOK_TURN_DEG,
+                   turn_phase="end", end_heading_deg=sign * LOOK_TURN_DEG, stop=True,
+                   grounding=f"exploring: walk {ahead:.1f} m ahead and turn {sign * LOOK_TURN_DEG:+.0f} deg to look for the "
+                             f"{m.target or 'target'} round the corner", grounding_method=m.grounding_method)
+    return replace(prompt, text=describe(plan, task.embodiment), motion=plan, edits=(*prompt.edits, EXPLORE))
+
+
+def look_result(task: Task, video: Video, looking: Prompt) -> tuple[MotionPlan, str] | None:
+    """What an exploring clip found, as the change to the first plan (goal, turn, method) and how, or None."""
+    m = looking.motion
+    if m.end_heading_deg is not None:
+        found = goal_from_look(task, video, m.distance_m)
+        if found is None:
+            return None
+        (fwd, left), via, how = found
+        return MotionPlan(goal_forward_m=round(fwd, 3), goal_left_m=round(left, 3), distance_m=round(math.hypot(fwd, left), 3),
+                          via_m=via, grounding=how, grounding_method="path_explored"), how
+    found_turn = turn_to_target(task, video, 1.0 if m.turn_deg >= 0 else -1.0)
+    if found_turn is None:
+        return None
+    return MotionPlan(turn_deg=round(found_turn[0], 1), goal_forward_m=0.0, goal_left_m=0.0, grounding=found_turn[1],
+                      grounding_method="turn_explored"), found_turn[1]
+
+
+def goal_from_look(task: Task, video: Video, walked_m: float
+                   ) -> tuple[tuple[float, float], tuple[float, float] | None, str] | None:
+    """(goal, via, how): the goal (forward, left in the start frame) at the instruction's target as a corner
+    look saw it, the closest ranged sighting of its paint (shape-checked, on the side the instructed turns
+    go), placed with the camera path the flow reads from the clip's pixels, less the target's standoff; and
+    where the look stood when it saw it (None near the start). The floor between the two was in view, so
+    the route that passes there reaches the goal over floor a camera has seen."""
+    target = instruction_target(task.instruction)
+    if not target.look or len(video.frames) < 2:
+        return None
+    camera = camera_for(task.embodiment)
+    flow = measure_clip(video.frames, video.fps, limits_for(task.embodiment).fovy_deg, camera=(camera.height_m, camera.pitch_deg))
+    path = pixel_path(flow.series("yaw"), flow.series("expansion"), flow.series("floor_speed"), walked_m)
+    side = float(route_side(task.instruction) or parse_instruction(task.instruction).turn_sign or 1.0)
+    looks = []
+    for k in range(0, len(video.frames), 2):
+        for s in sight_all(video.frames[k], target.look, camera, limit=2, kind=target.kind):
+            if s.area_fraction < MIN_FRACTION or s.range_m is None or s.range_m < MIN_RANGE_M:
+                continue
+            x, y, _, yaw = path[k]
+            b = yaw + math.radians(s.bearing_deg)
+            rng = max(0.0, s.range_m - target.standoff_m)
+            goal = (x + rng * math.cos(b), y + rng * math.sin(b))
+            if math.degrees(math.atan2(goal[1], goal[0])) * side >= GOAL_SIDE_MIN_DEG:
+                looks.append((s.range_m, -k, goal))
+    if not looks:
+        return None
+    rng, k, goal = min(looks)
+    x, y = (round(float(v), 2) for v in path[-k, :2])
+    via = (x, y) if math.hypot(x, y) >= VIA_MIN_M else None
+    return goal, via, (f"{target.label} seen in the corner look's frame {-k} from {x:.1f}, {y:+.1f} m, {rng:.1f} m away; "
+                       f"goal at {goal[0]:.2f}, {goal[1]:+.2f} m")
 
 
 def turn_to_target(task: Task, video: Video, sign: float) -> tuple[float, str] | None:
@@ -66,6 +154,9 @@ def turn_to_target(task: Task, video: Video, sign: float) -> tuple[float, str] |
     return desired, f"{target.label} seen in the exploring clip's frame {k}, {desired:+.0f} deg round"
 
 
-def plan_after_look(plan: MotionPlan, turn_deg: float, how: str) -> MotionPlan:
-    return plan.with_(turn_deg=round(turn_deg, 1), goal_forward_m=0.0, goal_left_m=0.0, grounding=how,
-                      grounding_method="turn_explored")
+def plan_after_look(plan: MotionPlan, found: MotionPlan) -> MotionPlan:
+    """The first plan with what the look found: its goal offset (and for a turn in place, its turn)."""
+    turn = found.turn_deg if found.grounding_method == "turn_explored" else plan.turn_deg
+    return plan.with_(turn_deg=turn, goal_forward_m=found.goal_forward_m, goal_left_m=found.goal_left_m, via_m=found.via_m,
+                      distance_m=found.distance_m if found.grounding_method != "turn_explored" else plan.distance_m,
+                      grounding=found.grounding, grounding_method=found.grounding_method)

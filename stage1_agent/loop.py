@@ -8,7 +8,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
 from stage1_agent.failure_modes import UNVERIFIED
-from stage1_agent.explore import EXPLORE, exploration, plan_after_look, turn_to_target
+from stage1_agent.explore import EXPLORE, exploration, look_result, plan_after_look
 from stage1_agent.intent import Intent, parse_instruction
 from stage1_agent.memory import LongTermMemory, MemoryView, ShortTermEntry, ShortTermMemory, load_rules
 from stage1_agent.priming import (PrimingPolicy, calibrate_from_memory, calibration_scope, dead_end,
@@ -194,14 +194,14 @@ class ImaginationLoop:
         except GenerationFailed as err:
             log.warning("%s: exploration failed: %s", task.task_id, err)
             return None
-        found = turn_to_target(task, video, 1.0 if looking.motion.turn_deg >= 0 else -1.0)
+        found = look_result(task, video, looking)
         note = found[1] if found else "target not found in the exploring clip; the first plan stands"
         record = IterationRecord(iteration=1, prompt=looking, generator=looking.generator, scores=None,
                                  critique=Critique([EXPLORE], note), refinement=EXPLORE,
                                  seconds=time.perf_counter() - start)
         if found is None:
             return prompt, record
-        plan = plan_after_look(prompt.motion, found[0], found[1])
+        plan = plan_after_look(prompt.motion, found[0])
         return replace(prompt, text=describe(plan, task.embodiment), motion=plan), record
 
     def _attempt(self, search: _Search, prompt: Prompt, iteration: int) -> Evaluation | None:

@@ -55,6 +55,10 @@ class MotionPlan:
     # The estimate's method as a key ("range:shelf", "nominal", "corner_guess", "turn_instruction", ...):
     # long-term memory calibrates estimates made the same way only.
     grounding_method: str = ""
+    # Heading (deg, start frame, + left) to turn to in place once at the goal; None: wherever the route ends.
+    end_heading_deg: float | None = None
+    # A point (forward, left; start frame) the route passes first, e.g. where a look saw the goal from; None: none.
+    via_m: tuple[float, float] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

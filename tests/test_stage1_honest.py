@@ -95,6 +95,22 @@ def test_moving_the_true_goal_does_not_change_a_non_oracle_clip(g1_task):
     assert oracle[0].commands.shape != oracle[1].commands.shape or not np.array_equal(oracle[0].commands, oracle[1].commands)
 
 
+def test_the_rehearsal_turns_to_the_plan_s_end_heading_and_passes_its_via_point(g1_task):
+    """A corner look's plan: walk ahead, then turn in place to the heading it asks; a route through `via_m`."""
+    task = task_from_nav(g1_task)
+    plan = MotionPlan(goal_forward_m=1.0, goal_left_m=0.0, distance_m=1.0, turn_deg=90.0, turn_phase="end", end_heading_deg=90.0)
+    clip = SimRehearsalGenerator().generate(task, Prompt("walk and look left", motion=plan, generator="sim"), seed=0)
+    poses = np.asarray(clip.info["poses"])
+    turned = math.degrees(math.remainder(poses[-1, 3] - poses[0, 3], 2 * math.pi))
+    assert turned == pytest.approx(90.0, abs=6.0)
+    via = MotionPlan(goal_forward_m=2.0, goal_left_m=0.0, distance_m=2.0, via_m=(1.0, 0.8))
+    clip = SimRehearsalGenerator().generate(task, Prompt("walk", motion=via, generator="sim"), seed=0)
+    x, y, _, yaw = g1_task.start_pose
+    point = np.array([x + math.cos(yaw) - 0.8 * math.sin(yaw), y + math.sin(yaw) + 0.8 * math.cos(yaw)])
+    assert clip.info["planner"]["via_xy"] == pytest.approx(list(point))
+    assert np.linalg.norm(np.asarray(clip.info["poses"])[:, :2] - point, axis=1).min() < 0.25
+
+
 class _PlainPrompter:
     """A VLM-like prompter that writes words and no goal offset."""
 

@@ -437,7 +437,11 @@ def test_a_turn_whose_target_i0_hides_is_explored_first(monkeypatch):
     import stage1_agent.loop as loop_mod
 
     gen = ScriptedGenerator()
-    monkeypatch.setattr(loop_mod, "turn_to_target", lambda task, video, sign: (120.0, "red marker seen at +120"))
+    from stage1_agent.records import MotionPlan
+
+    seen = MotionPlan(turn_deg=120.0, goal_forward_m=0.0, goal_left_m=0.0, grounding="red marker seen at +120",
+                      grounding_method="turn_explored")
+    monkeypatch.setattr(loop_mod, "look_result", lambda task, video, looking: (seen, seen.grounding))
     judge = ScriptedJudge({"PA": 90.0, "PP": 90.0, "VQ": 90.0}, {}, {})
     loop = ImaginationLoop({"scripted": gen}, TurnGuessPrompter(), judge, RuleOrchestrator(), rules=load_rules())
     result = loop.run(Task("t", "Turn left toward the red marker and hold still.", "g1", category="turning"))
@@ -445,3 +449,40 @@ def test_a_turn_whose_target_i0_hides_is_explored_first(monkeypatch):
     assert result.iterations[0].refinement == "explore" and result.iterations[0].scores is None  # never a candidate
     assert gen.calls[1].motion.turn_deg == pytest.approx(120.0) and gen.calls[1].motion.grounding_method == "turn_explored"
     assert result.passed and result.best_iteration == 2
+
+
+class CornerGuessPrompter:
+    """A route round a corner whose target I_0 does not show (the offline grounding's corner guess)."""
+
+    name = "corner-guess"
+
+    def build_prompt(self, task: Task, generator: str, memory: MemoryView) -> Prompt:
+        from stage1_agent.records import MotionPlan
+
+        plan = MotionPlan(turn_deg=-90.0, goal_forward_m=3.0, goal_left_m=-2.5, target="red marker",
+                          grounding_method="corner_guess")
+        return Prompt("walk ahead and turn right", motion=plan, generator=generator)
+
+
+def test_a_goal_round_a_corner_is_looked_for_first(monkeypatch):
+    """The corner look walks ahead and turns the instructed way; what it found (goal, and where it stood when it
+    saw it) becomes the first candidate's plan, still one route from I_0."""
+    import stage1_agent.explore as explore_mod
+    import stage1_agent.loop as loop_mod
+    from stage1_agent.records import MotionPlan
+
+    monkeypatch.setattr(explore_mod, "first_depth", lambda task: np.full((64, 64), 3.0, np.float32))  # a wall 3 m ahead
+    found = MotionPlan(goal_forward_m=4.5, goal_left_m=-2.0, distance_m=4.9, via_m=(2.2, 0.0), grounding="seen round it",
+                       grounding_method="path_explored")
+    monkeypatch.setattr(loop_mod, "look_result", lambda task, video, looking: (found, found.grounding))
+    gen = ScriptedGenerator()
+    judge = ScriptedJudge({"PA": 90.0, "PP": 90.0, "VQ": 90.0}, {}, {})
+    loop = ImaginationLoop({"scripted": gen}, CornerGuessPrompter(), judge, RuleOrchestrator(), rules=load_rules())
+    result = loop.run(Task("t", "Walk ahead, turn right, and stop at the red marker.", "g1", category="path_following"))
+    look = gen.calls[0].motion
+    assert "explore" in gen.calls[0].edits and look.end_heading_deg == pytest.approx(-100.0)
+    assert 0.0 < look.goal_forward_m < 3.0 and look.goal_left_m == 0.0  # stops short of the wall I_0's depth shows
+    first = gen.calls[1].motion
+    assert (first.goal_forward_m, first.goal_left_m, first.via_m) == (4.5, -2.0, (2.2, 0.0))
+    assert first.grounding_method == "path_explored" and first.end_heading_deg is None
+    assert result.iterations[0].scores is None and result.best_iteration == 2

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -92,6 +92,16 @@ def plan_task_route(task: NavTask, emb: Embodiment, params: ExpertParams,
     if route is None:
         route = np.stack([start, goal])
     return route, grid
+
+
+def plan_via_route(task: NavTask, emb: Embodiment, params: ExpertParams, via_xy: tuple[float, float],
+                   known_map: KnownMap | None = None) -> np.ndarray:
+    """(M, 2) route from the task's start through the world point `via_xy` to its goal: two planned legs."""
+    via = (float(via_xy[0]), float(via_xy[1]))
+    first = replace(task, goal=replace(task.goal, position=via, yaw=None))
+    second = replace(task, start_pose=(via[0], via[1], *task.start_pose[2:]))
+    legs = [plan_task_route(leg, emb, params, known_map)[0] for leg in (first, second)]
+    return resample(np.concatenate([legs[0], legs[1][1:]]))
 
 
 class ExpertController:
@@ -192,11 +202,11 @@ def _heading(route: np.ndarray, i: int) -> float:
 
 def run_expert(task: NavTask, params: ExpertParams = ExpertParams(), perturbations: tuple[Perturbation, ...] = (),
                sim: NavSim | None = None, max_steps: int | None = None,
-               known_map: KnownMap | None = None) -> ExpertRollout:
-    """Drive the task with the expert in physics until success (or the step limit); the route is planned
-    on `known_map` (default: the whole scene) and driven in the true physics."""
+               known_map: KnownMap | None = None, route: np.ndarray | None = None) -> ExpertRollout:
+    """Drive the task with the expert in physics until success (or the step limit); the route (unless given)
+    is planned on `known_map` (default: the whole scene) and driven in the true physics."""
     emb = get_embodiment(task.embodiment)
-    controller = ExpertController(task, params, known_map=known_map)
+    controller = ExpertController(task, params, route=route, known_map=known_map)
     sim = sim or NavSim(task.scene(), emb, task.start_pose)
     sim.reset()
     monitor = EpisodeMonitor(task.goal)

@@ -3,14 +3,17 @@
 A real video generator sees one image and a prompt. The `sim` rehearsal therefore plans its route on this
 grid, not on the scene: the first view's depth (standing in for monocular depth on a photo) is lifted into
 3-D points, and those at obstacle height become occupied cells, each with a short shadow behind it (a
-seen face is taken to belong to an object up to `SHADOW_M` deep, the one prior about unseen space).
-Everything else the first frame does not show (outside the field of view, farther behind) is free.
-Unseen obstacles are then met by the physics when the route is driven, which is what a judge must catch.
+seen face is taken to belong to an object up to `SHADOW_M` deep). The floor the view's rays cross on
+their way to what they hit is *seen* free; everything else the first frame does not show (outside the
+field of view, farther behind) is *unknown*: a planner may cross it, at a higher cost
+(`planning.UNKNOWN_COST`), so routes keep to seen floor where it leads. Unseen obstacles are then met by
+the physics when the route is driven, which is what a judge must catch.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -26,10 +29,26 @@ FLOOR_M, CEILING_MARGIN_M = 0.08, 0.15  # points this close to the floor or the 
 HALF_EXTENT_M = 14.0  # the grid covers this far around the start in x and y
 SHADOW_M = 1.6  # how deep an object is assumed to be behind its visible face (a pallet turned off the way: ~1.4 m)
 DEPTH_SIZE = 160  # depth image side (px): finer than a 0.1 m cell at the useful ranges
+RAY_STEP_M = 0.1  # seen floor is sampled along each ray at this spacing (one grid cell)
+RAY_STRIDE = 4  # ... from every 4th pixel row and column (neighbouring rays cross the same cells)
+BODY_SEEN_M = 0.6  # the floor the robot stands on counts as seen
+
+
+@dataclass(frozen=True)
+class FirstView:
+    """What the start view shows: obstacle points (visible faces first, then their shadows) and seen floor."""
+
+    points: np.ndarray  # (N, 2) world x, y
+    seen: np.ndarray  # (M, 2) world x, y of free floor the view's rays cross
 
 
 def first_view_points(task: NavTask, size: int = DEPTH_SIZE) -> np.ndarray:
     """(N, 2) world x, y of the obstacle surfaces visible in the task's start view, with their shadows."""
+    return first_view(task, size).points
+
+
+def first_view(task: NavTask, size: int = DEPTH_SIZE) -> FirstView:
+    """Obstacle points and seen floor of the task's start view, from its depth alone."""
     sim = NavSim(task.scene(), get_embodiment(task.embodiment), task.start_pose, image_size=size)
     try:
         depth, pos, axes, fovy = sim.render_depth()
@@ -48,24 +67,49 @@ def first_view_points(task: NavTask, size: int = DEPTH_SIZE) -> np.ndarray:
     away /= np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-6)
     steps = np.arange(0.1, SHADOW_M + 1e-9, 0.1)  # (S,) one grid cell apart
     shadow = seen[:, None] + away[:, None] * steps[None, :, None]  # (N, S, 2)
-    return np.concatenate([seen, shadow.reshape(-1, 2)])
+    return FirstView(np.concatenate([seen, shadow.reshape(-1, 2)]), _seen_floor(world, d, pos, size))
+
+
+def _seen_floor(world: np.ndarray, depth: np.ndarray, pos: np.ndarray, size: int) -> np.ndarray:
+    """(M, 2) points along the rays from the camera to what each pixel hit (or the range limit)."""
+    grid = np.zeros((size, size), bool)
+    grid[::RAY_STRIDE, ::RAY_STRIDE] = True
+    ok = grid.reshape(-1) & (depth > 0)
+    ends = world[ok]
+    ray = ends - pos[None]
+    scale = np.minimum(1.0, MAX_RANGE_M / np.maximum(depth[ok], 1e-6))  # rays to the far plane end at the range limit
+    flat = np.linalg.norm(ray[:, :2], axis=1) * scale  # (R,) ground distance covered
+    t = np.arange(0.0, MAX_RANGE_M + 1e-9, RAY_STEP_M)  # (S,)
+    frac = t[None, :] / np.maximum(flat[:, None], 1e-6)  # (R, S) share of each ray's ground run
+    keep = frac < 1.0
+    pts = pos[None, None, :2] + (ray[:, None, :2] * scale[:, None, None]) * np.minimum(frac, 1.0)[..., None]
+    body = np.stack(np.meshgrid(np.arange(-BODY_SEEN_M, BODY_SEEN_M + 1e-9, RAY_STEP_M),
+                                np.arange(-BODY_SEEN_M, BODY_SEEN_M + 1e-9, RAY_STEP_M)), -1).reshape(-1, 2)
+    return np.concatenate([pts[keep], pos[None, :2] + body])
 
 
 def first_view_grid(task: NavTask, inflate: float, resolution: float = RESOLUTION,
-                    points: np.ndarray | None = None) -> OccupancyGrid:
+                    points: np.ndarray | None = None, view: FirstView | None = None) -> OccupancyGrid:
     """Occupancy grid around the start with only the obstacles the first view shows; `clearance` is each
-    cell's distance to the nearest seen obstacle point (unseen space is free)."""
-    pts = first_view_points(task) if points is None else points
+    cell's distance to the nearest seen obstacle point, `unknown` marks what the view never showed (given
+    `view`; with bare `points` unseen space is simply free)."""
+    pts = (view.points if view is not None else first_view_points(task)) if points is None else points
     x0, y0 = task.start_pose[0] - HALF_EXTENT_M, task.start_pose[1] - HALF_EXTENT_M
     n = int(round(2 * HALF_EXTENT_M / resolution)) + 1
-    occupied = np.zeros((n, n), np.uint8)
-    if len(pts):
-        j = np.round((pts[:, 0] - x0) / resolution).astype(int)
-        i = np.round((pts[:, 1] - y0) / resolution).astype(int)
-        ok = (i >= 0) & (i < n) & (j >= 0) & (j < n)
-        occupied[i[ok], j[ok]] = 1
+
+    def raster(xy: np.ndarray) -> np.ndarray:
+        out = np.zeros((n, n), np.uint8)
+        if len(xy):
+            j = np.round((xy[:, 0] - x0) / resolution).astype(int)
+            i = np.round((xy[:, 1] - y0) / resolution).astype(int)
+            ok = (i >= 0) & (i < n) & (j >= 0) & (j < n)
+            out[i[ok], j[ok]] = 1
+        return out
+
+    occupied = raster(pts)
+    unknown = None if view is None else (raster(view.seen) == 0) & (occupied == 0)
     # Distance (in cells) from each cell to the nearest occupied one; a cell's own point is half a cell away.
     free = np.where(occupied > 0, 0, 255).astype(np.uint8)
     cells = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) if occupied.any() else np.full((n, n), 1e6)
     clearance = np.maximum(cells.astype(np.float64) - 0.5, 0.0) * resolution
-    return OccupancyGrid((float(x0), float(y0)), resolution, clearance, float(inflate))
+    return OccupancyGrid((float(x0), float(y0)), resolution, clearance, float(inflate), unknown)

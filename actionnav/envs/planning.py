@@ -16,6 +16,8 @@ from actionnav.envs.scenes import SceneSpec
 from actionnav.geometry import wrap_angle
 
 RESOLUTION = 0.1  # m per cell
+UNKNOWN_COST = 2.5  # per-metre cost factor of cells a partial map has never seen (seen floor: 1)
+SHORTCUT_UNKNOWN_SLACK_M = 0.3  # a shortcut may cross at most this much more unseen ground than the path it replaces
 _NEIGHBOURS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 
 
@@ -27,6 +29,7 @@ class OccupancyGrid:
     resolution: float
     clearance: np.ndarray  # (ny, nx) float, metres
     inflate: float  # robot radius + clearance margin used for `free`
+    unknown: np.ndarray | None = None  # (ny, nx) bool: never seen (a partial map's); None: every cell is known
 
     @property
     def free(self) -> np.ndarray:
@@ -60,6 +63,19 @@ class OccupancyGrid:
         j = np.clip(np.round((pts[:, 0] - self.origin[0]) / self.resolution).astype(int), 0, self.shape[1] - 1)
         i = np.clip(np.round((pts[:, 1] - self.origin[1]) / self.resolution).astype(int), 0, self.shape[0] - 1)
         return bool(np.all(self.clearance[i, j] > thr))
+
+    def unknown_length(self, path: np.ndarray) -> float:
+        """Metres of the polyline `path` (M, 2) that run over unknown cells (0 on a fully known grid)."""
+        if self.unknown is None or len(path) < 2:
+            return 0.0
+        total = 0.0
+        for a, b in zip(path[:-1], path[1:], strict=True):
+            n = max(2, int(math.ceil(np.linalg.norm(b - a) / (0.5 * self.resolution))) + 1)
+            pts = a[None, :] + np.linspace(0.0, 1.0, n)[:, None] * (b - a)[None, :]
+            j = np.clip(np.round((pts[:, 0] - self.origin[0]) / self.resolution).astype(int), 0, self.shape[1] - 1)
+            i = np.clip(np.round((pts[:, 1] - self.origin[1]) / self.resolution).astype(int), 0, self.shape[0] - 1)
+            total += float(np.mean(self.unknown[i, j])) * float(np.linalg.norm(b - a))
+        return total
 
 
 def box_distance(scene: SceneSpec, xy: np.ndarray) -> np.ndarray:
@@ -99,6 +115,8 @@ def cell_cost(grid: OccupancyGrid, preferred_clearance: float = 0.6, weight: flo
     """(ny, nx) per-metre traversal cost: 1 in open space, higher near obstacles (keeps paths centred)."""
     margin = np.clip(1.0 - (grid.clearance - grid.inflate) / preferred_clearance, 0.0, 1.0)
     cost = 1.0 + weight * margin**2
+    if grid.unknown is not None:
+        cost = np.where(grid.unknown, cost * UNKNOWN_COST, cost)
     if noise is not None:
         cost = cost * (1.0 + noise)
     return np.where(grid.free, cost, np.inf)
@@ -167,20 +185,31 @@ def shortcut(grid: OccupancyGrid, path: np.ndarray, margin: float = 0.08) -> np.
     """Greedy line-of-sight shortening: from each kept waypoint, jump to the farthest visible one.
 
     Shortcuts keep `margin` beyond the grid's inflation where the raw path allows it, so that a
-    tracking controller that cuts corners a little still stays clear.
+    tracking controller that cuts corners a little still stays clear. On a partial map a shortcut may not
+    cross more unseen ground than the stretch of path it replaces (it would cut a corner the map never showed).
     """
     if len(path) <= 2:
         return path
     out = [path[0]]
     k, n = 0, len(path)
+    along = None  # unseen metres of the path up to each of its points
+    if grid.unknown is not None:
+        along = np.concatenate([[0.0], np.cumsum([grid.unknown_length(path[q:q + 2]) for q in range(n - 1)])])
     while k < n - 1:
         thr = grid.inflate + margin if grid.clearance_at(path[k]) > grid.inflate + margin else grid.inflate
         m = k + 1
-        while m + 1 < n and grid.segment_free(path[k], path[m + 1], thr):
+        while m + 1 < n and grid.segment_free(path[k], path[m + 1], thr) and _no_new_unknown(grid, path, along, k, m + 1):
             m += 1
         out.append(path[m])
         k = m
     return np.array(out)
+
+
+def _no_new_unknown(grid: OccupancyGrid, path: np.ndarray, along: np.ndarray | None, k: int, m: int) -> bool:
+    """Whether the straight line path[k] -> path[m] crosses no more unseen ground than the path between them."""
+    if along is None:
+        return True
+    return grid.unknown_length(path[[k, m]]) <= along[m] - along[k] + SHORTCUT_UNKNOWN_SLACK_M
 
 
 def resample(path: np.ndarray, spacing: float = 0.05) -> np.ndarray:
@@ -202,7 +231,7 @@ def path_length(path: np.ndarray) -> float:
 def plan_path(grid: OccupancyGrid, start_xy: np.ndarray, goal_xy: np.ndarray, cost: np.ndarray | None = None) -> np.ndarray | None:
     """Smoothed (M, 2) path from start to goal at 5 cm spacing, or None when unreachable."""
     start_xy, goal_xy = np.asarray(start_xy, float), np.asarray(goal_xy, float)
-    if grid.segment_free(start_xy, goal_xy):
+    if grid.segment_free(start_xy, goal_xy) and grid.unknown_length(np.stack([start_xy, goal_xy])) == 0.0:
         return resample(np.stack([start_xy, goal_xy]))
     field = cost_to_go(grid, goal_xy, cost)
     raw = descend(grid, field, start_xy)

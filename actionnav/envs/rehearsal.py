@@ -13,7 +13,7 @@ import numpy as np
 
 from actionnav.envs.embodiments import get_embodiment
 from actionnav.envs.episode import EpisodeMonitor
-from actionnav.envs.expert import ExpertParams, KnownMap, run_expert
+from actionnav.envs.expert import ExpertParams, KnownMap, plan_via_route, run_expert
 from actionnav.envs.planning import box_distance
 from actionnav.envs.sim import NavSim
 from actionnav.envs.tasks import NavTask
@@ -32,11 +32,14 @@ class RouteRender:
 
 
 def plan_route(task: NavTask, *, speed_scale: float = 1.0, clearance: float | None = None,
-               stop_distance: float | None = None, seed: int = 0, known_map: KnownMap | None = None) -> np.ndarray:
+               stop_distance: float | None = None, seed: int = 0, known_map: KnownMap | None = None,
+               via: tuple[float, float] | None = None) -> np.ndarray:
     """The expert's normalised (N, 3) command sequence for `task` under these planner settings, planned on
-    `known_map` (default: the true scene) and driven in the true physics."""
+    `known_map` (default: the true scene), through the world point `via` first when given, and driven in
+    the true physics."""
     params = ExpertParams(speed_scale=speed_scale, clearance=clearance, stop_distance=stop_distance, seed=seed)
-    return run_expert(task, params, known_map=known_map).commands
+    route = None if via is None else plan_via_route(task, get_embodiment(task.embodiment), params, via, known_map)
+    return run_expert(task, params, known_map=known_map, route=route).commands
 
 
 def render_route(task: NavTask, commands: np.ndarray, sim: NavSim | None = None) -> RouteRender:

@@ -4,7 +4,7 @@ head camera renders it.
 
 This is the paper's "digital rehearsal" made literal for sim tasks, and it sees what a video generator
 sees: the first frame and the prompt. `sim` (the default) plans on the obstacles the first frame shows
-(its depth, standing in for monocular depth; unseen space is free, `envs/first_view.py`) and ends the
+(its depth, standing in for monocular depth; unseen space costs more than seen floor, `envs/first_view.py`) and ends the
 route where the *plan* puts the goal; a plan with no goal fails the attempt as `ungrounded_plan`. The
 route is then driven in the true physics, so an obstacle the first view hid is really met.
 
@@ -24,7 +24,7 @@ import numpy as np
 
 from actionnav.envs.embodiments import get_embodiment
 from actionnav.envs.expert import KnownMap
-from actionnav.envs.first_view import first_view_grid, first_view_points
+from actionnav.envs.first_view import FirstView, first_view, first_view_grid
 from actionnav.envs.planning import build_grid
 from actionnav.envs.rehearsal import plan_route, render_route
 from actionnav.envs.tasks import PLANNER_CLEARANCE, NavTask
@@ -48,7 +48,7 @@ class SimRehearsalGenerator:
         self.fps = fps or FPS
         self.hold_s = hold_s  # rest appended when the plan stops, so the clip shows the stop itself
         self.world, self.goal = world, goal
-        self._seen: dict[str, np.ndarray] = {}  # task id -> obstacle points of its first view (same every attempt)
+        self._seen: dict[str, FirstView] = {}  # task id -> what its first view shows (the same every attempt)
 
     @property
     def oracle(self) -> bool:
@@ -60,9 +60,9 @@ class SimRehearsalGenerator:
             return None
         key = str(nav_task.task_id)
         if key not in self._seen:
-            self._seen = {key: first_view_points(nav_task)}
-        points = self._seen[key]
-        return lambda inflate: first_view_grid(nav_task, inflate, points=points)
+            self._seen = {key: first_view(nav_task)}
+        view = self._seen[key]
+        return lambda inflate: first_view_grid(nav_task, inflate, view=view)
 
     def planned_task(self, nav_task: NavTask, prompt: Prompt, known_map: KnownMap | None = None) -> NavTask:
         """The sim task with its goal replaced by the plan's estimate (start frame -> world)."""
@@ -73,15 +73,16 @@ class SimRehearsalGenerator:
             raise GenerationFailed(UNGROUNDED, "the motion plan has no goal offset (goal_forward_m / goal_left_m) "
                                                "to drive to; the prompter must ground it in I_0")
         x, y, _, yaw = nav_task.start_pose
-        c, s = math.cos(yaw), math.sin(yaw)
-        gx = x + c * plan.goal_forward_m - s * plan.goal_left_m
-        gy = y + s * plan.goal_forward_m + c * plan.goal_left_m
+        gx, gy = _world(nav_task, (plan.goal_forward_m, plan.goal_left_m))
         margin = PLANNER_CLEARANCE if plan.clearance_m is None else plan.clearance_m
         gx, gy = _reachable(nav_task, (x, y), (gx, gy), known_map, margin)
         goal = nav_task.goal
         yaw_goal = None
-        if math.hypot(plan.goal_forward_m, plan.goal_left_m) < 1e-6 and plan.turn_deg:
-            yaw_goal = math.atan2(math.sin(yaw + math.radians(plan.turn_deg)), math.cos(yaw + math.radians(plan.turn_deg)))
+        heading = plan.end_heading_deg
+        if heading is None and math.hypot(plan.goal_forward_m, plan.goal_left_m) < 1e-6 and plan.turn_deg:
+            heading = plan.turn_deg
+        if heading is not None:
+            yaw_goal = math.atan2(math.sin(yaw + math.radians(heading)), math.cos(yaw + math.radians(heading)))
         return replace(nav_task, goal=replace(goal, position=(float(gx), float(gy)), yaw=yaw_goal))
 
     def supports(self, task: Task) -> bool:
@@ -103,7 +104,8 @@ class SimRehearsalGenerator:
         kwargs = self.planner_kwargs(prompt, seed)
         known_map = self.known_map(task.sim_task)
         planned = self.planned_task(task.sim_task, prompt, known_map)
-        commands = np.asarray(plan_route(planned, known_map=known_map, **kwargs), dtype=np.float32).reshape(-1, 3)
+        via = None if self.goal == "oracle" or prompt.motion.via_m is None else _world(task.sim_task, prompt.motion.via_m)
+        commands = np.asarray(plan_route(planned, known_map=known_map, via=via, **kwargs), dtype=np.float32).reshape(-1, 3)
         if prompt.motion.stop and self.hold_s > 0:
             commands = np.concatenate([commands, np.zeros((int(round(self.hold_s * self.fps)), 3), np.float32)])
         render = render_route(task.sim_task, commands)
@@ -111,6 +113,7 @@ class SimRehearsalGenerator:
         info = {
             "kind": "sim_rehearsal",
             "planner": {**kwargs, "world": self.world, "goal": self.goal, "goal_xy": [float(v) for v in planned.goal.position],
+                        "via_xy": None if via is None else [float(v) for v in via],
                         "goal_yaw": planned.goal.yaw},
             "collided": bool(render.collided),
             "reached_goal": bool(render.reached_goal),
@@ -138,6 +141,13 @@ class OracleGoalRehearsalGenerator(SimRehearsalGenerator):
 
     def __init__(self, fps: int | None = None, hold_s: float = 1.0) -> None:
         super().__init__(fps=fps, hold_s=hold_s, world="oracle", goal="oracle")
+
+
+def _world(nav_task: NavTask, offset: tuple[float, float]) -> tuple[float, float]:
+    """A start-frame (forward, left) offset as a world point."""
+    x, y, _, yaw = nav_task.start_pose
+    c, s = math.cos(yaw), math.sin(yaw)
+    return x + c * offset[0] - s * offset[1], y + s * offset[0] + c * offset[1]
 
 
 def _reachable(nav_task: NavTask, start: tuple[float, float], goal: tuple[float, float],

@@ -1,0 +1,77 @@
+"""Planning on a partial map: what the first view never showed costs more than seen floor, and a route
+round a corner passes where a look saw its goal from."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from actionnav.envs.embodiments import get_embodiment
+from actionnav.envs.expert import ExpertParams, plan_via_route
+from actionnav.envs.first_view import first_view, first_view_grid
+from actionnav.envs.planning import OccupancyGrid, box_distance, plan_path
+from actionnav.envs.tasks import make_task_suite
+
+
+def _open_grid(unknown: np.ndarray | None) -> OccupancyGrid:
+    return OccupancyGrid((0.0, 0.0), 0.1, np.full((61, 61), 10.0), 0.3, unknown)
+
+
+def test_unknown_cells_cost_more_than_seen_floor_and_shortcuts_keep_to_seen_floor():
+    unknown = np.zeros((61, 61), bool)
+    unknown[20:41, 20:41] = True  # an unseen block between start and goal; seen floor round it
+    start, goal = np.array([0.5, 3.0]), np.array([5.5, 3.0])
+    known = plan_path(_open_grid(None), start, goal)
+    partial = plan_path(_open_grid(unknown), start, goal)
+    grid = _open_grid(unknown)
+    assert grid.unknown_length(known) == pytest.approx(2.0, abs=0.15)  # straight through the block
+    assert grid.unknown_length(partial) < 0.3  # round it over seen floor
+    assert np.abs(partial[:, 1] - 3.0).max() > 0.9  # a real detour, not a straight line
+    assert _open_grid(None).unknown_length(known) == 0.0
+
+
+def test_a_goal_in_unknown_space_is_reached_over_seen_floor_as_far_as_it_leads():
+    unknown = np.ones((61, 61), bool)
+    unknown[25:36, :] = False  # a seen corridor along x; everything else never seen
+    grid = _open_grid(unknown)
+    route = plan_path(grid, np.array([0.5, 3.0]), np.array([5.0, 5.5]))
+    assert route is not None and np.allclose(route[-1], [5.0, 5.5])
+    # Up the seen corridor first, then into the unknown: never the diagonal across it.
+    diagonal = grid.unknown_length(np.array([[0.5, 3.0], [5.0, 5.5]]))
+    assert grid.unknown_length(route) < 0.8 * diagonal
+    at = route[np.argmin(np.abs(route[:, 0] - 2.5))]
+    assert abs(at[1] - 3.0) < 0.5
+
+
+@pytest.fixture(scope="module")
+def g1_task():
+    return make_task_suite("g1", "val")[20]
+
+
+def test_first_view_sees_the_floor_ahead_and_not_behind(g1_task):
+    emb = get_embodiment("g1")
+    view = first_view(g1_task)
+    grid = first_view_grid(g1_task, emb.radius, view=view)
+    x, y, _, yaw = g1_task.start_pose
+    behind = np.array([x - 2.0 * math.cos(yaw), y - 2.0 * math.sin(yaw)])
+    ahead = np.array([x + 1.0 * math.cos(yaw), y + 1.0 * math.sin(yaw)])
+    assert grid.unknown[grid.to_cell(behind)] and not grid.unknown[grid.to_cell(ahead)]
+    # Seen floor is floor: off every solid box, and inside the field of view (or under the robot).
+    assert np.mean(box_distance(g1_task.scene(), view.seen) > 0.0) > 0.98
+    bearing = np.degrees(np.arctan2(view.seen[:, 1] - y, view.seen[:, 0] - x) - yaw)
+    bearing = (bearing + 180) % 360 - 180
+    far = np.hypot(view.seen[:, 0] - x, view.seen[:, 1] - y) > 1.0
+    assert np.abs(bearing[far]).max() < 60
+    assert first_view_grid(g1_task, emb.radius, points=view.points).unknown is None  # bare points: no partial map
+
+
+def test_a_via_route_passes_its_point_and_ends_at_the_goal(g1_task):
+    emb = get_embodiment("g1")
+    view = first_view(g1_task)
+    x, y, _, yaw = g1_task.start_pose
+    via = (x + 1.5 * math.cos(yaw + 0.6), y + 1.5 * math.sin(yaw + 0.6))
+    route = plan_via_route(g1_task, emb, ExpertParams(), via, lambda inflate: first_view_grid(g1_task, inflate, view=view))
+    assert np.linalg.norm(route - np.array(via), axis=1).min() < 0.1
+    assert np.allclose(route[0], [x, y]) and np.allclose(route[-1], g1_task.goal.position)
