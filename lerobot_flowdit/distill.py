@@ -16,10 +16,9 @@ the same `--policy.path`, with no teacher at inference.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import torch
 import torch.nn.functional as F  # noqa: N812
@@ -30,16 +29,23 @@ from safetensors.torch import load_file
 from torch import Tensor
 
 from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
-from lerobot_flowdit.dit import ActionDiT
+from lerobot_flowdit.dit import ActionDiT, make_dit
 from lerobot_flowdit.sampling import ddim, sample_scheduler
-
-if TYPE_CHECKING:
-    from lerobot_flowdit.modeling_flowdit import FlowDiTModel
 
 # Config fields that decide the condition c: the student must compute it exactly as its teacher does.
 CONDITION_FIELDS = ("vision_backbone", "text_encoder", "image_size", "flow_image_size", "model_preset", "flow_dim",
                     "flow_cost_volume", "normalize_condition", "reference_offsets", "closed_loop", "live_flow",
                     "use_goal_vision", "use_goal_flow", "use_obs_vision", "use_language", "horizon")
+
+
+class Student(Protocol):
+    """What distillation reads of the student: a `FlowDiTModel`, which imports this module (never the reverse)."""
+
+    config: FlowDiTConfig
+    cond_dim: int
+    dit: ActionDiT
+
+    def state_dict(self) -> dict[str, Tensor]: ...
 
 
 @dataclass(frozen=True)
@@ -60,7 +66,7 @@ def _checkpoint_file(path: str, name: str) -> Path:
     return Path(hf_hub_download(path, name))
 
 
-def load_teacher(path: str, student: FlowDiTModel, build_dit: Callable[[FlowDiTConfig, int, int], ActionDiT]) -> Teacher:
+def load_teacher(path: str, student: Student) -> Teacher:
     """The teacher checkpoint at `path` (folder or Hub id), checked to share the student's condition."""
     config = PreTrainedConfig.from_pretrained(str(_checkpoint_file(path, "config.json").parent))
     if not isinstance(config, FlowDiTConfig):
@@ -79,7 +85,7 @@ def load_teacher(path: str, student: FlowDiTModel, build_dit: Callable[[FlowDiTC
                          f"the teacher at {path!r}: its condition would not be the teacher's. Start the student "
                          "from that checkpoint with --policy.path.")
     action_dim = student.dit.final.linear.out_features
-    dit = build_dit(config, student.cond_dim, action_dim)
+    dit = make_dit(config, student.cond_dim, action_dim)
     dit.load_state_dict({k.removeprefix("model.dit."): v for k, v in state.items() if k.startswith("model.dit.")})
     dit.to(next(student.dit.parameters()).device).eval().requires_grad_(False)
     return Teacher(dit, sample_scheduler(config))

@@ -8,6 +8,8 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
+from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
+
 
 def modulate(x: Tensor, shift: Tensor, scale: Tensor) -> Tensor:
     """Affine LayerNorm modulation; shift/scale are (B, D) and broadcast over tokens."""
@@ -162,3 +164,11 @@ class ActionDiT(nn.Module):
 
     def forward(self, noisy_actions: Tensor, t: Tensor, cond: Tensor) -> Tensor:
         return self.denoise(noisy_actions, self.modulations(self.embed_condition(cond), t))
+
+
+def make_dit(config: FlowDiTConfig, cond_dim: int, action_dim: int = 3) -> ActionDiT:
+    """The action DiT of a FlowDiT config (the policy's, a distillation teacher's, parameter accounting)."""
+    return ActionDiT(
+        action_dim=action_dim, horizon=config.horizon, cond_dim=cond_dim, hidden_dim=config.hidden_dim,
+        n_layers=config.n_layers, n_heads=config.n_heads, mlp_ratio=config.mlp_ratio, dropout=config.dropout,
+    )

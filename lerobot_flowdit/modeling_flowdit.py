@@ -17,7 +17,7 @@ from torch import Tensor, nn
 from lerobot_flowdit import processor_flowdit  # noqa: F401  (registers the steps a saved pipeline names)
 from actionnav import schema
 from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
-from lerobot_flowdit.dit import ActionDiT
+from lerobot_flowdit.dit import ActionDiT, make_dit
 from lerobot_flowdit.encoders import (
     ConditionNorm, FlowEncoder, FrozenEncoders, prepare_frames, thumbnail_descriptor,
 )
@@ -89,14 +89,6 @@ def track_progress(position: Tensor, ref_desc: Tensor, live_desc: Tensor, length
     sims = F.cosine_similarity(ref_desc[rows, cand], live_desc[:, None], dim=-1)  # (B, S)
     sims = sims - prior * (span[None] - 1).abs()
     return cand[rows[:, 0], sims.argmax(dim=1)]
-
-
-def make_dit(config: FlowDiTConfig, cond_dim: int, action_dim: int = 3) -> ActionDiT:
-    """The action DiT of a FlowDiT config (also used for parameter accounting without encoders)."""
-    return ActionDiT(
-        action_dim=action_dim, horizon=config.horizon, cond_dim=cond_dim, hidden_dim=config.hidden_dim,
-        n_layers=config.n_layers, n_heads=config.n_heads, mlp_ratio=config.mlp_ratio, dropout=config.dropout,
-    )
 
 
 class FlowDiTModel(nn.Module):
@@ -246,7 +238,11 @@ class FlowDiTModel(nn.Module):
         frames = prepare_frames(video, self.config.image_size)  # (B, T, 3, S, S)
         b, t = frames.shape[:2]
         length = torch.nan_to_num(length, nan=t, posinf=t, neginf=t).long().clamp(1, t).to(frames.device)
-        vision = self.encoders.encode_images(frames)  # (B, T, Dv)
+        # Frames past the longest reference are padding (the env repeats the last frame up to its episode cap) and
+        # no step reads their features (every index is clamped to length - 1): DINOv2 sees each real frame once.
+        longest = int(length.max())
+        vision = self.encoders.encode_images(frames[:, :longest])  # (B, longest, Dv)
+        vision = torch.cat([vision, vision[:, -1:].expand(-1, t - longest, -1)], dim=1)  # (B, T, Dv)
         small = self._flow_frames(frames)  # (B, T, 3, f, f)
         steps = torch.arange(t, device=frames.device)
         pairs = {}
@@ -310,7 +306,7 @@ class FlowDiTModel(nn.Module):
 
     def _distillation_loss(self, batch: dict[str, Tensor]) -> Tensor:
         if self.teacher is None:
-            self.teacher = load_teacher(self.config.distill_teacher, self, make_dit)  # a dataclass: not a submodule
+            self.teacher = load_teacher(self.config.distill_teacher, self)  # a dataclass: not a submodule
         with torch.no_grad():  # the teacher's condition, frozen: no modality dropout, no statistics update
             training = self.training
             self.eval()

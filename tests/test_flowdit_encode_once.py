@@ -1,0 +1,86 @@
+"""One DINOv2 pass per frame: the live frame once per closed-loop step, the reference once per episode, in batches."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from actionnav import schema
+from lerobot_flowdit.modeling_flowdit import FlowDiTPolicy
+from tests.helpers import tiny_config
+from tests.test_flowdit_model import _env_batch
+
+
+def _count_vision_calls(policy: FlowDiTPolicy, monkeypatch) -> list[int]:
+    """Frames per forward of the policy's frozen vision encoder, appended as they happen."""
+    vision = policy.model.encoders.vision
+    forward = vision.forward
+    calls: list[int] = []
+
+    def counted(*args, **kwargs):
+        calls.append(int(kwargs["pixel_values"].shape[0]))
+        return forward(*args, **kwargs)
+
+    monkeypatch.setattr(vision, "forward", counted)
+    return calls
+
+
+@pytest.mark.parametrize("progress_features", ["vision", "thumbnail"])
+def test_closed_loop_encodes_the_live_frame_once_per_step(tiny_backbones, monkeypatch, progress_features):
+    """The tracker, the registration pair, the heading servo and the condition share one encoding of the frame."""
+    torch.manual_seed(0)
+    cfg = tiny_config(tiny_backbones, closed_loop=True, live_flow=True, track_progress=True, servo_gain=1.0,
+                      progress_features=progress_features, encoder_batch_size=8)
+    policy = FlowDiTPolicy(cfg).eval()
+    batch = _env_batch(policy, length=20, padded=20)
+    calls = _count_vision_calls(policy, monkeypatch)
+    policy.reset()
+    policy.select_action(batch)
+    assert calls == [8, 8, 4, 1]  # the reference once, in batches of encoder_batch_size; then the live frame
+    for step in range(4):
+        calls.clear()
+        policy.select_action({**batch, schema.LIVE_IMAGE: torch.rand(1, 3, 224, 224)})
+        assert calls == [1], (step, calls)
+
+
+def test_open_loop_step_encodes_nothing_after_the_first(tiny_backbones, monkeypatch):
+    torch.manual_seed(0)
+    policy = FlowDiTPolicy(tiny_config(tiny_backbones)).eval()
+    batch = _env_batch(policy, length=12, padded=12)
+    calls = _count_vision_calls(policy, monkeypatch)
+    policy.reset()
+    policy.select_action(batch)
+    assert sum(calls) == 12 and len(calls) == math.ceil(12 / policy.config.encoder_batch_size)
+    calls.clear()
+    for _ in range(3):
+        policy.select_action(batch)
+    assert calls == []
+
+
+def test_open_loop_commands_encode_the_reference_once_in_batches(tiny_backbones, monkeypatch):
+    torch.manual_seed(0)
+    policy = FlowDiTPolicy(tiny_config(tiny_backbones, encoder_batch_size=8)).eval()
+    batch = _env_batch(policy, length=21, padded=21)
+    calls = _count_vision_calls(policy, monkeypatch)
+    commands = policy.open_loop_commands(batch)
+    assert commands.shape == (1, 21, 3)
+    assert calls == [8, 8, 5]  # every frame of the video once, encoder_batch_size at a time
+
+
+def test_padding_past_the_reference_is_not_encoded(tiny_backbones, monkeypatch):
+    """An env pads the reference to its episode cap by repeating the last frame: those frames cost no encoding,
+    and every condition is the one of the unpadded reference."""
+    torch.manual_seed(0)
+    policy = FlowDiTPolicy(tiny_config(tiny_backbones, encoder_batch_size=8)).eval()
+    padded, exact = _env_batch(policy, length=12, padded=30), _env_batch(policy, length=12, padded=12)
+    calls = _count_vision_calls(policy, monkeypatch)
+    language = policy.model.encode_language(padded)
+    ref = policy.model.encode_reference(padded[schema.REFERENCE_VIDEO], padded[schema.REFERENCE_LENGTH], language)
+    assert calls == [8, 4] and ref.vision.shape[1] == 30
+    short = policy.model.encode_reference(exact[schema.REFERENCE_VIDEO], exact[schema.REFERENCE_LENGTH], language)
+    positions = torch.arange(30)
+    got = policy.model.condition_at(ref.rows(torch.zeros(30, dtype=torch.long)), positions, None)
+    want = policy.model.condition_at(short.rows(torch.zeros(30, dtype=torch.long)), positions, None)
+    assert torch.allclose(got, want, atol=1e-5)
