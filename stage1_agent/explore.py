@@ -20,7 +20,7 @@ import numpy as np
 
 from actionnav.envs.embodiments import get_embodiment
 from stage1_agent.evaluators.arrival import MIN_RANGE_M, pixel_path
-from stage1_agent.flow import measure_clip
+from stage1_agent.flow import YAW_SCALE, measure_clip
 from stage1_agent.intent import Intent, parse_instruction
 from stage1_agent.kinematics import limits_for
 from stage1_agent.perception import camera_for, lift, sight_all
@@ -107,7 +107,8 @@ def goal_from_look(task: Task, video: Video, walked_m: float
     if not target.look or len(video.frames) < 2:
         return None
     camera = camera_for(task.embodiment)
-    flow = measure_clip(video.frames, video.fps, limits_for(task.embodiment).fovy_deg, camera=(camera.height_m, camera.pitch_deg))
+    flow = measure_clip(video.frames, video.fps, limits_for(task.embodiment).fovy_deg, camera=(camera.height_m, camera.pitch_deg),
+                        yaw_scale=YAW_SCALE.get(task.embodiment, 1.0))
     path = pixel_path(flow.series("yaw"), flow.series("expansion"), flow.series("floor_speed"), walked_m)
     side = float(route_side(task.instruction) or parse_instruction(task.instruction).turn_sign or 1.0)
     looks = []
@@ -136,7 +137,7 @@ def turn_to_target(task: Task, video: Video, sign: float) -> tuple[float, str] |
     target = instruction_target(task.instruction)
     if not target.look or len(video.frames) < 2:
         return None
-    flow = measure_clip(video.frames, video.fps, limits_for(task.embodiment).fovy_deg)
+    flow = measure_clip(video.frames, video.fps, limits_for(task.embodiment).fovy_deg, yaw_scale=YAW_SCALE.get(task.embodiment, 1.0))
     heading = np.degrees(np.concatenate([[0.0], np.cumsum(flow.series("yaw"))]))  # (T,) + = left
     camera = camera_for(task.embodiment)
     looks = []

@@ -19,6 +19,10 @@ import cv2
 import numpy as np
 
 WORK_WIDTH = 128
+# The flow's yaw over the true turn, median of turns in place on training scenes (benchmarks/flow_yaw_scale.py):
+# a head camera ahead of the turning axis also slides sideways as the robot turns, and that parallax reads as
+# extra yaw. Embodiments not measured read 1.
+YAW_SCALE = {"g1": 1.083, "wheeled": 1.095}
 MIN_TRACKS = 12  # forward-backward consistent corner tracks needed to trust the sparse yaw
 MIN_TRACK_SPREAD = 0.05  # minor-axis std of the tracks / image width: below it they lie along one edge
 MIN_DENSE_FRACTION = 0.05  # consistent, textured fraction of the image needed to trust the dense flow
@@ -133,9 +137,10 @@ def _floor_speed(vr: np.ndarray, ok: np.ndarray, yn: np.ndarray, focal: float, c
 
 
 def measure_clip(frames: np.ndarray, fps: int, fovy_deg: float, width: int = WORK_WIDTH,
-                 camera: tuple[float, float] | None = None) -> ClipMotion:
+                 camera: tuple[float, float] | None = None, yaw_scale: float = 1.0) -> ClipMotion:
     """Per-pair motion statistics of a (T, H, W, 3) uint8 clip; fovy sets the focal length in pixels, and the
-    camera's (height m, pitch deg), when given, the metric forward travel read from the floor."""
+    camera's (height m, pitch deg), when given, the metric forward travel read from the floor. The yaw read
+    from the pixels is divided by `yaw_scale` (the embodiment's calibration, `YAW_SCALE`)."""
     grays = [_gray(f, width) for f in frames]
     h, w = grays[0].shape
     focal = (h / 2) / np.tan(np.deg2rad(fovy_deg) / 2)
@@ -180,7 +185,7 @@ def measure_clip(frames: np.ndarray, fps: int, fovy_deg: float, width: int = WOR
         # Corner tracks win over dense flow: on weak texture Farneback smears a wall's edges into fake rotation.
         yaw = track_yaw if track_yaw is not None else _fit_yaw(u[valid], v[valid], xn[valid], yn[valid], focal)
         if not dense_ok:  # too little dense support for expansion/parallax: yaw only
-            clip.pairs.append(PairMotion(yaw, 0.0, 0.0, 0.0, 0.0, 0.0, float(np.hypot(u, v)[border].mean()),
+            clip.pairs.append(PairMotion(yaw / yaw_scale, 0.0, 0.0, 0.0, 0.0, 0.0, float(np.hypot(u, v)[border].mean()),
                                          residual, float(b.mean()), lap, frac, tracks, dense=False))
             continue
         # Radial flow after removing the rotation, per unit radius = forward speed / depth.
@@ -200,7 +205,7 @@ def measure_clip(frames: np.ndarray, fps: int, fovy_deg: float, width: int = WOR
         climb = float(np.median(vr[hz])) if hz.sum() > 10 else 0.0
         speed = _floor_speed(vr, valid & floor_band, yn, float(focal), camera) if camera is not None else float("nan")
         clip.pairs.append(PairMotion(
-            yaw=yaw, expansion=exp_med, expansion_spread=spread, center_expansion=center_e,
+            yaw=yaw / yaw_scale, expansion=exp_med, expansion_spread=spread, center_expansion=center_e,
             lateral_parallax=lat, climb=climb, magnitude=float(np.hypot(u, v)[valid].mean()),
             residual=residual, brightness=float(b.mean()), sharpness=lap, valid_fraction=frac, tracks=tracks,
             floor_speed=speed,

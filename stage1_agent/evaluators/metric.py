@@ -17,7 +17,7 @@ import numpy as np
 
 from stage1_agent.evaluators.arrival import judge_arrival, name_stall, pixel_path, plan_shortfall
 from stage1_agent.failure_modes import BLOCKING, BY_NAME, PENALTY, Graded
-from stage1_agent.flow import ClipMotion, measure_clip
+from stage1_agent.flow import YAW_SCALE, ClipMotion, measure_clip
 from stage1_agent.intent import Intent, parse_instruction
 from stage1_agent.kinematics import Limits, limits_for
 from stage1_agent.perception import camera_for
@@ -155,7 +155,8 @@ class MetricEvaluator:
         lim = limits_for(task.embodiment)
         cam = camera_for(task.embodiment)
         flow = measure_clip(video.frames, video.fps, lim.fovy_deg,
-                            camera=None if task.embodiment == "drone" else (cam.height_m, cam.pitch_deg))
+                            camera=None if task.embodiment == "drone" else (cam.height_m, cam.pitch_deg),
+                            yaw_scale=YAW_SCALE.get(task.embodiment, 1.0))
         yaw, exp, lat = (flow.series(k) for k in ("yaw", "expansion", "lateral_parallax"))
         c = _Clip(task, video, prompt, parse_instruction(task.instruction), lim, flow,
                   active=flow.series("magnitude") > self.th.active_px, turn=float(np.rad2deg(yaw.sum())),
