@@ -18,7 +18,7 @@ from actionnav.envs.embodiments import get_embodiment
 from stage1_agent.intent import Intent
 from stage1_agent.perception import Camera, lift
 from stage1_agent.perception.aim import BEYOND_M, ViewMap, beyond, corridor_end
-from stage1_agent.perception.instances import Instance, find_instances, low_objects, obstacle_points
+from stage1_agent.perception.instances import Instance, find_instances, low_objects
 from stage1_agent.records import MotionPlan, Task
 from stage1_agent.targets import OBSTACLES, Target, named_turns, on_route_side, route_side
 
@@ -86,7 +86,7 @@ def ground_in_depth(plan: MotionPlan, intent: Intent, task: Task, target: Target
     points = lift(depth, camera)
     radius = get_embodiment(task.embodiment).radius
     emb = get_embodiment(task.embodiment)
-    view = ViewMap(obstacle_points(points, max(emb.body_height, camera.height_m) + 0.2))
+    view = ViewMap.from_points(points, max(emb.body_height, camera.height_m) + 0.2)
     turns = named_turns(task.instruction)
     side = route_side(task.instruction) if intent.moves else 0
     straight = intent.moves and not turns and not intent.avoid

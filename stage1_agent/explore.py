@@ -25,7 +25,6 @@ from stage1_agent.intent import Intent, parse_instruction
 from stage1_agent.kinematics import limits_for
 from stage1_agent.perception import camera_for, lift, sight_all
 from stage1_agent.perception.aim import ViewMap
-from stage1_agent.perception.instances import obstacle_points
 from stage1_agent.records import MotionPlan, Prompt, Task, Video
 from stage1_agent.targets import instruction_target, route_side
 from stage1_agent.tasks import first_depth
@@ -68,7 +67,7 @@ def _corner_look(prompt: Prompt, intent: Intent, task: Task) -> Prompt | None:
         return None
     camera = camera_for(task.embodiment)
     emb = get_embodiment(task.embodiment)
-    view = ViewMap(obstacle_points(lift(depth, camera), max(emb.body_height, camera.height_m) + 0.2))
+    view = ViewMap.from_points(lift(depth, camera), max(emb.body_height, camera.height_m) + 0.2)
     ahead = float(np.clip(view.hit(0.0, emb.radius + 0.1) - LOOK_SHORT_M, 0.0, LOOK_MAX_M))
     sign = float(route_side(task.instruction) or intent.turn_sign or 1.0)
     m = prompt.motion

@@ -168,8 +168,9 @@ def test_unpainted_obstacle_is_grounded_and_the_route_ends_beyond_it() -> None:
     assert instruction_target("Head toward the nearest pallet.").beyond is False
 
 
-def _approach_clip(stop_x: float, face_x: float = 3.0, n: int = 24):
-    """Frames of a straight walk from x=0 to stop_x past a brown block whose near face is at face_x."""
+def _approach_clip(stop_x: float, face_x: float = 3.0, n: int = 24, stop_y: float = 0.0):
+    """Frames of a straight walk from x=0 to stop_x past a brown block whose near face is at face_x (ending
+    `stop_y` to the side: the path bends out over its second half, the frames stay the same)."""
     from stage1_agent.records import Video
 
     xs = np.linspace(0.0, stop_x, n)
@@ -180,7 +181,8 @@ def _approach_clip(stop_x: float, face_x: float = 3.0, n: int = 24):
             row = _row_for_range(face_x - x)
             img[max(0, row - 30):row + 1, 92:133] = (111, 83, 54)
         frames.append(img)
-    poses = [[float(x), 0.0, 1.2, 0.0] for x in xs]
+    side = np.clip(np.linspace(-1.0, 1.0, n), 0.0, None) * stop_y
+    poses = [[float(x), float(y), 1.2, 0.0] for x, y in zip(xs, side, strict=True)]
     return Video(np.stack(frames), 8, "sim", info={"poses": poses})
 
 
@@ -200,6 +202,11 @@ def test_arrival_judge_checks_stopping_beyond_an_unpainted_obstacle() -> None:
     assert not judge_arrival(task, _approach_clip(far + BEYOND_M[1] - 0.1), Prompt("x"), intent).modes  # anywhere in it
     long = judge_arrival(task, _approach_clip(goal_x + 1.5), Prompt("x"), intent)
     assert "scale_mismatch_long" in long.modes
+    # A route round the obstacle ends off the line past it: half a metre aside is still the other side...
+    assert not judge_arrival(task, _approach_clip(goal_x, stop_y=0.6), Prompt("x"), intent).modes
+    # ... two metres aside is not (the miss counts only the part beyond the side tolerance).
+    aside = judge_arrival(task, _approach_clip(goal_x, stop_y=2.0), Prompt("x"), intent)
+    assert aside.modes and 1.0 < aside.measurements["arrival_miss_m"] < 1.4
 
 
 def test_route_ends_at_the_last_landmark_named_even_one_no_colour_finds() -> None:

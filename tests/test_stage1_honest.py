@@ -46,11 +46,11 @@ def g1_task() -> NavTask:
 
 
 def test_first_view_points_lie_on_real_surfaces_in_view(g1_task):
-    from actionnav.envs.first_view import SHADOW_M
+    from actionnav.envs.first_view import first_view
 
-    points = first_view_points(g1_task)
-    shadows = int(round(SHADOW_M / 0.1))
-    seen = points[: len(points) // (shadows + 1)]  # the visible faces come first, their shadows after
+    view = first_view(g1_task)
+    np.testing.assert_array_equal(view.points, first_view_points(g1_task))
+    seen = view.points[: view.faces]  # the visible faces come first, their shadows after
     assert len(seen) > 1000
     assert np.median(box_distance(g1_task.scene(), seen)) < 0.05  # on walls and obstacles, not in free space
     x, y, _, yaw = g1_task.start_pose

@@ -75,3 +75,23 @@ def test_a_via_route_passes_its_point_and_ends_at_the_goal(g1_task):
     route = plan_via_route(g1_task, emb, ExpertParams(), via, lambda inflate: first_view_grid(g1_task, inflate, view=view))
     assert np.linalg.norm(route - np.array(via), axis=1).min() < 0.1
     assert np.allclose(route[0], [x, y]) and np.allclose(route[-1], g1_task.goal.position)
+
+
+def test_an_object_whose_top_is_seen_casts_no_shadow_past_its_far_edge():
+    """A box 1 m deep and 0.5 m tall, seen from 1.2 m up: its top shows how deep it is, so nothing past
+    its back is taken for it; a tall face (a wall) keeps the full shadow."""
+    from actionnav.envs.first_view import SHADOW_M, shadow_lengths
+
+    rows = 40
+    # One image column, bottom row first in the world: the box's front face (x = 2), then its top (x 2..3).
+    face = [(2.0, 0.0, z) for z in np.linspace(0.1, 0.5, 15)]
+    top = [(x, 0.0, 0.5) for x in np.linspace(2.0, 3.0, 15)]
+    wall = [(6.0, 0.0, z) for z in np.linspace(0.6, 2.0, rows - 30)]
+    col = np.array((face + top + wall)[::-1], dtype=np.float64)  # image rows run top to bottom
+    points = np.repeat(col[:, None, :], 3, axis=1)
+    points[:, 0, 1] -= 0.05
+    points[:, 2, 1] += 0.05
+    lengths = shadow_lengths(points, np.ones(points.shape[:2], bool), np.zeros(2))[:, 1][::-1]
+    assert np.all(lengths[:15] <= 1.15) and np.all(lengths[:15] >= 0.9)  # the face: only as deep as the top
+    assert np.all(lengths[15:30] <= 1.15)
+    np.testing.assert_allclose(lengths[30:], SHADOW_M)  # the wall behind: no top seen, the full shadow

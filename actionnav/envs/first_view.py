@@ -28,6 +28,8 @@ MAX_RANGE_M = 15.0  # depth beyond this (or the far plane) says nothing reliable
 FLOOR_M, CEILING_MARGIN_M = 0.08, 0.15  # points this close to the floor or the ceiling are not obstacles
 HALF_EXTENT_M = 14.0  # the grid covers this far around the start in x and y
 SHADOW_M = 1.6  # how deep an object is assumed to be behind its visible face (a pallet turned off the way: ~1.4 m)
+TOP_NORMAL_Z = 0.9  # a surface whose normal is this close to vertical faces up: an object's top, seen from above
+RUN_BREAK_M = 0.3  # a range jump this large between neighbouring pixel rows ends one object's run in a column
 DEPTH_SIZE = 160  # depth image side (px): finer than a 0.1 m cell at the useful ranges
 RAY_STEP_M = 0.1  # seen floor is sampled along each ray at this spacing (one grid cell)
 RAY_STRIDE = 4  # ... from every 4th pixel row and column (neighbouring rays cross the same cells)
@@ -40,6 +42,47 @@ class FirstView:
 
     points: np.ndarray  # (N, 2) world x, y
     seen: np.ndarray  # (M, 2) world x, y of free floor the view's rays cross
+    faces: int = 0  # how many of `points` are visible surfaces (the rest are their shadows)
+
+
+def shadow_lengths(points: np.ndarray, obstacle: np.ndarray, origin_xy: np.ndarray) -> np.ndarray:
+    """(H, W) how deep (m) the object behind each obstacle pixel is taken to be along its ray: SHADOW_M, or,
+    where the same column's run of that object's pixels shows its top (an up-facing surface, seen from above:
+    a pallet, a table), only as far as the top's far edge. `points` (H, W, 3) has z up, `origin_xy` is the
+    camera's ground position in the same frame."""
+    h, w, _ = points.shape
+    rng = np.linalg.norm(points[..., :2] - np.asarray(origin_xy)[None, None, :2], axis=-1)
+    du, dv = np.zeros_like(points), np.zeros_like(points)
+    du[:, 1:-1] = points[:, 2:] - points[:, :-2]
+    dv[1:-1] = points[2:] - points[:-2]
+    normal = np.cross(du, dv)
+    with np.errstate(invalid="ignore"):
+        up = np.abs(normal[..., 2]) / np.maximum(np.linalg.norm(normal, axis=-1), 1e-9) > TOP_NORMAL_Z
+    top = obstacle & np.nan_to_num(up, nan=0.0).astype(bool)
+    out = np.where(obstacle, SHADOW_M, 0.0)
+    for j in np.flatnonzero(top.any(axis=0)):  # only columns that show a top can shorten a shadow
+        col, r = obstacle[:, j], rng[:, j]
+        i = h - 1
+        while i >= 0:  # bottom row up: near the floor first
+            if not col[i]:
+                i -= 1
+                continue
+            k = i
+            while k > 0 and col[k - 1] and abs(r[k - 1] - r[k]) < RUN_BREAK_M:
+                k -= 1
+            if top[k:i + 1, j].sum() >= 2:
+                out[k:i + 1, j] = np.clip(np.max(r[k:i + 1]) - r[k:i + 1] + 0.1, 0.0, SHADOW_M)
+            i = k - 1
+    return out
+
+
+def shadow_points(faces: np.ndarray, lengths: np.ndarray, origin_xy: np.ndarray, step_m: float = 0.1) -> np.ndarray:
+    """(M, 2) points every `step_m` behind each face point (N, 2), away from `origin_xy`, up to its length."""
+    away = faces - np.asarray(origin_xy)[None, :2]
+    away /= np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-6)
+    steps = np.arange(step_m, SHADOW_M + 1e-9, step_m)  # (S,)
+    pts = faces[:, None] + away[:, None] * steps[None, :, None]  # (N, S, 2)
+    return pts[steps[None, :] <= lengths[:, None] + 1e-9]
 
 
 def first_view_points(task: NavTask, size: int = DEPTH_SIZE) -> np.ndarray:
@@ -62,12 +105,10 @@ def first_view(task: NavTask, size: int = DEPTH_SIZE) -> FirstView:
     world = pos + cam.reshape(-1, 3) @ axes.T
     d = depth.reshape(-1)
     keep = (d > 0) & (d < MAX_RANGE_M) & (world[:, 2] > FLOOR_M) & (world[:, 2] < WALL_HEIGHT - CEILING_MARGIN_M)
-    seen = world[keep, :2]
-    away = seen - pos[None, :2]
-    away /= np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-6)
-    steps = np.arange(0.1, SHADOW_M + 1e-9, 0.1)  # (S,) one grid cell apart
-    shadow = seen[:, None] + away[:, None] * steps[None, :, None]  # (N, S, 2)
-    return FirstView(np.concatenate([seen, shadow.reshape(-1, 2)]), _seen_floor(world, d, pos, size))
+    lengths = shadow_lengths(world.reshape(h, w, 3), keep.reshape(h, w), pos[:2]).reshape(-1)[keep]
+    faces = world[keep, :2]
+    shadow = shadow_points(faces, lengths, pos[:2])
+    return FirstView(np.concatenate([faces, shadow]), _seen_floor(world, d, pos, size), len(faces))
 
 
 def _seen_floor(world: np.ndarray, depth: np.ndarray, pos: np.ndarray, size: int) -> np.ndarray:

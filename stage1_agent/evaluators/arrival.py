@@ -171,6 +171,9 @@ def _charge_miss(v: ArrivalVerdict, goal: np.ndarray, final_xy: np.ndarray, forw
 TRACK_RADIUS_M = 1.5  # a later blob within this of the first sighting's floor point is the same obstacle
 BEYOND_TOL_M = 0.6  # what a flat-ground range of the near face and a floor-read path may be off by (the stretch is widened by it)
 STRETCH_TOL_M = 0.1  # a stop this far outside the widened stretch is a miss
+# ... and it may end this far to either side of the line past the obstacle: a route round it ends off the line
+# by about the obstacle's half width, and a floor-read path drifts sideways over the detour.
+BEYOND_SIDE_M = 0.8
 
 
 def _floor_point(pose: np.ndarray, s) -> np.ndarray:
@@ -214,8 +217,10 @@ def _judge_beyond(poses: np.ndarray, per_frame: list, last: int, target) -> Arri
     lo, hi = far + BEYOND_M[0] - BEYOND_TOL_M, far + BEYOND_M[1] + BEYOND_TOL_M
     final = poses[last, :2] - poses[0, :2]
     along = float(final @ u)
+    normal = np.array([-u[1], u[0]])
+    side = float(final @ normal)
     v.measurements["beyond_stretch_m"] = [round(lo, 3), round(hi, 3)]
-    goal = poses[0, :2] + u * float(np.clip(along, lo, hi))
+    goal = poses[0, :2] + u * float(np.clip(along, lo, hi)) + normal * float(np.clip(side, -BEYOND_SIDE_M, BEYOND_SIDE_M))
     return _charge_miss(v, goal, poses[last, :2], u, k, f"the stretch {lo:.1f}-{hi:.1f} m past the re-located {target.label}",
                         tol_m=STRETCH_TOL_M)
 
