@@ -80,7 +80,7 @@ def test_a_via_route_passes_its_point_and_ends_at_the_goal(g1_task):
 def test_an_object_whose_top_is_seen_casts_no_shadow_past_its_far_edge():
     """A box 1 m deep and 0.5 m tall, seen from 1.2 m up: its top shows how deep it is, so nothing past
     its back is taken for it; a tall face (a wall) keeps the full shadow."""
-    from actionnav.envs.first_view import SHADOW_M, shadow_lengths
+    from actionnav.envs.first_view import SHADOW_M, shadow_geometry
 
     rows = 40
     # One image column, bottom row first in the world: the box's front face (x = 2), then its top (x 2..3).
@@ -91,7 +91,39 @@ def test_an_object_whose_top_is_seen_casts_no_shadow_past_its_far_edge():
     points = np.repeat(col[:, None, :], 3, axis=1)
     points[:, 0, 1] -= 0.05
     points[:, 2, 1] += 0.05
-    lengths = shadow_lengths(points, np.ones(points.shape[:2], bool), np.zeros(2))[:, 1][::-1]
+    lengths = shadow_geometry(points, np.ones(points.shape[:2], bool), np.zeros(2))[0][:, 1][::-1]
     assert np.all(lengths[:15] <= 1.15) and np.all(lengths[:15] >= 0.9)  # the face: only as deep as the top
     assert np.all(lengths[15:30] <= 1.15)
     np.testing.assert_allclose(lengths[30:], SHADOW_M)  # the wall behind: no top seen, the full shadow
+
+
+def test_a_seen_gap_at_a_tighter_clearance_beats_a_detour_through_the_unseen(g1_task):
+    """A wall across the way with a gap that only a tighter clearance passes: the partial-map route squeezes
+    through what was seen rather than go round through what was never seen (the full map detours)."""
+    from dataclasses import replace
+
+    import cv2
+
+    from actionnav.envs.expert import plan_task_route
+
+    emb = get_embodiment("g1")
+    x0, y0 = g1_task.start_pose[:2]
+    task = replace(g1_task, start_pose=(x0, y0, g1_task.start_pose[2], 0.0), goal=replace(g1_task.goal, position=(x0 + 4.0, y0)))
+    n, res = 81, 0.1
+    origin = (x0 - 4.0, y0 - 4.0)
+    wall = np.zeros((n, n), np.uint8)
+    wall[10:71, 60] = 1  # x = x0 + 2, from y0 - 3 m to y0 + 3 m
+    wall[37:44, 60] = 0  # a 0.7 m gap at y0 (centre cells 0.35 m from the wall ends)
+    clearance = (cv2.distanceTransform(np.where(wall > 0, 0, 255).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) - 0.5) * res
+    unknown = np.ones((n, n), bool)
+    unknown[30:51, :] = False  # the view saw a 2 m wide band along the way, nothing either side
+
+    def known(inflate: float) -> OccupancyGrid:
+        return OccupancyGrid(origin, res, np.maximum(clearance, 0.0).astype(np.float64), inflate, unknown)
+
+    route, _ = plan_task_route(task, emb, ExpertParams(), known)
+    at_wall = route[np.argmin(np.abs(route[:, 0] - (x0 + 2.0)))]
+    assert abs(at_wall[1] - y0) < 0.1  # through the gap
+    full = OccupancyGrid(origin, res, np.maximum(clearance, 0.0).astype(np.float64), emb.radius + 0.12)
+    detour, _ = plan_task_route(task, emb, ExpertParams(), lambda inflate: replace(full, inflate=inflate))
+    assert np.abs(detour[:, 1] - y0).max() > 1.0  # with nothing unseen the standard clearance goes round

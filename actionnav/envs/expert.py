@@ -21,7 +21,9 @@ from actionnav.envs.planning import (
     build_grid,
     cell_cost,
     cost_to_go,
+    UNKNOWN_COST,
     descend,
+    path_length,
     plan_path,
     resample,
     shortcut,
@@ -32,6 +34,9 @@ from actionnav.geometry import wrap_angle
 
 KnownMap = Callable[[float], OccupancyGrid]  # inflate (m) -> the grid a planner may use
 CRUISE_FRACTION = 0.8  # expert cruises at this fraction of each limit (room for corrections)
+SQUEEZE_UNSEEN_M = 1.0  # a partial-map route crossing more unseen ground than this tries a tighter clearance ...
+SQUEEZE_CLEARANCE_M = 0.05  # ... of this (beyond the radius) ...
+SQUEEZE_PENALTY_M = 1.0  # ... and takes it when shorter by more than this (unseen metres weighted)
 
 
 @dataclass(frozen=True)
@@ -89,9 +94,22 @@ def plan_task_route(task: NavTask, emb: Embodiment, params: ExpertParams,
         route = plan_path(grid, start, goal, cost)
     if route is None:  # the robot cannot get there with this clearance: try the bare radius
         route = plan_path(known_map(emb.radius + 0.02), start, goal)
+    elif grid.unknown is not None and grid.unknown_length(route) > SQUEEZE_UNSEEN_M:
+        # On a partial map a detour through what was never seen is a guess; a seen gap that only a
+        # tighter clearance passes is not.
+        tight = known_map(emb.radius + SQUEEZE_CLEARANCE_M)
+        squeezed = plan_path(tight, start, goal, cell_cost(tight))
+        if squeezed is not None and _weighted(tight, squeezed) + SQUEEZE_PENALTY_M < _weighted(grid, route):
+            route, grid = squeezed, tight
     if route is None:
         route = np.stack([start, goal])
     return route, grid
+
+
+def _weighted(grid: OccupancyGrid, route: np.ndarray) -> float:
+    """A route's length with its unseen metres counted at the unseen cost."""
+    unseen = grid.unknown_length(route)
+    return path_length(route) + (UNKNOWN_COST - 1.0) * unseen
 
 
 def plan_via_route(task: NavTask, emb: Embodiment, params: ExpertParams, via_xy: tuple[float, float],

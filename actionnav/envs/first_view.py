@@ -30,6 +30,7 @@ HALF_EXTENT_M = 14.0  # the grid covers this far around the start in x and y
 SHADOW_M = 1.6  # how deep an object is assumed to be behind its visible face (a pallet turned off the way: ~1.4 m)
 TOP_NORMAL_Z = 0.9  # a surface whose normal is this close to vertical faces up: an object's top, seen from above
 RUN_BREAK_M = 0.3  # a range jump this large between neighbouring pixel rows ends one object's run in a column
+FACE_COS = 0.5  # a face seen within 60 deg of head-on casts its shadow straight into it, else along the ray
 DEPTH_SIZE = 160  # depth image side (px): finer than a 0.1 m cell at the useful ranges
 RAY_STEP_M = 0.1  # seen floor is sampled along each ray at this spacing (one grid cell)
 RAY_STRIDE = 4  # ... from every 4th pixel row and column (neighbouring rays cross the same cells)
@@ -45,20 +46,40 @@ class FirstView:
     faces: int = 0  # how many of `points` are visible surfaces (the rest are their shadows)
 
 
-def shadow_lengths(points: np.ndarray, obstacle: np.ndarray, origin_xy: np.ndarray) -> np.ndarray:
-    """(H, W) how deep (m) the object behind each obstacle pixel is taken to be along its ray: SHADOW_M, or,
-    where the same column's run of that object's pixels shows its top (an up-facing surface, seen from above:
-    a pallet, a table), only as far as the top's far edge. `points` (H, W, 3) has z up, `origin_xy` is the
-    camera's ground position in the same frame."""
-    h, w, _ = points.shape
-    rng = np.linalg.norm(points[..., :2] - np.asarray(origin_xy)[None, None, :2], axis=-1)
+def _normals(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(H, W, 3) unit surface normals of a lifted depth image (z up) from its neighbours, and (H, W) whether
+    each is trustworthy (no depth jump across the pixel's neighbours)."""
     du, dv = np.zeros_like(points), np.zeros_like(points)
     du[:, 1:-1] = points[:, 2:] - points[:, :-2]
     dv[1:-1] = points[2:] - points[:-2]
     normal = np.cross(du, dv)
-    with np.errstate(invalid="ignore"):
-        up = np.abs(normal[..., 2]) / np.maximum(np.linalg.norm(normal, axis=-1), 1e-9) > TOP_NORMAL_Z
-    top = obstacle & np.nan_to_num(up, nan=0.0).astype(bool)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        normal = normal / np.linalg.norm(normal, axis=-1, keepdims=True)
+        smooth = (np.linalg.norm(du, axis=-1) < 2 * RUN_BREAK_M) & (np.linalg.norm(dv, axis=-1) < 2 * RUN_BREAK_M)
+    return np.nan_to_num(normal), smooth & np.isfinite(normal).all(axis=-1)
+
+
+def shadow_geometry(points: np.ndarray, obstacle: np.ndarray, origin_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """How the object behind each obstacle pixel is taken to extend: (H, W) depth in metres and (H, W, 2)
+    ground direction. The depth is SHADOW_M or, where the same column's run of that object's pixels shows its
+    top (an up-facing surface, seen from above: a pallet, a table), only as far as the top's far edge. The
+    direction is straight into the face (against its normal), so a box's shadow does not fan out sideways
+    past its corners and close the gap beside it; the viewing ray where the face is seen too obliquely, or
+    the normal is not to be trusted. `points` (H, W, 3) has z up, `origin_xy` is the camera's ground position."""
+    h, w, _ = points.shape
+    ray = points[..., :2] - np.asarray(origin_xy)[None, None, :2]
+    rng = np.linalg.norm(ray, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ray = np.nan_to_num(ray / rng[..., None])
+    normal, smooth = _normals(points)
+    top = obstacle & smooth & (np.abs(normal[..., 2]) > TOP_NORMAL_Z)
+    into = -normal[..., :2]
+    flat = np.linalg.norm(into, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        into = np.nan_to_num(into / flat[..., None])
+    into = np.where((np.sum(into * ray, axis=-1) < 0)[..., None], -into, into)  # away from the camera
+    facing = smooth & (flat > 0.7) & (np.sum(into * ray, axis=-1) > FACE_COS)
+    direction = np.where(facing[..., None], into, ray)
     out = np.where(obstacle, SHADOW_M, 0.0)
     for j in np.flatnonzero(top.any(axis=0)):  # only columns that show a top can shorten a shadow
         col, r = obstacle[:, j], rng[:, j]
@@ -73,15 +94,13 @@ def shadow_lengths(points: np.ndarray, obstacle: np.ndarray, origin_xy: np.ndarr
             if top[k:i + 1, j].sum() >= 2:
                 out[k:i + 1, j] = np.clip(np.max(r[k:i + 1]) - r[k:i + 1] + 0.1, 0.0, SHADOW_M)
             i = k - 1
-    return out
+    return out, direction
 
 
-def shadow_points(faces: np.ndarray, lengths: np.ndarray, origin_xy: np.ndarray, step_m: float = 0.1) -> np.ndarray:
-    """(M, 2) points every `step_m` behind each face point (N, 2), away from `origin_xy`, up to its length."""
-    away = faces - np.asarray(origin_xy)[None, :2]
-    away /= np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-6)
+def shadow_points(faces: np.ndarray, lengths: np.ndarray, directions: np.ndarray, step_m: float = 0.1) -> np.ndarray:
+    """(M, 2) points every `step_m` behind each face point (N, 2) along its direction (N, 2), up to its length."""
     steps = np.arange(step_m, SHADOW_M + 1e-9, step_m)  # (S,)
-    pts = faces[:, None] + away[:, None] * steps[None, :, None]  # (N, S, 2)
+    pts = faces[:, None] + directions[:, None] * steps[None, :, None]  # (N, S, 2)
     return pts[steps[None, :] <= lengths[:, None] + 1e-9]
 
 
@@ -105,9 +124,9 @@ def first_view(task: NavTask, size: int = DEPTH_SIZE) -> FirstView:
     world = pos + cam.reshape(-1, 3) @ axes.T
     d = depth.reshape(-1)
     keep = (d > 0) & (d < MAX_RANGE_M) & (world[:, 2] > FLOOR_M) & (world[:, 2] < WALL_HEIGHT - CEILING_MARGIN_M)
-    lengths = shadow_lengths(world.reshape(h, w, 3), keep.reshape(h, w), pos[:2]).reshape(-1)[keep]
+    lengths, directions = shadow_geometry(world.reshape(h, w, 3), keep.reshape(h, w), pos[:2])
     faces = world[keep, :2]
-    shadow = shadow_points(faces, lengths, pos[:2])
+    shadow = shadow_points(faces, lengths.reshape(-1)[keep], directions.reshape(-1, 2)[keep])
     return FirstView(np.concatenate([faces, shadow]), _seen_floor(world, d, pos, size), len(faces))
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from actionnav.envs.first_view import SHADOW_M, shadow_lengths, shadow_points  # the world planner's own shadows
+from actionnav.envs.first_view import SHADOW_M, shadow_geometry, shadow_points  # the world planner's own shadows
 from stage1_agent.perception.instances import MAX_RANGE_M, OBSTACLE_Z_M, free_run, obstacle_points
 
 RESOLUTION_M = 0.1
@@ -30,16 +30,19 @@ CORRIDOR_END_SHORT_M = 0.3  # a corridor's end is this far before its far wall
 class ViewMap:
     """Obstacles of I_0 (with their shadows) on a grid in the start frame, and each cell's clearance."""
 
-    def __init__(self, obstacles: np.ndarray, extent_m: float = 16.0, shadows: np.ndarray | None = None) -> None:
+    def __init__(self, obstacles: np.ndarray, extent_m: float = 16.0, shadows: np.ndarray | None = None,
+                 directions: np.ndarray | None = None) -> None:
         """`obstacles` (N, 2) seen surfaces in the start frame; `shadows` (N,) how deep each one's object is
-        taken to be behind it (default SHADOW_M)."""
+        taken to be behind it (default SHADOW_M) and `directions` (N, 2) which way (default: the viewing ray)."""
         self.obstacles = obstacles
         self.origin = np.array([-2.0, -extent_m])
         n_x, n_y = int((extent_m + 2.0) / RESOLUTION_M) + 1, int(2 * extent_m / RESOLUTION_M) + 1
         occ = np.zeros((n_y, n_x), np.uint8)
         if len(obstacles):
             lengths = np.full(len(obstacles), SHADOW_M) if shadows is None else shadows
-            pts = np.concatenate([obstacles, shadow_points(obstacles, lengths, np.zeros(2), RESOLUTION_M)])
+            if directions is None:
+                directions = obstacles / np.maximum(np.linalg.norm(obstacles, axis=1, keepdims=True), 1e-6)
+            pts = np.concatenate([obstacles, shadow_points(obstacles, lengths, directions, RESOLUTION_M)])
             j, i = self._cells(pts)
             ok = (i >= 0) & (i < n_y) & (j >= 0) & (j < n_x)
             occ[i[ok], j[ok]] = 1
@@ -50,11 +53,12 @@ class ViewMap:
     @classmethod
     def from_points(cls, points: np.ndarray, top_m: float) -> ViewMap:
         """The map of I_0's lifted depth (H, W, 3), obstacles up to `top_m` (what the body can hit), with each
-        object's shadow cut at its top's far edge where its top shows (`first_view.shadow_lengths`)."""
+        object's shadow cut at its top's far edge where its top shows, straight into its face
+        (`first_view.shadow_geometry`)."""
         ok = np.isfinite(points[..., 0]) & (points[..., 2] > OBSTACLE_Z_M) & (points[..., 2] < top_m)
         ok &= np.linalg.norm(np.nan_to_num(points[..., :2], nan=np.inf), axis=-1) < MAX_RANGE_M
-        lengths = shadow_lengths(points, ok, np.zeros(2))
-        return cls(obstacle_points(points, top_m), shadows=lengths[ok])
+        lengths, directions = shadow_geometry(points, ok, np.zeros(2))
+        return cls(obstacle_points(points, top_m), shadows=lengths[ok], directions=directions[ok])
 
     def _cells(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ij = np.round((pts - self.origin) / RESOLUTION_M).astype(int)
