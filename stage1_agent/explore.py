@@ -21,6 +21,7 @@ import numpy as np
 from actionnav.envs.embodiments import get_embodiment
 from stage1_agent.evaluators.arrival import MIN_RANGE_M, pixel_path
 from stage1_agent.flow import YAW_SCALE, measure_clip
+from stage1_agent.grounding import start_height
 from stage1_agent.intent import Intent, parse_instruction
 from stage1_agent.kinematics import limits_for
 from stage1_agent.perception import camera_for, lift, sight_all
@@ -65,7 +66,7 @@ def _corner_look(prompt: Prompt, intent: Intent, task: Task) -> Prompt | None:
     depth = first_depth(task)
     if depth is None:
         return None
-    camera = camera_for(task.embodiment)
+    camera = camera_for(task.embodiment, start_height(task))
     emb = get_embodiment(task.embodiment)
     view = ViewMap.from_points(lift(depth, camera), max(emb.body_height, camera.height_m) + 0.2)
     ahead = float(np.clip(view.hit(0.0, emb.radius + 0.1) - LOOK_SHORT_M, 0.0, LOOK_MAX_M))
@@ -105,7 +106,7 @@ def goal_from_look(task: Task, video: Video, walked_m: float
     target = instruction_target(task.instruction)
     if not target.look or len(video.frames) < 2:
         return None
-    camera = camera_for(task.embodiment)
+    camera = camera_for(task.embodiment, start_height(task))
     flow = measure_clip(video.frames, video.fps, limits_for(task.embodiment).fovy_deg, camera=(camera.height_m, camera.pitch_deg),
                         yaw_scale=YAW_SCALE.get(task.embodiment, 1.0))
     path = pixel_path(flow.series("yaw"), flow.series("expansion"), flow.series("floor_speed"), walked_m)
