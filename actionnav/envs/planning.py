@@ -58,11 +58,16 @@ class OccupancyGrid:
     def segment_free(self, a: np.ndarray, b: np.ndarray, inflate: float | None = None) -> bool:
         """True if every point of segment a-b keeps `inflate` (default: the grid's) from obstacles."""
         thr = self.inflate if inflate is None else inflate
+        i, j = self._cells_along(a, b)
+        return bool(np.all(self.clearance[i, j] > thr))
+
+    def _cells_along(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(rows, cols) of the cells under segment a-b, sampled every half cell."""
         n = max(2, int(math.ceil(np.linalg.norm(b - a) / (0.5 * self.resolution))) + 1)
         pts = a[None, :] + np.linspace(0.0, 1.0, n)[:, None] * (b - a)[None, :]
         j = np.clip(np.round((pts[:, 0] - self.origin[0]) / self.resolution).astype(int), 0, self.shape[1] - 1)
         i = np.clip(np.round((pts[:, 1] - self.origin[1]) / self.resolution).astype(int), 0, self.shape[0] - 1)
-        return bool(np.all(self.clearance[i, j] > thr))
+        return i, j
 
     def unknown_length(self, path: np.ndarray) -> float:
         """Metres of the polyline `path` (M, 2) that run over unknown cells (0 on a fully known grid)."""
@@ -70,10 +75,7 @@ class OccupancyGrid:
             return 0.0
         total = 0.0
         for a, b in zip(path[:-1], path[1:], strict=True):
-            n = max(2, int(math.ceil(np.linalg.norm(b - a) / (0.5 * self.resolution))) + 1)
-            pts = a[None, :] + np.linspace(0.0, 1.0, n)[:, None] * (b - a)[None, :]
-            j = np.clip(np.round((pts[:, 0] - self.origin[0]) / self.resolution).astype(int), 0, self.shape[1] - 1)
-            i = np.clip(np.round((pts[:, 1] - self.origin[1]) / self.resolution).astype(int), 0, self.shape[0] - 1)
+            i, j = self._cells_along(a, b)
             total += float(np.mean(self.unknown[i, j])) * float(np.linalg.norm(b - a))
         return total
 

@@ -73,9 +73,8 @@ class SimRehearsalGenerator:
             raise GenerationFailed(UNGROUNDED, "the motion plan has no goal offset (goal_forward_m / goal_left_m) "
                                                "to drive to; the prompter must ground it in I_0")
         x, y, _, yaw = nav_task.start_pose
-        gx, gy = _world(nav_task, (plan.goal_forward_m, plan.goal_left_m))
         margin = PLANNER_CLEARANCE if plan.clearance_m is None else plan.clearance_m
-        gx, gy = _reachable(nav_task, (x, y), (gx, gy), known_map, margin)
+        gx, gy = _reachable(nav_task, (x, y), _world(nav_task, (plan.goal_forward_m, plan.goal_left_m)), known_map, margin)
         goal = nav_task.goal
         yaw_goal = None
         heading = plan.end_heading_deg
