@@ -20,6 +20,7 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 
 from actionnav import schema
 from actionnav.envs.gym_env import ActionNavEnv
+from actionnav.envs.reference_gap import check_gap
 from actionnav.envs.tasks import EPISODE_CAP, NavTask, make_task_suite, suite_categories
 from actionnav.envs.vector import LazySyncVectorEnv, vector_observation_space
 
@@ -37,6 +38,10 @@ class ActionNavEnvConfig(EnvConfig):
     reference_dataset: str | None = None  # Stage I goal-video dataset root; None: expert rehearsal
     episode_length: int = EPISODE_CAP
     reference_frames: int | None = None  # T_ref of the padded reference video; None: episode_length
+    # How the expert-rehearsal reference differs from the world (actionnav.envs.reference_gap):
+    # none | appearance | speed | offset | camera | all, drawn per task from (reference_gap_seed, task id)
+    reference_gap: str = "none"
+    reference_gap_seed: int = 0
     fps: int = schema.FPS
     image_size: int = schema.IMAGE_SIZE
     metrics_dir: str | None = None  # where each finished episode appends its metrics (JSON lines)
@@ -62,6 +67,10 @@ class ActionNavEnvConfig(EnvConfig):
             raise ValueError(f"the nav envs run at {schema.FPS} Hz (one reference frame per step), got fps={self.fps}")
         if self.suite != "all" and self.suite not in suite_categories(self.embodiment):
             raise ValueError(f"suite {self.suite!r} is not a category of {self.embodiment}: {suite_categories(self.embodiment)}")
+        check_gap(self.reference_gap)
+        if self.reference_gap != "none" and self.reference_dataset:
+            raise ValueError(f"--env.reference_gap={self.reference_gap} renders the expert's rehearsal under a gap; a "
+                             "--env.reference_dataset video already differs from the world: drop one of the two")
         size = self.image_size
         self.features = {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(3,)),
@@ -76,6 +85,8 @@ class ActionNavEnvConfig(EnvConfig):
             "episode_length": self.episode_length,
             "reference_frames": self.reference_frames,
             "reference_dataset": self.reference_dataset,
+            "reference_gap": self.reference_gap,
+            "reference_gap_seed": self.reference_gap_seed,
             "metrics_dir": self.metrics_dir,
             "terminate_on_collision": self.terminate_on_collision,
             "expose_expert_action": self.expose_expert_action,

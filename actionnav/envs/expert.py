@@ -44,6 +44,7 @@ class ExpertParams:
     """Planner/controller knobs (Stage I varies them to get alternative rehearsals)."""
 
     speed_scale: float = 1.0  # multiplies the cruise speed
+    turn_scale: float = 1.0  # multiplies the cruise yaw rate
     clearance: float | None = None  # m beyond the robot radius; None: PLANNER_CLEARANCE
     stop_distance: float | None = None  # m short of the goal centre where it stops; None: 0
     seed: int = 0  # 0: canonical route; others: slightly perturbed cell costs -> alternative routes
@@ -157,7 +158,7 @@ class ExpertController:
         end = self.route[int(np.searchsorted(self.arc, self.stop_at, side="left").clip(0, len(self.route) - 1))]
         to_end = float(np.linalg.norm(end - xy))
         cruise = CRUISE_FRACTION * self.params.speed_scale
-        vx_c, om_c = cruise * emb.vx_max, CRUISE_FRACTION * emb.omega_max
+        vx_c, om_c = cruise * emb.vx_max, min(1.0, CRUISE_FRACTION * self.params.turn_scale) * emb.omega_max
         physical = np.zeros(3)
 
         arrived = remaining < 0.15 and to_end < max(0.12, 0.3 * goal.radius)

@@ -27,6 +27,7 @@ from actionnav.envs.reference import (
     pad_video,
     resize_frames,
 )
+from actionnav.envs.reference_gap import ReferenceGap, check_gap, draw_gap, render_reference
 from actionnav.envs.rehearsal import render_route
 from actionnav.envs.sim import NavSim
 from actionnav.envs.tasks import NavTask
@@ -55,8 +56,14 @@ class ActionNavEnv(gym.Env):
     def __init__(self, task: NavTask, suite: str, episode_length: int = 200, reference_frames: int | None = None,
                  reference_dataset: str | None = None, reference_video: np.ndarray | None = None,
                  metrics_dir: str | None = None, expose_expert_action: bool = False, expose_pose: bool = True,
-                 terminate_on_collision: bool = True, image_size: int = IMAGE_SIZE, render_mode: str = "rgb_array") -> None:
+                 terminate_on_collision: bool = True, image_size: int = IMAGE_SIZE, render_mode: str = "rgb_array",
+                 reference_gap: str = "none", reference_gap_seed: int = 0) -> None:
         super().__init__()
+        self.gap: ReferenceGap = draw_gap(check_gap(reference_gap), task, reference_gap_seed)
+        if not self.gap.is_identity and (reference_video is not None or reference_dataset):
+            raise ValueError(f"reference_gap={reference_gap!r} changes the expert rehearsal, but this env's reference "
+                             "is a given video (reference_video / reference_dataset), whose gap is its own: "
+                             "use reference_gap=none with it")
         self.nav_task = task
         self.suite = suite
         self.embodiment = get_embodiment(task.embodiment)
@@ -85,6 +92,7 @@ class ActionNavEnv(gym.Env):
         self._sim: NavSim | None = None
         self._expert: ExpertRollout | None = None
         self._reference: tuple[np.ndarray, int] | None = None
+        self._reference_commands: np.ndarray | None = None  # what drove the reference (blind-replay bound)
         self._monitor = EpisodeMonitor(task.goal)
         self._commands: list[np.ndarray] = []
         self._metrics: dict[str, float] | None = None  # the finished episode's, written once
@@ -105,8 +113,11 @@ class ActionNavEnv(gym.Env):
             root = self.reference_dataset
             frames = resize_frames(load_episode_frames(root, episode_for_task(root, self.nav_task.task_id)),
                                    self.image_size)
-        else:
+        elif self.gap.is_identity:
             frames = render_route(self.nav_task, self._expert.commands, sim=self._sim).frames
+        else:
+            gapped = render_reference(self.nav_task, self.gap, self.image_size)
+            frames, self._reference_commands = gapped.frames, gapped.commands
         self._reference = pad_video(frames, self.reference_frames)
 
     def padded_reference(self) -> np.ndarray:
@@ -134,8 +145,8 @@ class ActionNavEnv(gym.Env):
             ENV_REFERENCE_VIDEO: video,
             ENV_REFERENCE_LENGTH: np.array([n], dtype=np.float32),
         }
-        if self.expose_expert_action:  # the expert's command for this step (zero once its route is done)
-            commands = self.expert.commands
+        if self.expose_expert_action:  # the reference's command for this step (zero once its route is done)
+            commands = self.expert.commands if self._reference_commands is None else self._reference_commands
             step = self._steps
             obs[ENV_EXPERT_ACTION] = (commands[step] if step < len(commands) else np.zeros(3)).astype(np.float32)
         return obs
@@ -183,9 +194,11 @@ class ActionNavEnv(gym.Env):
         goal = self.nav_task.goal.position
         m["goal_distance_m"] = float(np.hypot(*(self._monitor.poses[-1][:2] - np.asarray(goal))))  # for diagnosis
         m["nonfinite_stops"] = float(self._nonfinite_stops)
+        if self._reference_commands is not None:  # the reference's duration over the expert's own
+            m["gap_duration_ratio"] = float(len(self._reference_commands) / max(len(expert.commands), 1))
         if self.metrics_dir:
             record = {"run_id": RUN_ID, "task_id": self.nav_task.task_id, "suite": self.suite, "category": self.nav_task.category,
-                      "embodiment": self.embodiment.name, "split": self.nav_task.split, **m}
+                      "embodiment": self.embodiment.name, "split": self.nav_task.split, **self.gap.record(), **m}
             path = Path(self.metrics_dir)
             path.mkdir(parents=True, exist_ok=True)
             with open(path / METRICS_FILE, "a") as f:  # one short line per write: safe across workers
@@ -204,4 +217,4 @@ class ActionNavEnv(gym.Env):
         if self._sim is not None:
             self._sim.close()
             self._sim = None
-        self._expert, self._reference, self._frame = None, None, None
+        self._expert, self._reference, self._frame, self._reference_commands = None, None, None, None

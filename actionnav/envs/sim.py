@@ -17,6 +17,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from actionnav.envs.embodiments import Embodiment  # noqa: E402
+from actionnav.envs.looks import Look, apply_look, grade_frames  # noqa: E402
 from actionnav.envs.mjcf import (  # noqa: E402
     CAMERA_NAME,
     GROUP_PROXY,
@@ -45,12 +46,18 @@ class NavSim:
     """A velocity-commanded robot in a procedural room, simulated with real contacts."""
 
     def __init__(self, scene: SceneSpec, embodiment: Embodiment, start_pose: tuple[float, float, float, float],
-                 image_size: int = IMAGE_SIZE) -> None:
+                 image_size: int = IMAGE_SIZE, look: Look | None = None,
+                 camera_offset: tuple[float, float] = (0.0, 0.0)) -> None:
+        """`look` renders the room with other textures, colours and lights; `camera_offset` is (height in m,
+        vertical field of view in degrees) added to the embodiment's camera. Neither changes the physics."""
         self.scene = scene
+        self.look = look
         self.embodiment = embodiment
         self.start_pose = tuple(float(v) for v in start_pose)
         self.image_size = image_size
         self.model = scene_model(scene, embodiment)
+        if look is not None:
+            apply_look(self.model, look)
         self.data = mujoco.MjData(self.model)
         self._is_drone = embodiment.vy_mode == "climb"
         jnt = {n: self.model.joint(n).qposadr[0] for n in ("root_x", "root_y", "root_yaw")}
@@ -62,6 +69,8 @@ class NavSim:
         self._robot_geom = self.model.geom(ROBOT_GEOM).id
         self._body = self.model.body("robot").id
         self._cam = self.model.camera(CAMERA_NAME).id
+        self.model.cam_pos[self._cam][2] += camera_offset[0]
+        self.model.cam_fovy[self._cam] += camera_offset[1]
         self._cam_pos0 = self.model.cam_pos[self._cam].copy()
         self._cam_rot0 = _xyaxes_to_mat(camera_xyaxes(math.radians(embodiment.camera_pitch_deg)))
         self._renderer: mujoco.Renderer | None = None
@@ -175,7 +184,8 @@ class NavSim:
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_camlight(self.model, self.data)
         self._renderer.update_scene(self.data, camera=self._cam, scene_option=self._scene_option)
-        return self._renderer.render().copy()
+        frame = self._renderer.render().copy()
+        return frame if self.look is None else grade_frames(frame, self.look)
 
     def render_depth(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """Depth of the current first-person view: ((H, W) metres along the view axis, camera position (3,),
