@@ -8,7 +8,9 @@ Every row is one `lerobot-eval` run on the `actionnav` env (per-episode metrics 
 2. the modality ablation from the same checkpoint (parts of c zeroed at inference),
 3. LeRobot's own `diffusion` and `multi_task_dit`, trained with `lerobot-train` on the checkpoint's
    training data for the same steps and batch size (read from its `train_config.json`),
-4. the per-embodiment table (humanoid, drone, wheeled): the one checkpoint, no retraining.
+4. the per-embodiment table (humanoid, drone, wheeled): the one checkpoint, no retraining,
+5. (`--tables ...,gaps`) the reference-gap table: open and closed loop and the blind replay of the
+   reference's commands (`nav_replay expert`) under each `--env.reference_gap` (actionnav.envs.reference_gap).
 
 Writes `report.md`, `report.json` and `report.png`; finished runs are reused on a rerun.
 """
@@ -52,7 +54,8 @@ class EvalRun:
                 "--eval.n_episodes=1", "--eval.batch_size=1", f"--output_dir={out}"]
         for prefix, overrides in (("policy", self.policy_args), ("env", self.env_args)):
             args += [f"--{prefix}.{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in overrides.items()]
-        if reference_dataset and self.embodiment == "g1" and self.split == "val":
+        gapped = self.env_args.get("reference_gap", "none") != "none"
+        if reference_dataset and self.embodiment == "g1" and self.split == "val" and not gapped:
             args.append(f"--env.reference_dataset={reference_dataset}")
         return args
 
@@ -71,6 +74,9 @@ def evaluate(run: EvalRun, out: Path, tasks_per_category: int, reference_dataset
     return report["per_suite"][f"{run.embodiment}/all"]
 
 
+TABLES = ("modes", "ablation", "baselines", "embodiments", "gaps")
+DEFAULT_TABLES = TABLES[:4]
+GAP_POLICIES = ("open", "closed", "replay")  # FlowDiT open / closed loop, blind replay of the reference's commands
 BASELINE_ENV = {"expose_pose": False}  # the env side of the zero state the baselines train with
 
 
@@ -130,6 +136,41 @@ def _row(name: str, result: dict[str, float], extra: str = "") -> str:
     return f"| {name} |{' ' + extra + ' |' if extra else ''} {cells} |"
 
 
+def gap_rows(policy: Path, out: Path, ev, gaps: tuple[str, ...], splits: tuple[str, ...]) -> dict[str, dict[str, float]]:
+    """{"split/gap/policy": summary} for FlowDiT open and closed loop and the blind replay under each gap."""
+    from actionnav.envs.reference_gap import check_gap
+    from actionnav.nav_replay.__main__ import save_replay_checkpoint
+
+    replay = out / "replay_expert"
+    if not (replay / "config.json").exists():
+        save_replay_checkpoint(replay, "expert")
+    rows: dict[str, dict[str, float]] = {}
+    for split in splits:
+        for gap in map(check_gap, gaps):
+            env = {} if gap == "none" else {"reference_gap": gap}
+            for kind in GAP_POLICIES:
+                if kind == "replay":
+                    run = EvalRun(f"gap_{split}_{gap}_replay", replay, split=split,
+                                  env_args={**env, "expose_expert_action": True})
+                else:  # with no gap this is the modes table's run, reused
+                    name = f"flowdit_{split}_{kind}" if gap == "none" else f"gap_{split}_{gap}_{kind}"
+                    run = EvalRun(name, policy, split=split, policy_args={"closed_loop": kind == "closed"}, env_args=env)
+                rows[f"{split}/{gap}/{kind}"] = ev(run)
+    return rows
+
+
+def format_gap_table(rows: dict[str, dict[str, float]]) -> list[str]:
+    """SR (%) per split and policy (rows) under each gap (columns)."""
+    keys = [k.split("/") for k in rows]
+    gaps = list(dict.fromkeys(g for _, g, _ in keys))
+    label = {"open": "FlowDiT open loop", "closed": "FlowDiT closed loop", "replay": "blind replay (nav_replay expert)"}
+    lines = ["| split | policy | " + " | ".join(gaps) + " |", "|---|---|" + "---:|" * len(gaps)]
+    for split, kind in dict.fromkeys((s, k) for s, _, k in keys):
+        cells = " | ".join(f"{rows[f'{split}/{g}/{kind}']['SR']:.1f}" for g in gaps)
+        lines.append(f"| {split} | {label[kind]} | {cells} |")
+    return lines
+
+
 def format_report(results: dict[str, dict[str, dict[str, float]]], meta: dict[str, Any]) -> str:
     head = "| SR (%) | ATE (m) | DA (%) | episodes |"
     lines = [f"# FlowDiT results: {meta['policy']}", "",
@@ -143,6 +184,9 @@ def format_report(results: dict[str, dict[str, dict[str, float]]], meta: dict[st
         "baselines": ("Baselines (G1 val, same data, steps and batch size)", "| policy "),
         "embodiments": (f"Per embodiment (val, {meta['mode']} loop, one checkpoint, no retraining)", "| embodiment "),
     }
+    if "gaps" in results:
+        lines += ["## Reference gaps: SR (%) with the reference unlike the world (G1)", "",
+                  *format_gap_table(results["gaps"]), ""]
     for key, (title, first) in tables.items():
         if key not in results:
             continue
@@ -167,7 +211,7 @@ def plot_report(results: dict[str, dict[str, dict[str, float]]], path: Path) -> 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    keys = [k for k in ("modes", "ablation", "baselines", "embodiments") if k in results]
+    keys = [k for k in TABLES if k in results]
     fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6), squeeze=False)
     for ax, key in zip(axes[0], keys, strict=True):
         names = list(results[key])
@@ -185,31 +229,43 @@ def plot_report(results: dict[str, dict[str, dict[str, float]]], path: Path) -> 
 
 def run_report(policy: Path, out: Path, tasks_per_category: int = 4, reference_dataset: str | None = None,
                baselines: tuple[str, ...] = ("diffusion", "multi_task_dit"), embodiments: tuple[str, ...] = ("g1", "drone", "wheeled"),
-               mode: str = "open", device: str = "cpu") -> dict[str, Any]:
+               mode: str = "open", device: str = "cpu", tables: tuple[str, ...] = DEFAULT_TABLES,
+               gaps: tuple[str, ...] = ("none", "appearance", "speed", "offset", "camera", "all"),
+               gap_splits: tuple[str, ...] = ("val",)) -> dict[str, Any]:
     policy, out = Path(policy).resolve(), Path(out).resolve()
     if not (policy / "config.json").exists():
         raise FileNotFoundError(f"{policy} is not a saved policy (no config.json); pass the pretrained_model folder.")
     if mode not in ("open", "closed"):
         raise ValueError(f"mode={mode!r}: use 'open' or 'closed'.")
+    unknown = set(tables) - set(TABLES)
+    if unknown:
+        raise ValueError(f"unknown tables {sorted(unknown)}: choose from {TABLES}")
     out.mkdir(parents=True, exist_ok=True)
     ev = lambda run: evaluate(run, out, tasks_per_category, reference_dataset, device)  # noqa: E731
-    results: dict[str, dict[str, dict[str, float]]] = {"modes": {}, "ablation": {}}
-    for split in ("val", "test"):
-        for loop in ("open", "closed"):
-            results["modes"][f"{split}/{loop}"] = ev(
-                EvalRun(f"flowdit_{split}_{loop}", policy, split=split, policy_args={"closed_loop": loop == "closed"}))
+    results: dict[str, dict[str, dict[str, float]]] = {}
+    needs_modes = bool({"modes", "ablation", "baselines", "embodiments"} & set(tables))
+    if needs_modes:
+        results["modes"] = {}
+        for split in ("val", "test"):
+            for loop in ("open", "closed"):
+                results["modes"][f"{split}/{loop}"] = ev(
+                    EvalRun(f"flowdit_{split}_{loop}", policy, split=split, policy_args={"closed_loop": loop == "closed"}))
     closed = mode == "closed"
-    for name, (_, switches) in ABLATION.items():
-        slug = name.lower().replace(" ", "_").replace("-", "_")
-        results["ablation"][name] = (
-            results["modes"][f"val/{mode}"] if not switches
-            else ev(EvalRun(f"ablation_{slug}_{mode}", policy, policy_args={"closed_loop": closed, **switches})))
-    if baselines:
+    if "ablation" in tables:
+        results["ablation"] = {}
+        for name, (_, switches) in ABLATION.items():
+            slug = name.lower().replace(" ", "_").replace("-", "_")
+            results["ablation"][name] = (
+                results["modes"][f"val/{mode}"] if not switches
+                else ev(EvalRun(f"ablation_{slug}_{mode}", policy, policy_args={"closed_loop": closed, **switches})))
+    if "gaps" in tables:
+        results["gaps"] = gap_rows(policy, out, ev, gaps, gap_splits)
+    if baselines and "baselines" in tables:
         results["baselines"] = {f"flowdit ({mode} loop)": results["modes"][f"val/{mode}"]}
         for kind in baselines:
             results["baselines"][kind] = ev(EvalRun(f"baseline_{kind}", train_baseline(kind, policy, out, device),
                                                         env_args=BASELINE_ENV))
-    if embodiments:
+    if embodiments and "embodiments" in tables:
         results["embodiments"] = {
             emb: results["modes"][f"val/{mode}"] if emb == "g1"
             else ev(EvalRun(f"embodiment_{emb}_{mode}", policy, embodiment=emb, policy_args={"closed_loop": closed}))
@@ -236,10 +292,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mode", default="open", choices=["open", "closed"],
                     help="execution mode of the ablation, baseline comparison and per-embodiment rows")
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--tables", default=",".join(DEFAULT_TABLES), help=f"comma list of {TABLES}")
+    ap.add_argument("--gaps", default="none,appearance,speed,offset,camera,all", help="reference gaps of the gap table")
+    ap.add_argument("--gap-splits", default="val", help="comma list of splits for the gap table")
     a = ap.parse_args(argv)
     split = lambda s: tuple(x for x in s.split(",") if x)  # noqa: E731
     run_report(a.policy, a.out, a.tasks_per_category, a.reference_dataset, split(a.baselines), split(a.embodiments),
-               a.mode, a.device)
+               a.mode, a.device, split(a.tables), split(a.gaps), split(a.gap_splits))
     print((a.out / "report.md").read_text())
     print(f"plot: {a.out / 'report.png'}")
     return 0

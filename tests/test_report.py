@@ -99,3 +99,33 @@ def test_baselines_train_with_lerobot_train_on_the_flowdit_data(kind, tiny_backb
     trained = report.train_baseline(kind, ckpt, tmp_path / "out", "cpu")
     assert json.loads((trained / "config.json").read_text())["type"] == kind
     assert (trained / "model.safetensors").exists()
+
+
+def test_gap_table_runs_flowdit_and_the_replay_under_each_gap(tmp_path, monkeypatch):
+    ckpt = tmp_path / "ckpt"
+    ckpt.mkdir()
+    (ckpt / "config.json").write_text("{}")
+    runs: list[EvalRun] = []
+
+    def fake_evaluate(run, *a):
+        runs.append(run)
+        return {"SR": float(len(runs)), "ATE_m": 1.0, "DA": 50.0, "n_episodes": 4}
+
+    monkeypatch.setattr(report, "evaluate", fake_evaluate)
+    out = report.run_report(ckpt, tmp_path / "out", tables=("gaps",), gaps=("none", "offset"), gap_splits=("val",),
+                            reference_dataset="/goal_videos")
+    assert [r.name for r in runs] == ["flowdit_val_open", "flowdit_val_closed", "gap_val_none_replay",
+                                      "gap_val_offset_open", "gap_val_offset_closed", "gap_val_offset_replay"]
+    offset = runs[3].args(tmp_path, 2, "/goal_videos", "cpu")
+    assert "--env.reference_gap=offset" in offset and not any("reference_dataset" in a for a in offset)
+    replay = runs[5]
+    assert replay.policy == tmp_path / "out" / "replay_expert" and (replay.policy / "config.json").exists()
+    assert replay.env_args == {"reference_gap": "offset", "expose_expert_action": True}
+    assert set(out["results"]) == {"gaps"}
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert "| split | policy | none | offset |" in md
+    assert "| val | FlowDiT closed loop | 2.0 | 5.0 |" in md and "| val | blind replay (nav_replay expert) | 3.0 | 6.0 |" in md
+    with pytest.raises(ValueError, match="unknown tables"):
+        report.run_report(ckpt, tmp_path / "out", tables=("gapz",))
+    with pytest.raises(ValueError, match="choose one of"):
+        report.run_report(ckpt, tmp_path / "out2", tables=("gaps",), gaps=("fog",))
