@@ -127,3 +127,26 @@ def test_config_rejects_unknown_gaps_and_a_gap_on_a_given_video(task):
     with pytest.raises(ValueError, match="use reference_gap=none"):
         ActionNavEnv(task, "straight_line", reference_video=np.zeros((2, 8, 8, 3), np.uint8), reference_gap="speed")
     assert set(GAPS) == {"none", "appearance", "speed", "offset", "camera", "all"}
+
+
+def test_training_gaps_use_the_train_looks_and_leave_the_live_episode_alone(task):
+    from actionnav.datasets.build_sim import BuildConfig, plan_episodes
+    from actionnav.datasets.sim_episodes import EpisodePlan, simulate_episode
+
+    plans = plan_episodes(BuildConfig(out=None, recipe="g1_sim", episodes=40, gap_fraction=0.5))
+    assert plans == plan_episodes(BuildConfig(out=None, recipe="g1_sim", episodes=40, gap_fraction=0.5))
+    train = [p for p in plans if p.split == "train"]
+    gapped = [p for p in train if not p.gap.is_identity]
+    assert 0.25 * len(train) < len(gapped) < 0.75 * len(train)
+    assert all(p.gap.name.startswith("train:") and p.gap.speed == 1.0 for p in gapped)
+    assert all(p.gap.look.set == "train" for p in gapped if p.gap.look is not None)
+    assert all(p.gap.is_identity for p in plans if p.split == "val")
+    assert all(p.gap.is_identity for p in plan_episodes(BuildConfig(out=None, recipe="g1_sim", episodes=40)))
+    gap = next(p.gap for p in gapped if p.gap.look is not None)
+    plain = simulate_episode(EpisodePlan(0, task, "train", False, 0))
+    other = simulate_episode(EpisodePlan(0, task, "train", False, 0, gap))
+    np.testing.assert_array_equal(plain.live, other.live)
+    np.testing.assert_array_equal(plain.action, other.action)
+    assert np.abs(other.reference[0].astype(int) - other.live[0]).mean() > 10
+    with pytest.raises(ValueError, match="gap-fraction"):
+        BuildConfig(out=None, gap_fraction=1.5)

@@ -26,10 +26,12 @@ from itertools import islice
 from pathlib import Path
 from typing import Any, TypeVar
 
+import numpy as np
 from tqdm import tqdm
 
 from actionnav import schema
 from actionnav.datasets.sim_episodes import EpisodeData, EpisodePlan, simulate_episode
+from actionnav.envs.reference_gap import ReferenceGap, draw_training_gap
 from actionnav.envs.tasks import SUITES, apportion, make_task_suite, make_task_variants
 from actionnav.files import atomic_write_json
 
@@ -52,6 +54,7 @@ class Recipe:
     train_episodes: int
     val_episodes: int
     perturb_fraction: float = 0.3
+    gap_fraction: float = 0.0  # share of training episodes whose reference differs from the world
 
 
 RECIPES: dict[str, Recipe] = {
@@ -75,6 +78,7 @@ class BuildConfig:
     episodes: int | None = None  # total; split train/val in the recipe's proportion
     embodiment: str | None = None
     perturb_fraction: float | None = None
+    gap_fraction: float | None = None
     seed: int = 0
     part_size: int = 8
     workers: int = 2
@@ -92,12 +96,17 @@ class BuildConfig:
             raise ValueError(f"--workers {self.workers}: give 0 or more")
         if self.perturb_fraction is not None and not 0.0 <= self.perturb_fraction <= 1.0:  # NaN fails too
             raise ValueError(f"--perturb-fraction {self.perturb_fraction}: give a share in [0, 1]")
+        if self.gap_fraction is not None and not 0.0 <= self.gap_fraction <= 1.0:
+            raise ValueError(f"--gap-fraction {self.gap_fraction}: give a share in [0, 1]")
 
     def settings(self) -> dict[str, Any]:
         """What decides the episodes a build makes (its plan digest), for messages."""
         emb, n_train, n_val, frac = self.resolved()
         return {"recipe": self.recipe, "embodiment": emb, "episodes": n_train + n_val, "perturb_fraction": frac,
-                "seed": self.seed, "part_size": self.part_size, "vcodec": self.vcodec}
+                "gap_fraction": self.resolved_gap_fraction(), "seed": self.seed, "part_size": self.part_size, "vcodec": self.vcodec}
+
+    def resolved_gap_fraction(self) -> float:
+        return RECIPES[self.recipe].gap_fraction if self.gap_fraction is None else self.gap_fraction
 
     def resolved(self) -> tuple[str, int, int, float]:
         r = RECIPES[self.recipe]
@@ -119,7 +128,12 @@ def plan_episodes(cfg: BuildConfig) -> list[EpisodePlan]:
     if n_val > len(val):
         val += make_task_variants(emb, n_val - len(val), split="val", start=cfg.seed * 100_000)
     n_perturb = int(round(frac * len(train)))
-    plans = [EpisodePlan(i, t, "train", i < n_perturb, cfg.seed) for i, t in enumerate(train)]
+    gap_frac = cfg.resolved_gap_fraction()
+    plans = []
+    for i, t in enumerate(train):  # a reference gap for a share of the training episodes, drawn per episode
+        rng = np.random.default_rng([cfg.seed, i, 0x6A9])
+        gap = draw_training_gap(rng) if rng.random() < gap_frac else ReferenceGap()
+        plans.append(EpisodePlan(i, t, "train", i < n_perturb, cfg.seed, gap))
     plans += [EpisodePlan(len(train) + i, t, "val", False, cfg.seed) for i, t in enumerate(val)]
     return plans
 
@@ -133,8 +147,11 @@ def _stratified(tasks: list, n: int, emb: str) -> list:
 
 
 def _plan_digest(cfg: BuildConfig, plans: list[EpisodePlan]) -> str:
-    payload = json.dumps({"v": BUILD_VERSION, "vcodec": cfg.vcodec, "part": cfg.part_size,
-                          "plans": [[p.task.task_id, p.task.scene_seed, p.split, p.perturb, p.seed] for p in plans]})
+    content: dict[str, Any] = {"v": BUILD_VERSION, "vcodec": cfg.vcodec, "part": cfg.part_size,
+                               "plans": [[p.task.task_id, p.task.scene_seed, p.split, p.perturb, p.seed] for p in plans]}
+    if any(not p.gap.is_identity for p in plans):  # (absent otherwise: builds without gaps keep their digest)
+        content["gaps"] = [p.gap.record() for p in plans]
+    payload = json.dumps(content)
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
 
 
@@ -209,7 +226,7 @@ def _write_part(cfg: BuildConfig, part_root: Path, items: list[tuple[EpisodePlan
                 "episode_index": plan.index, "split": plan.split, "embodiment": plan.task.embodiment,
                 "scene_seed": plan.task.scene_seed, "scene_kind": plan.task.scene_kind, "task_id": plan.task.task_id,
                 "category": plan.task.category, "instruction": plan.task.instruction, "perturbed": data.perturbed,
-                "expert_success": data.success, "length": data.length,
+                "expert_success": data.success, "length": data.length, "reference_gap": plan.gap.name,
             })
     finally:
         ds.finalize()  # an unfinalized v3 dataset has unreadable parquet files
@@ -338,6 +355,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--episodes", type=int, default=None, help="total episodes (default: the recipe's)")
     ap.add_argument("--embodiment", default=None, choices=sorted({r.embodiment for r in RECIPES.values()}))
     ap.add_argument("--perturb-fraction", type=float, default=None, help="share of training episodes with drift")
+    ap.add_argument("--gap-fraction", type=float, default=None,
+                    help="share of training episodes whose reference is rendered with another look (train set), "
+                         "start or camera than the live episode (actionnav.envs.reference_gap)")
     ap.add_argument("--seed", type=int, default=0, help="selects the training task variants and perturbations")
     ap.add_argument("--part-size", type=int, default=8, help="episodes per crash-safe part")
     ap.add_argument("--workers", type=int, default=2, help="simulation processes (0/1: in-process)")
@@ -347,7 +367,7 @@ def main(argv: list[str] | None = None) -> None:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s")
     try:
         cfg = BuildConfig(out=a.out, recipe=a.recipe, episodes=a.episodes, embodiment=a.embodiment,
-                          perturb_fraction=a.perturb_fraction, seed=a.seed, part_size=a.part_size, workers=a.workers,
+                          perturb_fraction=a.perturb_fraction, gap_fraction=a.gap_fraction, seed=a.seed, part_size=a.part_size, workers=a.workers,
                           repo_id=a.repo_id, vcodec=a.vcodec)
     except ValueError as err:
         ap.error(str(err))

@@ -3,17 +3,20 @@
 In a perturbed episode drift (a heading or sideways push) is added to the executed command for a few
 steps; the recorded action is always the expert's own decision at the state the robot is really in,
 so a policy learns how to get back on track. The reference frame of each step is the clean rehearsal's
-frame at the progress index nearest to the robot's actual pose (monotone along the rehearsal).
+frame at the progress index nearest to the robot's actual pose (monotone along the rehearsal). With a
+reference gap (`EpisodePlan.gap`), that rehearsal is driven and rendered under the gap (another look,
+start or camera) while the live episode stays in the world as it is.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from actionnav.envs.embodiments import get_embodiment
 from actionnav.envs.expert import ExpertParams, Perturbation, run_expert
+from actionnav.envs.reference_gap import ReferenceGap, render_reference
 from actionnav.envs.rehearsal import render_route
 from actionnav.envs.sim import NavSim
 from actionnav.envs.tasks import NavTask
@@ -31,6 +34,7 @@ class EpisodePlan:
     split: str
     perturb: bool
     seed: int
+    gap: ReferenceGap = field(default_factory=ReferenceGap)  # how the reference differs from the live world
 
 
 @dataclass
@@ -90,6 +94,10 @@ def simulate_episode(plan: EpisodePlan, attempts: int = 3) -> EpisodeData:
         clean = run_expert(task, ExpertParams(), sim=sim)
         clean_render = render_route(task, clean.commands, sim=sim)
         n = len(clean.commands)
+        ref_frames, ref_poses = clean_render.frames, clean_render.poses
+        if not plan.gap.is_identity:
+            gapped = render_reference(task, plan.gap, sim.image_size)
+            ref_frames, ref_poses = gapped.frames, gapped.poses
         if plan.perturb:
             rng = np.random.default_rng([plan.seed, plan.index])
             for _ in range(attempts):
@@ -97,13 +105,14 @@ def simulate_episode(plan: EpisodePlan, attempts: int = 3) -> EpisodeData:
                 if run.success and not run.collided and run.perturbed_steps.any():
                     live = render_route(task, run.commands, sim=sim)
                     m = len(run.commands)
-                    idx = align_progress(run.poses[:m], clean_render.poses)
+                    idx = align_progress(run.poses[:m], ref_poses)
                     return EpisodeData(
-                        live=live.frames[:m], reference=clean_render.frames[idx], state=run.poses[:m].astype(np.float32),
+                        live=live.frames[:m], reference=ref_frames[idx], state=run.poses[:m].astype(np.float32),
                         action=run.labels.astype(np.float32), perturbed=True, success=True,
                     )
+        reference = clean_render.frames[:n] if plan.gap.is_identity else ref_frames[align_progress(clean.poses[:n], ref_poses)]
         return EpisodeData(
-            live=clean_render.frames[:n], reference=clean_render.frames[:n], state=clean.poses[:n].astype(np.float32),
+            live=clean_render.frames[:n], reference=reference, state=clean.poses[:n].astype(np.float32),
             action=clean.commands.astype(np.float32), perturbed=False, success=clean.success,
         )
     finally:

@@ -132,3 +132,22 @@ def render_reference(task: NavTask, gap: ReferenceGap, image_size: int | None = 
     finally:
         sim.close()
     return GapReference(render.frames, rollout.commands, render.poses, start, rollout.success)
+
+
+# Training augmentation (actionnav.datasets.build_sim --gap-fraction): looks of the `train` set only, and start
+# and camera shifts drawn from ranges around the evaluation's values. Speed is not among them: a dataset stores
+# the reference frame aligned to each live step, so its reference window always runs at the robot's pace.
+TRAINING_GAP_PARTS = ("appearance", "offset", "camera")
+
+
+def draw_training_gap(rng: np.random.Generator, looks: int = 10_000) -> ReferenceGap:
+    """A training-time gap: each of TRAINING_GAP_PARTS on with probability 1/2 (at least one)."""
+    on = rng.random(len(TRAINING_GAP_PARTS)) < 0.5
+    if not on.any():
+        on[int(rng.integers(len(on)))] = True
+    parts = [p for p, o in zip(TRAINING_GAP_PARTS, on, strict=True) if o]
+    look = Look(int(rng.integers(looks)), "train") if "appearance" in parts else None
+    offset = (float(rng.uniform(0, 360)), float(rng.uniform(0.1, 0.4)), float(rng.uniform(-12, 12))) \
+        if "offset" in parts else (0.0, 0.0, 0.0)
+    camera = (float(rng.uniform(-0.12, 0.12)), float(rng.uniform(-12, 12))) if "camera" in parts else (0.0, 0.0)
+    return ReferenceGap("train:" + "+".join(parts), look, 1.0, *offset, *camera)
