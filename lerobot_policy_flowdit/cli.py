@@ -22,7 +22,7 @@ def _params(args: argparse.Namespace) -> int:
 def _demo(args: argparse.Namespace) -> int:
     from lerobot_policy_flowdit.demo import run_demo
 
-    return run_demo(out=args.out, quick=args.quick)
+    return run_demo(out=args.out, quick=args.quick, gap_fraction=args.gap_fraction)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -48,6 +48,8 @@ def main(argv: list[str] | None = None) -> int:
     demo = sub.add_parser("demo", help="the whole pipeline offline on a CPU, then a results table")
     demo.add_argument("--out", default="outputs/demo")
     demo.add_argument("--quick", action="store_true", help="smallest sizes (a smoke run, not a measurement)")
+    demo.add_argument("--gap-fraction", type=float, default=None,
+                      help="share of training episodes whose reference differs from the world (look, start, camera)")
     demo.set_defaults(func=_demo)
     sub.add_parser("run", help="instruction + photo or sim task -> Stage I video -> FlowDiT commands")
     sub.add_parser("report", help="the paper's results tables for a checkpoint, from lerobot-eval runs")

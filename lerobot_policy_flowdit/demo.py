@@ -17,7 +17,7 @@ import json
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from lerobot_policy_flowdit.subprocs import entry_point as _bin
@@ -35,6 +35,7 @@ class DemoSizes:
     model_preset: str = "small"
     flow_image_size: int = 64
     eval_tasks: int = 4  # per task category of the validation split
+    gap_fraction: float = 0.0  # training references under another look, start or camera (build_sim --gap-fraction)
 
 
 QUICK = DemoSizes(episodes=6, train_steps=20, batch_size=4, model_preset="tiny", flow_image_size=32, eval_tasks=1)
@@ -69,7 +70,7 @@ def imagine_eval_tasks(out: Path, per_category: int) -> dict:
             "mean_iterations": sum(r["iterations"] for r in reports) / max(1, len(reports))}
 
 
-def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
+def run_demo(out: str | Path = "outputs/demo", quick: bool = False, gap_fraction: float | None = None) -> int:
     from actionnav import schema
     from actionnav.envs.report import format_table, write_report
     from lerobot_flowdit.hardware import native_bf16
@@ -77,6 +78,8 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
 
     started = time.perf_counter()
     sizes = QUICK if quick else DemoSizes()
+    if gap_fraction is not None:
+        sizes = replace(sizes, gap_fraction=gap_fraction)
     out = Path(out).resolve()
     logs = out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
@@ -91,7 +94,7 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False) -> int:
         results["timings_s"]["dataset"] = _run(
             [sys.executable, "-m", "actionnav.datasets.build_sim", "--out", str(data), "--recipe", "g1_sim_large",
              "--episodes", str(sizes.episodes), "--perturb-fraction", str(sizes.perturb_fraction),
-             "--repo-id", "local/demo_g1_sim"], logs / "build_sim.log")
+             "--gap-fraction", str(sizes.gap_fraction), "--repo-id", "local/demo_g1_sim"], logs / "build_sim.log")
     sidecar = json.loads((data / schema.SIDECAR_FILE).read_text())
     results["dataset"] = {"episodes": sidecar["summary"]["episodes"], "frames": sidecar["summary"]["frames"],
                           "train": len(sidecar["splits"]["train"]), "val": len(sidecar["splits"]["val"])}
