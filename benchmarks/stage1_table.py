@@ -1,4 +1,4 @@
-"""The README's Stage I table from `action-agent experiment` runs: one row per run, world and judge named.
+"""The Stage I table (docs/results.md) from `action-agent experiment` runs: one row per run, world and judge named.
 
     .venv/bin/action-agent experiment --sim-suite g1 --split val --agentic-only --out outputs/s1_val
     .venv/bin/action-agent experiment --sim-suite g1 --split val --agentic-only --generator sim-oracle,egomotion \\
