@@ -86,10 +86,9 @@ def train_baseline(kind: str, checkpoint: Path, out: Path, device: str, save_eve
     Both see the same cameras as FlowDiT in closed loop (live and the time-aligned reference frame) and
     (multi_task_dit) the instruction. Both must read a state; they get a zero one (`datasets.zero_state`;
     evaluate them with `BASELINE_ENV`), not the world pose, which is simulator truth and a shortcut in the
-    training scenes. Sizes are scaled to FlowDiT's: one observation step, an 8-step horizon,
-    receding-horizon execution (1 action per plan) and 10 denoising steps. A run is kept per kind and step
-    count, so a checkpoint trained for other steps is never reused, and an interrupted run resumes from its
-    last checkpoint (every `save_every` steps).
+    training scenes. The settings are each policy's own where FlowDiT's data allows (`baseline_args`).
+    A run is kept per kind, settings version and step count, so a checkpoint trained otherwise is never
+    reused, and an interrupted run resumes from its last checkpoint (every `save_every` steps).
     """
     from actionnav.datasets.zero_state import build_zero_state_view
     from lerobot_flowdit.tiny_backbones import save_tiny_clip_vision
@@ -99,7 +98,7 @@ def train_baseline(kind: str, checkpoint: Path, out: Path, device: str, save_eve
 
     train_cfg = json.loads((checkpoint / "train_config.json").read_text())
     steps = int(train_cfg["steps"])
-    run_dir = out / "baselines" / f"{kind}_{steps}"
+    run_dir = out / "baselines" / f"{kind}_v{BASELINE_VERSION}_{steps}"
     ckpt = run_dir / "checkpoints" / f"{steps:06d}" / "pretrained_model"
     if (ckpt / "model.safetensors").exists():
         return ckpt
@@ -111,24 +110,43 @@ def train_baseline(kind: str, checkpoint: Path, out: Path, device: str, save_eve
     common = [f"--dataset.repo_id={data['repo_id']}", f"--dataset.root={view}",
               f"--dataset.episodes={json.dumps(data['episodes'])}",
               f"--batch_size={train_cfg['batch_size']}", "--log_freq=50",
-              "--num_workers=0", "--wandb.enable=false", "--policy.push_to_hub=false", f"--policy.device={device}",
-              "--policy.n_obs_steps=1", "--policy.horizon=8", "--policy.n_action_steps=1",
-              "--policy.num_inference_steps=10"]
-    if kind == "diffusion":
-        specific = ["--policy.type=diffusion", "--policy.pretrained_backbone_weights=null",
-                    "--policy.use_group_norm=true", "--policy.resize_shape=[96,96]", "--policy.crop_ratio=1.0",
-                    "--policy.down_dims=[64,128,256]", "--policy.drop_n_last_frames=0"]
-    else:
-        text = Path(flowdit["text_encoder"])
-        local = text.exists()  # FlowDiT trained with local (offline) encoders: give the baseline the same kind
-        vision = save_tiny_clip_vision(out / "backbones") if local else "openai/clip-vit-base-patch16"
-        specific = ["--policy.type=multi_task_dit", f"--policy.vision_encoder_name={vision}",
-                    f"--policy.text_encoder_name={text if local else 'openai/clip-vit-base-patch16'}",
-                    f"--policy.hidden_dim={flowdit['hidden_dim']}", f"--policy.num_layers={flowdit['n_layers']}",
-                    f"--policy.num_heads={flowdit['n_heads']}", "--policy.noise_scheduler_type=DDIM",
-                    "--policy.drop_n_last_frames=0"]
-    return train_resumable(run_dir, steps, [*specific, *common], out / "logs" / f"train_{kind}_{steps}.log",
+              "--num_workers=0", "--wandb.enable=false", "--policy.push_to_hub=false", f"--policy.device={device}"]
+    local = Path(flowdit["text_encoder"]).exists()  # FlowDiT trained with local (offline) encoders
+    vision = str(save_tiny_clip_vision(out / "backbones")) if local and kind == "multi_task_dit" else None
+    specific = baseline_args(kind, flowdit, vision)
+    return train_resumable(run_dir, steps, [*specific, *common], out / "logs" / f"train_{kind}_v{BASELINE_VERSION}_{steps}.log",
                            save_every, f"--policy.type={kind} (batch {train_cfg['batch_size']})")
+
+
+BASELINE_VERSION = 2  # 2: two observation steps, DDIM for both, learning rates for an encoder trained from scratch
+
+
+def baseline_args(kind: str, flowdit: dict[str, Any], local_vision: str | None = None) -> list[str]:
+    """`lerobot-train` flags of a baseline, each setting its own policy's documented one unless FlowDiT's data
+    or a fair comparison needs another:
+
+    - LeRobot's default of two observation steps; FlowDiT's horizon of 8 and 10 denoising steps, sampled
+      with DDIM (the scheduler both policies' docs pair with few inference steps), receding horizon
+      (1 action per plan, as FlowDiT re-plans every step);
+    - `diffusion`: ResNet-18 from scratch (no pretrained weights offline) with group norm, 96x96 inputs,
+      its documented learning rate 1e-4;
+    - `multi_task_dit`: CLIP vision and text at FlowDiT's width and depth. With local random encoders
+      (`local_vision`) the vision tower is trained at the full 1e-4 (its default 0.1x of 2e-5 suits a
+      pretrained CLIP and leaves a random one frozen in effect); with the real CLIP, its defaults.
+    """
+    common = ["--policy.n_obs_steps=2", "--policy.horizon=8", "--policy.n_action_steps=1",
+              "--policy.num_inference_steps=10", "--policy.noise_scheduler_type=DDIM", "--policy.drop_n_last_frames=0"]
+    if kind == "diffusion":
+        return ["--policy.type=diffusion", "--policy.pretrained_backbone_weights=null", "--policy.use_group_norm=true",
+                "--policy.resize_shape=[96,96]", "--policy.crop_ratio=1.0", "--policy.down_dims=[64,128,256]",
+                "--policy.optimizer_lr=1e-4", *common]
+    if kind == "multi_task_dit":
+        text = flowdit["text_encoder"] if local_vision else "openai/clip-vit-base-patch16"
+        lr = ["--policy.optimizer_lr=1e-4", "--policy.vision_encoder_lr_multiplier=1.0"] if local_vision else []
+        return ["--policy.type=multi_task_dit", f"--policy.vision_encoder_name={local_vision or 'openai/clip-vit-base-patch16'}",
+                f"--policy.text_encoder_name={text}", f"--policy.hidden_dim={flowdit['hidden_dim']}",
+                f"--policy.num_layers={flowdit['n_layers']}", f"--policy.num_heads={flowdit['n_heads']}", *lr, *common]
+    raise ValueError(f"unknown baseline {kind!r}: use 'diffusion' or 'multi_task_dit'")
 
 
 def _row(name: str, result: dict[str, float], extra: str = "") -> str:
@@ -136,8 +154,10 @@ def _row(name: str, result: dict[str, float], extra: str = "") -> str:
     return f"| {name} |{' ' + extra + ' |' if extra else ''} {cells} |"
 
 
-def gap_rows(policy: Path, out: Path, ev, gaps: tuple[str, ...], splits: tuple[str, ...]) -> dict[str, dict[str, float]]:
-    """{"split/gap/policy": summary} for FlowDiT open and closed loop and the blind replay under each gap."""
+def gap_rows(policy: Path, out: Path, ev, gaps: tuple[str, ...], splits: tuple[str, ...],
+             baselines: dict[str, Path] | None = None) -> dict[str, dict[str, float]]:
+    """{"split/gap/policy": summary} for FlowDiT open and closed loop, the blind replay and each trained
+    baseline (`{kind: checkpoint}`) under each gap."""
     from actionnav.envs.reference_gap import check_gap
     from actionnav.nav_replay.__main__ import save_replay_checkpoint
 
@@ -156,6 +176,9 @@ def gap_rows(policy: Path, out: Path, ev, gaps: tuple[str, ...], splits: tuple[s
                     name = f"flowdit_{split}_{kind}" if gap == "none" else f"gap_{split}_{gap}_{kind}"
                     run = EvalRun(name, policy, split=split, policy_args={"closed_loop": kind == "closed"}, env_args=env)
                 rows[f"{split}/{gap}/{kind}"] = ev(run)
+            for kind, ckpt in (baselines or {}).items():  # with no gap on val: the baselines table's run
+                name = f"baseline_{kind}" if gap == "none" and split == "val" else f"gap_{split}_{gap}_{kind}"
+                rows[f"{split}/{gap}/{kind}"] = ev(EvalRun(name, ckpt, split=split, env_args={**env, **BASELINE_ENV}))
     return rows
 
 
@@ -163,11 +186,12 @@ def format_gap_table(rows: dict[str, dict[str, float]]) -> list[str]:
     """SR (%) per split and policy (rows) under each gap (columns)."""
     keys = [k.split("/") for k in rows]
     gaps = list(dict.fromkeys(g for _, g, _ in keys))
-    label = {"open": "FlowDiT open loop", "closed": "FlowDiT closed loop", "replay": "blind replay (nav_replay expert)"}
+    label = {"open": "FlowDiT open loop", "closed": "FlowDiT closed loop", "replay": "blind replay (nav_replay expert)",
+             "diffusion": "LeRobot diffusion", "multi_task_dit": "LeRobot multi_task_dit"}
     lines = ["| split | policy | " + " | ".join(gaps) + " |", "|---|---|" + "---:|" * len(gaps)]
     for split, kind in dict.fromkeys((s, k) for s, _, k in keys):
         cells = " | ".join(f"{rows[f'{split}/{g}/{kind}']['SR']:.1f}" for g in gaps)
-        lines.append(f"| {split} | {label[kind]} | {cells} |")
+        lines.append(f"| {split} | {label.get(kind, kind)} | {cells} |")
     return lines
 
 
@@ -258,13 +282,14 @@ def run_report(policy: Path, out: Path, tasks_per_category: int = 4, reference_d
             results["ablation"][name] = (
                 results["modes"][f"val/{mode}"] if not switches
                 else ev(EvalRun(f"ablation_{slug}_{mode}", policy, policy_args={"closed_loop": closed, **switches})))
+    trained = {kind: train_baseline(kind, policy, out, device) for kind in baselines} \
+        if {"baselines", "gaps"} & set(tables) else {}
     if "gaps" in tables:
-        results["gaps"] = gap_rows(policy, out, ev, gaps, gap_splits)
+        results["gaps"] = gap_rows(policy, out, ev, gaps, gap_splits, trained)
     if baselines and "baselines" in tables:
         results["baselines"] = {f"flowdit ({mode} loop)": results["modes"][f"val/{mode}"]}
-        for kind in baselines:
-            results["baselines"][kind] = ev(EvalRun(f"baseline_{kind}", train_baseline(kind, policy, out, device),
-                                                        env_args=BASELINE_ENV))
+        for kind, ckpt in trained.items():
+            results["baselines"][kind] = ev(EvalRun(f"baseline_{kind}", ckpt, env_args=BASELINE_ENV))
     if embodiments and "embodiments" in tables:
         results["embodiments"] = {
             emb: results["modes"][f"val/{mode}"] if emb == "g1"

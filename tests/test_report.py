@@ -112,20 +112,36 @@ def test_gap_table_runs_flowdit_and_the_replay_under_each_gap(tmp_path, monkeypa
         return {"SR": float(len(runs)), "ATE_m": 1.0, "DA": 50.0, "n_episodes": 4}
 
     monkeypatch.setattr(report, "evaluate", fake_evaluate)
+    monkeypatch.setattr(report, "train_baseline", lambda kind, policy, out, device: tmp_path / kind)
     out = report.run_report(ckpt, tmp_path / "out", tables=("gaps",), gaps=("none", "offset"), gap_splits=("val",),
-                            reference_dataset="/goal_videos")
-    assert [r.name for r in runs] == ["flowdit_val_open", "flowdit_val_closed", "gap_val_none_replay",
-                                      "gap_val_offset_open", "gap_val_offset_closed", "gap_val_offset_replay"]
-    offset = runs[3].args(tmp_path, 2, "/goal_videos", "cpu")
+                            reference_dataset="/goal_videos", baselines=("diffusion",))
+    assert [r.name for r in runs] == ["flowdit_val_open", "flowdit_val_closed", "gap_val_none_replay", "baseline_diffusion",
+                                      "gap_val_offset_open", "gap_val_offset_closed", "gap_val_offset_replay",
+                                      "gap_val_offset_diffusion"]
+    offset = runs[4].args(tmp_path, 2, "/goal_videos", "cpu")
     assert "--env.reference_gap=offset" in offset and not any("reference_dataset" in a for a in offset)
-    replay = runs[5]
+    replay = runs[6]
     assert replay.policy == tmp_path / "out" / "replay_expert" and (replay.policy / "config.json").exists()
     assert replay.env_args == {"reference_gap": "offset", "expose_expert_action": True}
+    assert runs[7].policy == tmp_path / "diffusion" and runs[7].env_args == {"reference_gap": "offset", "expose_pose": False}
     assert set(out["results"]) == {"gaps"}
     md = (tmp_path / "out" / "report.md").read_text()
     assert "| split | policy | none | offset |" in md
-    assert "| val | FlowDiT closed loop | 2.0 | 5.0 |" in md and "| val | blind replay (nav_replay expert) | 3.0 | 6.0 |" in md
+    assert "| val | FlowDiT closed loop | 2.0 | 6.0 |" in md and "| val | blind replay (nav_replay expert) | 3.0 | 7.0 |" in md
+    assert "| val | LeRobot diffusion | 4.0 | 8.0 |" in md
     with pytest.raises(ValueError, match="unknown tables"):
         report.run_report(ckpt, tmp_path / "out", tables=("gapz",))
     with pytest.raises(ValueError, match="choose one of"):
         report.run_report(ckpt, tmp_path / "out2", tables=("gaps",), gaps=("fog",))
+
+
+def test_baselines_get_two_observation_steps_ddim_and_a_trainable_random_encoder():
+    flowdit = {"text_encoder": "/enc/text", "hidden_dim": 64, "n_layers": 2, "n_heads": 2}
+    for kind in ("diffusion", "multi_task_dit"):
+        args = report.baseline_args(kind, flowdit, "/enc/vision")
+        assert {"--policy.n_obs_steps=2", "--policy.noise_scheduler_type=DDIM", "--policy.num_inference_steps=10",
+                f"--policy.type={kind}", "--policy.optimizer_lr=1e-4"} <= set(args)
+    mtdit = report.baseline_args("multi_task_dit", flowdit, "/enc/vision")
+    assert "--policy.vision_encoder_lr_multiplier=1.0" in mtdit and "--policy.vision_encoder_name=/enc/vision" in mtdit
+    real = report.baseline_args("multi_task_dit", flowdit)  # the real CLIP keeps its documented rates
+    assert not any("lr" in a for a in real) and "--policy.text_encoder_name=openai/clip-vit-base-patch16" in real
