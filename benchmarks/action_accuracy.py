@@ -89,7 +89,10 @@ def main(argv: list[str] | None = None) -> int:
     sidecar = json.loads((a.dataset / schema.SIDECAR_FILE).read_text())
     repo_id = f"local/{a.dataset.name}"
     meta = LeRobotDatasetMetadata(repo_id, root=a.dataset)  # the metadata only, not the whole dataset
-    episodes = sidecar["splits"][a.split][: a.episodes]
+    episodes = sidecar["splits"].get(a.split, [])[: a.episodes]
+    if not episodes:
+        raise SystemExit(f"{a.dataset} holds no {a.split} episodes: build them with `python -m actionnav.datasets.build_sim "
+                         f"--splits {a.split} --out DIR ...` (the recipe of the training data) and pass --dataset DIR")
     dataset = LeRobotDataset(repo_id, root=a.dataset, episodes=episodes,
                              delta_timestamps=resolve_delta_timestamps(cfg, meta))
     print(f"{a.policy}\n{len(episodes)} {a.split} episodes of {a.dataset} ({dataset.num_frames} frames), "

@@ -94,7 +94,8 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False, gap_fraction
         results["timings_s"]["dataset"] = _run(
             [sys.executable, "-m", "actionnav.datasets.build_sim", "--out", str(data), "--recipe", "g1_sim_large",
              "--episodes", str(sizes.episodes), "--perturb-fraction", str(sizes.perturb_fraction),
-             "--gap-fraction", str(sizes.gap_fraction), "--repo-id", "local/demo_g1_sim"], logs / "build_sim.log")
+             "--gap-fraction", str(sizes.gap_fraction), "--splits", "train,val",  # trains on the train split only
+             "--repo-id", "local/demo_g1_sim"], logs / "build_sim.log")
     sidecar = json.loads((data / schema.SIDECAR_FILE).read_text())
     results["dataset"] = {"episodes": sidecar["summary"]["episodes"], "frames": sidecar["summary"]["frames"],
                           "train": len(sidecar["splits"]["train"]), "val": len(sidecar["splits"]["val"])}

@@ -27,7 +27,7 @@ def _load(root: Path) -> tuple[LeRobotDataset, dict]:
 
 def test_round_trip_small_build(tmp_path, capsys):
     out = tmp_path / "ds"
-    summary = build(BuildConfig(out=out, episodes=3, part_size=2, workers=0, perturb_fraction=0.5))
+    summary = build(BuildConfig(out=out, episodes=3, part_size=2, workers=0, perturb_fraction=0.5, splits=("train", "val")))
     assert summary["episodes"] == 3 and not parts_dir_for(out).exists()
     ds, side = _load(out)
     assert ds.num_episodes == 3 and ds.fps == schema.FPS and ds.meta.robot_type == "g1"
@@ -46,13 +46,17 @@ def test_round_trip_small_build(tmp_path, capsys):
     start = ds.meta.episodes[2]["dataset_from_index"]
     f = ds[start + 5]
     assert float((f[schema.LIVE_IMAGE] - f[schema.REFERENCE_IMAGE]).abs().mean()) < 0.02
-    assert build(BuildConfig(out=out, episodes=3, part_size=2, workers=0, perturb_fraction=0.5))["episodes"] == 3
+    assert build(BuildConfig(out=out, episodes=3, part_size=2, workers=0, perturb_fraction=0.5,
+                             splits=("train", "val")))["episodes"] == 3
     # the finished dataset is not reused for other settings, and bad counts are refused, in one line, exit 2
-    flags = ["--out", str(out), "--episodes", "3", "--part-size", "2", "--workers", "0", "--perturb-fraction", "0.5"]
+    flags = ["--out", str(out), "--episodes", "3", "--part-size", "2", "--workers", "0", "--perturb-fraction", "0.5",
+             "--splits", "train,val"]
     info = (out / "meta" / "info.json").read_bytes()
     for change, message in ((["--episodes", "4"], "episodes 3 -> 4"), (["--embodiment", "wheeled"], "embodiment g1 -> wheeled"),
                             (["--episodes", "0"], "--episodes 0: give at least 1"), (["--episodes", "-3"], "--episodes -3"),
-                            (["--part-size", "0"], "--part-size 0"), (["--perturb-fraction", "nan"], "in [0, 1]")):
+                            (["--part-size", "0"], "--part-size 0"), (["--perturb-fraction", "nan"], "in [0, 1]"),
+                            (["--splits", "test"], "give one or both of train,val"),
+                            (["--splits", "train"], "splits train,val -> train")):
         capsys.readouterr()
         with pytest.raises(SystemExit) as err:
             build_sim_main([*flags, *change])
@@ -153,3 +157,16 @@ def test_the_streaming_encoder_queue_holds_a_whole_episode(tmp_path, monkeypatch
     build(BuildConfig(out=tmp_path / "ds", episodes=2, part_size=2, workers=0, perturb_fraction=0.0))
     longest = max(e["length"] for e in _load(tmp_path / "ds")[1]["episodes"])
     assert sizes and min(sizes) >= longest
+
+
+def test_by_default_only_training_episodes_are_written_and_val_alone_is_numbered_from_zero():
+    from actionnav.datasets.build_sim import plans_to_build
+
+    both = plans_to_build(BuildConfig(out=None, episodes=10, splits=("train", "val")))
+    train = plans_to_build(BuildConfig(out=None, episodes=10))
+    val = plans_to_build(BuildConfig(out=None, episodes=10, splits=("val",)))
+    assert {p.split for p in train} == {"train"} and {p.split for p in val} == {"val"}
+    assert train == [p for p in both if p.split == "train"]  # same episodes, same numbers, same perturbations
+    assert [p.index for p in val] == list(range(len(val))) and [p.task for p in val] == [p.task for p in both if p.split == "val"]
+    with pytest.raises(ValueError, match="selects no episode"):
+        build(BuildConfig(out=Path("/nonexistent/ds"), episodes=1, splits=("val",)))

@@ -7,6 +7,10 @@ Crash safety: episodes are written into small part datasets next to the output
 at most the part in progress, which is rebuilt on the next run. When every part is done they are merged
 with LeRobot's `aggregate_datasets` into `<out>` and the side-car JSON (split, per-episode metadata)
 is written. The episode plan is fixed by the arguments, so a resumed build makes identical data.
+
+By default only the training episodes are written (`--splits train`): `lerobot-train` on the folder then
+never reads the held-out val suite's tasks. `--splits val --out data/g1_sim_val` writes those into a
+dataset of their own (e.g. for `benchmarks/action_accuracy.py`), `--splits train,val` both into one.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import signal
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from itertools import islice
 from pathlib import Path
 from typing import Any, TypeVar
@@ -67,6 +71,9 @@ RECIPES: dict[str, Recipe] = {
 }
 
 
+SPLITS = ("train", "val")
+
+
 class SettingsMismatch(ValueError):
     """`--out` holds a build (finished or not) made with other settings; nothing there is changed."""
 
@@ -79,6 +86,7 @@ class BuildConfig:
     embodiment: str | None = None
     perturb_fraction: float | None = None
     gap_fraction: float | None = None
+    splits: tuple[str, ...] = ("train",)  # which of the recipe's episodes this build writes
     seed: int = 0
     part_size: int = 8
     workers: int = 2
@@ -96,6 +104,8 @@ class BuildConfig:
             raise ValueError(f"--workers {self.workers}: give 0 or more")
         if self.perturb_fraction is not None and not 0.0 <= self.perturb_fraction <= 1.0:  # NaN fails too
             raise ValueError(f"--perturb-fraction {self.perturb_fraction}: give a share in [0, 1]")
+        if not self.splits or set(self.splits) - set(SPLITS):
+            raise ValueError(f"--splits {','.join(self.splits)}: give one or both of {','.join(SPLITS)}")
         if self.gap_fraction is not None and not 0.0 <= self.gap_fraction <= 1.0:
             raise ValueError(f"--gap-fraction {self.gap_fraction}: give a share in [0, 1]")
 
@@ -103,7 +113,7 @@ class BuildConfig:
         """What decides the episodes a build makes (its plan digest), for messages."""
         emb, n_train, n_val, frac = self.resolved()
         return {"recipe": self.recipe, "embodiment": emb, "episodes": n_train + n_val, "perturb_fraction": frac,
-                "gap_fraction": self.resolved_gap_fraction(), "seed": self.seed, "part_size": self.part_size, "vcodec": self.vcodec}
+                "gap_fraction": self.resolved_gap_fraction(), "splits": ",".join(self.splits), "seed": self.seed, "part_size": self.part_size, "vcodec": self.vcodec}
 
     def resolved_gap_fraction(self) -> float:
         return RECIPES[self.recipe].gap_fraction if self.gap_fraction is None else self.gap_fraction
@@ -136,6 +146,13 @@ def plan_episodes(cfg: BuildConfig) -> list[EpisodePlan]:
         plans.append(EpisodePlan(i, t, "train", i < n_perturb, cfg.seed, gap))
     plans += [EpisodePlan(len(train) + i, t, "val", False, cfg.seed) for i, t in enumerate(val)]
     return plans
+
+
+def plans_to_build(cfg: BuildConfig) -> list[EpisodePlan]:
+    """The planned episodes of `cfg.splits`, numbered as the dataset will number them (training episodes keep
+    their plan index, so their perturbations and gaps do not depend on which splits are written)."""
+    kept = [p for p in plan_episodes(cfg) if p.split in cfg.splits]
+    return [replace(p, index=i) for i, p in enumerate(kept)]
 
 
 def _stratified(tasks: list, n: int, emb: str) -> list:
@@ -237,8 +254,11 @@ def build(cfg: BuildConfig) -> dict[str, Any]:
     """Build (or resume) the dataset at `cfg.out`; returns a summary."""
     out = Path(cfg.out)
     t_start = time.time()
-    plans = plan_episodes(cfg)
-    emb = plans[0].task.embodiment if plans else (cfg.embodiment or RECIPES[cfg.recipe].embodiment)
+    plans = plans_to_build(cfg)
+    if not plans:
+        raise ValueError(f"--splits {','.join(cfg.splits)} selects no episode of this recipe and --episodes: "
+                         "give more episodes or another split")
+    emb = plans[0].task.embodiment
     digest = _plan_digest(cfg, plans)
     if (out / schema.SIDECAR_FILE).exists() and json.loads((out / schema.SIDECAR_FILE).read_text()).get("complete"):
         done = json.loads((out / schema.SIDECAR_FILE).read_text())["summary"]
@@ -358,6 +378,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--gap-fraction", type=float, default=None,
                     help="share of training episodes whose reference is rendered with another look (train set), "
                          "start or camera than the live episode (actionnav.envs.reference_gap)")
+    ap.add_argument("--splits", default="train",
+                    help="which of the recipe's episodes to write: train (default; the val suite's tasks stay out of "
+                         "the training set), val, or train,val")
     ap.add_argument("--seed", type=int, default=0, help="selects the training task variants and perturbations")
     ap.add_argument("--part-size", type=int, default=8, help="episodes per crash-safe part")
     ap.add_argument("--workers", type=int, default=2, help="simulation processes (0/1: in-process)")
@@ -367,13 +390,14 @@ def main(argv: list[str] | None = None) -> None:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s")
     try:
         cfg = BuildConfig(out=a.out, recipe=a.recipe, episodes=a.episodes, embodiment=a.embodiment,
-                          perturb_fraction=a.perturb_fraction, gap_fraction=a.gap_fraction, seed=a.seed, part_size=a.part_size, workers=a.workers,
+                          perturb_fraction=a.perturb_fraction, gap_fraction=a.gap_fraction,
+                          splits=tuple(x.strip() for x in a.splits.split(",") if x.strip()), seed=a.seed, part_size=a.part_size, workers=a.workers,
                           repo_id=a.repo_id, vcodec=a.vcodec)
     except ValueError as err:
         ap.error(str(err))
     try:
         summary = build(cfg)
-    except SettingsMismatch as err:
+    except ValueError as err:  # SettingsMismatch too
         ap.error(str(err))
     print(json.dumps(summary, indent=1))
 
