@@ -66,6 +66,8 @@ class FlowDiTConfig(PreTrainedConfig):
         live_flow: give the flow encoder a registration pair (live frame, reference frame at the
             robot's progress), so closed loop sees how far it is off the reference; in open loop the
             pair is the reference frame with itself.
+        use_registration: at inference, feed the live registration pair (False: the reference frame with
+            itself, as in open loop: the ablation of what the pair adds to a `live_flow` checkpoint).
         use_goal_vision / use_goal_flow / use_obs_vision / use_language: modality switches; a switched
             off modality is zeroed in the condition, so one checkpoint runs the whole ablation table.
         modality_dropout: in training, zero each part of c for this share of samples, so the model learns
@@ -156,6 +158,7 @@ class FlowDiTConfig(PreTrainedConfig):
     progress_prior: float = 0.02
     progress_features: str = "vision"
     live_flow: bool = True
+    use_registration: bool = True
     servo_gain: float = 2.0
     use_goal_vision: bool = True
     use_goal_flow: bool = True

@@ -277,7 +277,7 @@ class FlowDiTModel(nn.Module):
         obs = vision[:, self.now] if obs_vision is None else obs_vision
         registration = None
         if self.flow.registration is not None:
-            registration = (ref.pairs[0][rows, now] if live_small is None
+            registration = (ref.pairs[0][rows, now] if live_small is None or not self.config.use_registration
                             else self.flow.pair_features(live_small, ref.small[rows, now]))
         return self.assemble(vision.mean(dim=1), self.flow.pool(pair_feats, registration), obs, ref.language)
 

@@ -10,7 +10,9 @@ Every row is one `lerobot-eval` run on the `actionnav` env (per-episode metrics 
    training data for the same steps and batch size (read from its `train_config.json`),
 4. the per-embodiment table (humanoid, drone, wheeled): the one checkpoint, no retraining,
 5. (`--tables ...,gaps`) the reference-gap table: open and closed loop and the blind replay of the
-   reference's commands (`nav_replay expert`) under each `--env.reference_gap` (actionnav.envs.reference_gap).
+   reference's commands (`nav_replay expert`) under each `--env.reference_gap` (actionnav.envs.reference_gap),
+6. (`--tables ...,mechanisms`) closed loop with its servo, progress tracker, registration pair or flow
+   switched off, under the gaps of `--mechanism-gaps`.
 
 Writes `report.md`, `report.json` and `report.png`; finished runs are reused on a rerun.
 """
@@ -74,7 +76,15 @@ def evaluate(run: EvalRun, out: Path, tasks_per_category: int, reference_dataset
     return report["per_suite"][f"{run.embodiment}/all"]
 
 
-TABLES = ("modes", "ablation", "baselines", "embodiments", "gaps")
+# What each closed-loop mechanism adds (one checkpoint, switched off at inference).
+MECHANISMS = {
+    "Full closed loop": ("full", {}),
+    "Servo off": ("servo_off", {"servo_gain": 0.0}),
+    "Tracker off (clock)": ("tracker_off", {"track_progress": False}),
+    "Registration off": ("registration_off", {"use_registration": False}),
+    "No flow": ("no_flow", {"use_goal_flow": False}),
+}
+TABLES = ("modes", "ablation", "baselines", "embodiments", "gaps", "mechanisms")
 DEFAULT_TABLES = TABLES[:4]
 GAP_POLICIES = ("open", "closed", "replay")  # FlowDiT open / closed loop, blind replay of the reference's commands
 BASELINE_ENV = {"expose_pose": False}  # the env side of the zero state the baselines train with
@@ -182,6 +192,21 @@ def gap_rows(policy: Path, out: Path, ev, gaps: tuple[str, ...], splits: tuple[s
     return rows
 
 
+def mechanism_rows(policy: Path, ev, gaps: tuple[str, ...]) -> dict[str, dict[str, float]]:
+    """{"gap/mechanism": summary}: closed loop on val with one mechanism switched off at a time."""
+    from actionnav.envs.reference_gap import check_gap
+
+    rows: dict[str, dict[str, float]] = {}
+    for gap in map(check_gap, gaps):
+        env = {} if gap == "none" else {"reference_gap": gap}
+        for name, (slug, switches) in MECHANISMS.items():
+            run = f"mechanism_{gap}_{slug}"
+            if not switches:  # the modes or gap table's closed-loop run
+                run = "flowdit_val_closed" if gap == "none" else f"gap_val_{gap}_closed"
+            rows[f"{gap}/{name}"] = ev(EvalRun(run, policy, policy_args={"closed_loop": True, **switches}, env_args=env))
+    return rows
+
+
 def format_gap_table(rows: dict[str, dict[str, float]]) -> list[str]:
     """SR (%) per split and policy (rows) under each gap (columns)."""
     keys = [k.split("/") for k in rows]
@@ -208,6 +233,13 @@ def format_report(results: dict[str, dict[str, dict[str, float]]], meta: dict[st
         "baselines": ("Baselines (G1 val, same data, steps and batch size)", "| policy "),
         "embodiments": (f"Per embodiment (val, {meta['mode']} loop, one checkpoint, no retraining)", "| embodiment "),
     }
+    if "mechanisms" in results:
+        gaps = list(dict.fromkeys(k.split("/")[0] for k in results["mechanisms"]))
+        lines += ["## Closed-loop mechanisms: SR (%) with one switched off (G1 val, one checkpoint)", "",
+                  "| variant | " + " | ".join(f"gap {g}" for g in gaps) + " |", "|---|" + "---:|" * len(gaps)]
+        for name in MECHANISMS:
+            lines.append(f"| {name} | " + " | ".join(f"{results['mechanisms'][f'{g}/{name}']['SR']:.1f}" for g in gaps) + " |")
+        lines.append("")
     if "gaps" in results:
         lines += ["## Reference gaps: SR (%) with the reference unlike the world (G1)", "",
                   *format_gap_table(results["gaps"]), ""]
@@ -255,7 +287,7 @@ def run_report(policy: Path, out: Path, tasks_per_category: int = 4, reference_d
                baselines: tuple[str, ...] = ("diffusion", "multi_task_dit"), embodiments: tuple[str, ...] = ("g1", "drone", "wheeled"),
                mode: str = "open", device: str = "cpu", tables: tuple[str, ...] = DEFAULT_TABLES,
                gaps: tuple[str, ...] = ("none", "appearance", "speed", "offset", "camera", "all"),
-               gap_splits: tuple[str, ...] = ("val",)) -> dict[str, Any]:
+               gap_splits: tuple[str, ...] = ("val",), mechanism_gaps: tuple[str, ...] = ("none", "all")) -> dict[str, Any]:
     policy, out = Path(policy).resolve(), Path(out).resolve()
     if not (policy / "config.json").exists():
         raise FileNotFoundError(f"{policy} is not a saved policy (no config.json); pass the pretrained_model folder.")
@@ -286,6 +318,8 @@ def run_report(policy: Path, out: Path, tasks_per_category: int = 4, reference_d
         if {"baselines", "gaps"} & set(tables) else {}
     if "gaps" in tables:
         results["gaps"] = gap_rows(policy, out, ev, gaps, gap_splits, trained)
+    if "mechanisms" in tables:
+        results["mechanisms"] = mechanism_rows(policy, ev, mechanism_gaps)
     if baselines and "baselines" in tables:
         results["baselines"] = {f"flowdit ({mode} loop)": results["modes"][f"val/{mode}"]}
         for kind, ckpt in trained.items():
@@ -320,10 +354,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tables", default=",".join(DEFAULT_TABLES), help=f"comma list of {TABLES}")
     ap.add_argument("--gaps", default="none,appearance,speed,offset,camera,all", help="reference gaps of the gap table")
     ap.add_argument("--gap-splits", default="val", help="comma list of splits for the gap table")
+    ap.add_argument("--mechanism-gaps", default="none,all", help="reference gaps of the mechanisms table")
     a = ap.parse_args(argv)
     split = lambda s: tuple(x for x in s.split(",") if x)  # noqa: E731
     run_report(a.policy, a.out, a.tasks_per_category, a.reference_dataset, split(a.baselines), split(a.embodiments),
-               a.mode, a.device, split(a.tables), split(a.gaps), split(a.gap_splits))
+               a.mode, a.device, split(a.tables), split(a.gaps), split(a.gap_splits), split(a.mechanism_gaps))
     print((a.out / "report.md").read_text())
     print(f"plot: {a.out / 'report.png'}")
     return 0

@@ -441,6 +441,11 @@ def test_closed_loop_registration_pair_matches_window_path_and_sees_the_offset(t
     # Open loop stands the reference frame in for the live one: the same as a live view exactly on the reference.
     open_cond = policy.model.condition_at(ref, torch.tensor([start]), None)
     assert torch.allclose(open_cond[:, flow_lo:flow_hi], conds[0][:, flow_lo:flow_hi], atol=1e-5)
+    # The registration ablation drops the displaced live pair: the flow part is open loop's again.
+    policy.model.config = dataclasses.replace(policy.config, use_registration=False)
+    ablated = policy.model.condition_at(ref, torch.tensor([start]), feats.vision, feats.small)
+    policy.model.config = policy.config
+    assert torch.allclose(ablated[:, flow_lo:flow_hi], open_cond[:, flow_lo:flow_hi], atol=1e-5)
 
 
 def test_track_progress_follows_a_slower_run_and_never_goes_back():

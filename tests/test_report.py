@@ -145,3 +145,24 @@ def test_baselines_get_two_observation_steps_ddim_and_a_trainable_random_encoder
     assert "--policy.vision_encoder_lr_multiplier=1.0" in mtdit and "--policy.vision_encoder_name=/enc/vision" in mtdit
     real = report.baseline_args("multi_task_dit", flowdit)  # the real CLIP keeps its documented rates
     assert not any("lr" in a for a in real) and "--policy.text_encoder_name=openai/clip-vit-base-patch16" in real
+
+
+def test_mechanism_table_switches_one_closed_loop_part_off_at_a_time(tmp_path, monkeypatch):
+    ckpt = tmp_path / "ckpt"
+    ckpt.mkdir()
+    (ckpt / "config.json").write_text("{}")
+    runs: list[EvalRun] = []
+    monkeypatch.setattr(report, "evaluate", lambda run, *a: runs.append(run) or {
+        "SR": float(len(runs)), "ATE_m": 1.0, "DA": 50.0, "n_episodes": 4})
+    out = report.run_report(ckpt, tmp_path / "out", tables=("mechanisms",), mechanism_gaps=("none", "all"))
+    names = [r.name for r in runs]
+    assert names[0] == "flowdit_val_closed" and names[5] == "gap_val_all_closed"  # shared with the other tables
+    assert all(r.policy_args["closed_loop"] is True for r in runs)
+    by_name = {r.name: r for r in runs}
+    assert by_name["mechanism_all_servo_off"].policy_args == {"closed_loop": True, "servo_gain": 0.0}
+    assert by_name["mechanism_all_servo_off"].env_args == {"reference_gap": "all"}
+    assert by_name["mechanism_none_registration_off"].policy_args["use_registration"] is False
+    assert by_name["mechanism_none_tracker_off"].env_args == {}
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert "| variant | gap none | gap all |" in md and "| Tracker off (clock) | 3.0 | 8.0 |" in md
+    assert set(out["results"]) == {"mechanisms"}
