@@ -18,12 +18,25 @@ TASK = "task"  # the natural-language instruction L
 # Env observation keys (before LeRobot's `preprocess_observation` adds the `observation.` prefix).
 ENV_LIVE_CAMERA = "front"  # inside obs["pixels"]
 ENV_REFERENCE_CAMERA = "reference"  # inside obs["pixels"]: the reference frame of the current step (clock)
+ENV_REFERENCE_WINDOW_PREFIX = "reference_plus"  # inside obs["pixels"]: reference_plus{k}, k frames ahead of "now"
 ENV_REFERENCE_VIDEO = "reference_video"  # (T_ref, H, W, 3) uint8, padded with its last frame
 ENV_REFERENCE_LENGTH = "reference_length"  # (1,) number of real frames in reference_video
 REFERENCE_VIDEO = "observation.reference_video"  # what the policy receives: (B, T_ref, H, W, 3) float 0..255
 REFERENCE_LENGTH = "observation.reference_length"  # (B, 1)
 ENV_EXPERT_ACTION = "expert_action"  # (3,) the expert's command for this step (with expose_expert_action only)
 EXPERT_ACTION = "observation.expert_action"  # what the nav_replay expert policy reads
+
+
+
+def reference_window_camera(offset: int) -> str:
+    """The env camera (inside obs["pixels"]) of the reference frame `offset` frames ahead of "now"."""
+    return f"{ENV_REFERENCE_WINDOW_PREFIX}{int(offset)}"
+
+
+def reference_window_image(offset: int) -> str:
+    """Its dataset / policy key."""
+    return f"observation.images.{reference_window_camera(offset)}"
+
 
 # Actions are normalised velocity commands in [-1, 1]: the fraction of the embodiment's own limit
 # (metres per second for x/y, radians per second for theta, see actionnav.envs.embodiments).

@@ -7,6 +7,7 @@ import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 from transformers import AutoModel, CLIPTextModelWithProjection
 
+from actionnav.progress import grey, local_contrast, thumbnail_descriptor  # noqa: F401  (shared with the envs)
 from lerobot_flowdit.hardware import int8_copy
 
 # DINOv2 was trained on ImageNet-normalised inputs.
@@ -119,28 +120,6 @@ class FrozenEncoders:
         """Token ids (B, L) -> (B, text_dim) projected CLIP text embeddings."""
         out = self.text(input_ids=input_ids.long(), attention_mask=attention_mask)
         return out.text_embeds.float()
-
-
-def local_contrast(gray: Tensor, k: int = 5) -> Tensor:
-    """Subtract the local mean and divide by the local std, so matching scores do not depend on lighting."""
-    mean = F.avg_pool2d(gray, k, stride=1, padding=k // 2, count_include_pad=False)
-    var = F.avg_pool2d((gray - mean) ** 2, k, stride=1, padding=k // 2, count_include_pad=False)
-    return (gray - mean) / (var + 1e-3).sqrt()
-
-
-def grey(frames: Tensor) -> Tensor:
-    """(..., 3, H, W) -> (N, 1, H, W) channel mean, leading dimensions flattened."""
-    return frames.reshape(-1, *frames.shape[-3:]).float().mean(dim=1, keepdim=True)
-
-
-def thumbnail_descriptor(frames: Tensor, size: int = 32) -> Tensor:
-    """(..., 3, H, W) -> (..., size*size) unit-norm, patch-normalised grey thumbnails (SeqSLAM-style).
-
-    A place descriptor for following a route: insensitive to lighting and to small misalignments,
-    and informative without any learned weights, unlike the features of an untrained backbone.
-    """
-    small = local_contrast(F.interpolate(grey(frames), size=(size, size), mode="area")).flatten(1)
-    return F.normalize(small, dim=-1).reshape(*frames.shape[:-3], -1)
 
 
 class CostVolume(nn.Module):

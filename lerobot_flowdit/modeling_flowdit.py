@@ -16,6 +16,7 @@ from torch import Tensor, nn
 
 from lerobot_flowdit import processor_flowdit  # noqa: F401  (registers the steps a saved pipeline names)
 from actionnav import schema
+from actionnav.progress import track_progress
 from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
 from lerobot_flowdit.dit import ActionDiT, make_dit
 from lerobot_flowdit.encoders import (
@@ -73,22 +74,6 @@ class LiveFeatures:
     small: Tensor  # (B, 3, f, f)
     thumbs: Tensor  # (B, Dth)
     band: Tensor  # (B, h, w)
-
-
-def track_progress(position: Tensor, ref_desc: Tensor, live_desc: Tensor, length: Tensor,
-                   search: int, prior: float) -> Tensor:
-    """Next reference index (B,) the live view matches, searching `search` frames forward from `position`.
-
-    Scores are cosine similarities of the descriptors (ref (B, T, D), live (B, D)) minus `prior` per
-    frame of departure from advancing one frame per step, so that noisy similarities cannot race
-    ahead; the robot may also stand still (offset 0). Never moves backwards and never past `length - 1`.
-    """
-    span = torch.arange(search + 1, device=position.device)
-    cand = torch.minimum(position[:, None] + span[None], (length - 1)[:, None])  # (B, S)
-    rows = torch.arange(cand.shape[0], device=position.device)[:, None]
-    sims = F.cosine_similarity(ref_desc[rows, cand], live_desc[:, None], dim=-1)  # (B, S)
-    sims = sims - prior * (span[None] - 1).abs()
-    return cand[rows[:, 0], sims.argmax(dim=1)]
 
 
 class FlowDiTModel(nn.Module):

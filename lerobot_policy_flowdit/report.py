@@ -88,19 +88,37 @@ TABLES = ("modes", "ablation", "baselines", "embodiments", "gaps", "mechanisms")
 DEFAULT_TABLES = TABLES[:4]
 GAP_POLICIES = ("open", "closed", "replay")  # FlowDiT open / closed loop, blind replay of the reference's commands
 BASELINE_ENV = {"expose_pose": False}  # the env side of the zero state the baselines train with
+BASELINE_ALIGNMENT = "thumbnail"  # the pixels-only tracker that aligns their reference cameras at eval
+
+
+def baseline_window(flowdit: dict[str, Any]) -> tuple[int, ...]:
+    """The reference frames ahead of "now" that FlowDiT reads (its positive `reference_offsets`)."""
+    return tuple(int(k) for k in flowdit.get("reference_offsets", (0, 2, 4, 6, 8)) if int(k) > 0)
+
+
+def baseline_env(checkpoint: Path) -> dict[str, Any]:
+    """The env flags a trained baseline needs: no world pose, and the reference cameras it was trained with."""
+    from actionnav.schema import ENV_REFERENCE_WINDOW_PREFIX
+
+    features = json.loads((Path(checkpoint) / "config.json").read_text()).get("input_features", {})
+    prefix = f"observation.images.{ENV_REFERENCE_WINDOW_PREFIX}"
+    window = sorted(int(k[len(prefix):]) for k in features if k.startswith(prefix))
+    if not window:
+        return dict(BASELINE_ENV)
+    return {**BASELINE_ENV, "reference_window": json.dumps(window), "reference_alignment": BASELINE_ALIGNMENT}
 
 
 def train_baseline(kind: str, checkpoint: Path, out: Path, device: str, save_every: int = 2000) -> Path:
     """Train LeRobot's `diffusion` or `multi_task_dit` on the FlowDiT checkpoint's data, steps and batch size.
 
     Both see the same cameras as FlowDiT in closed loop (live and the time-aligned reference frame) and
-    (multi_task_dit) the instruction. Both must read a state; they get a zero one (`datasets.zero_state`;
-    evaluate them with `BASELINE_ENV`), not the world pose, which is simulator truth and a shortcut in the
+    (multi_task_dit) the instruction, with FlowDiT's reference window as cameras (`datasets.baseline_view`).
+    Both must read a state; they get a zero one (evaluate them with `baseline_env`), not the world pose, which is simulator truth and a shortcut in the
     training scenes. The settings are each policy's own where FlowDiT's data allows (`baseline_args`).
     A run is kept per kind, settings version and step count, so a checkpoint trained otherwise is never
     reused, and an interrupted run resumes from its last checkpoint (every `save_every` steps).
     """
-    from actionnav.datasets.zero_state import build_zero_state_view
+    from actionnav.datasets.baseline_view import build_baseline_view
     from lerobot_flowdit.tiny_backbones import save_tiny_clip_vision
 
     if kind not in ("diffusion", "multi_task_dit"):
@@ -114,9 +132,10 @@ def train_baseline(kind: str, checkpoint: Path, out: Path, device: str, save_eve
         return ckpt
     flowdit = json.loads((checkpoint / "config.json").read_text())
     data = train_cfg["dataset"]
-    view = out / "baselines" / f"{Path(data['root']).name}_zero_state"
+    window = baseline_window(flowdit)
+    view = out / "baselines" / f"{Path(data['root']).name}_window{''.join(f'_{k}' for k in window)}"
     if not (view / "meta" / "info.json").exists():
-        build_zero_state_view(Path(data["root"]), view)
+        build_baseline_view(Path(data["root"]), view, window)
     common = [f"--dataset.repo_id={data['repo_id']}", f"--dataset.root={view}",
               f"--dataset.episodes={json.dumps(data['episodes'])}",
               f"--batch_size={train_cfg['batch_size']}", "--log_freq=50",
@@ -128,7 +147,9 @@ def train_baseline(kind: str, checkpoint: Path, out: Path, device: str, save_eve
                            save_every, f"--policy.type={kind} (batch {train_cfg['batch_size']})")
 
 
-BASELINE_VERSION = 2  # 2: two observation steps, DDIM for both, learning rates for an encoder trained from scratch
+# 2: two observation steps, DDIM for both, learning rates for an encoder trained from scratch;
+# 3: FlowDiT's reference window as cameras
+BASELINE_VERSION = 3
 
 
 def baseline_args(kind: str, flowdit: dict[str, Any], local_vision: str | None = None) -> list[str]:
@@ -188,7 +209,7 @@ def gap_rows(policy: Path, out: Path, ev, gaps: tuple[str, ...], splits: tuple[s
                 rows[f"{split}/{gap}/{kind}"] = ev(run)
             for kind, ckpt in (baselines or {}).items():  # with no gap on val: the baselines table's run
                 name = f"baseline_{kind}" if gap == "none" and split == "val" else f"gap_{split}_{gap}_{kind}"
-                rows[f"{split}/{gap}/{kind}"] = ev(EvalRun(name, ckpt, split=split, env_args={**env, **BASELINE_ENV}))
+                rows[f"{split}/{gap}/{kind}"] = ev(EvalRun(name, ckpt, split=split, env_args={**env, **baseline_env(ckpt)}))
     return rows
 
 
@@ -323,7 +344,7 @@ def run_report(policy: Path, out: Path, tasks_per_category: int = 4, reference_d
     if baselines and "baselines" in tables:
         results["baselines"] = {f"flowdit ({mode} loop)": results["modes"][f"val/{mode}"]}
         for kind, ckpt in trained.items():
-            results["baselines"][kind] = ev(EvalRun(f"baseline_{kind}", ckpt, env_args=BASELINE_ENV))
+            results["baselines"][kind] = ev(EvalRun(f"baseline_{kind}", ckpt, env_args=baseline_env(ckpt)))
     if embodiments and "embodiments" in tables:
         results["embodiments"] = {
             emb: results["modes"][f"val/{mode}"] if emb == "g1"

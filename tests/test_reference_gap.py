@@ -150,3 +150,34 @@ def test_training_gaps_use_the_train_looks_and_leave_the_live_episode_alone(task
     assert np.abs(other.reference[0].astype(int) - other.live[0]).mean() > 10
     with pytest.raises(ValueError, match="gap-fraction"):
         BuildConfig(out=None, gap_fraction=1.5)
+
+
+def test_reference_window_cameras_follow_the_clock_or_the_live_view(task):
+    from actionnav.schema import ENV_REFERENCE_CAMERA, reference_window_camera
+
+    clock = ActionNavEnv(task, "straight_line", image_size=SIZE, reference_window=(2, 4))
+    tracked = ActionNavEnv(task, "straight_line", image_size=SIZE, reference_window=(2, 4),
+                           reference_alignment="thumbnail")
+    obs_c, _ = clock.reset(seed=0)
+    obs_t, _ = tracked.reset(seed=0)
+    video = obs_c[ENV_REFERENCE_VIDEO]
+    n = int(obs_c[ENV_REFERENCE_LENGTH][0])
+    for step in range(1, 9):  # the robot stands still: the clock runs on, the tracker does not
+        obs_c, *_ = clock.step(np.zeros(3))
+        obs_t, *_ = tracked.step(np.zeros(3))
+        np.testing.assert_array_equal(obs_c["pixels"][ENV_REFERENCE_CAMERA], video[min(step, n - 1)])
+        np.testing.assert_array_equal(obs_c["pixels"][reference_window_camera(4)], video[min(step + 4, n - 1)])
+    index = next(i for i in range(n) if np.array_equal(video[i], obs_t["pixels"][ENV_REFERENCE_CAMERA]))
+    assert index <= 2
+    np.testing.assert_array_equal(obs_t["pixels"][reference_window_camera(2)], video[index + 2])
+    assert set(obs_t["pixels"]) == {"front", ENV_REFERENCE_CAMERA, "reference_plus2", "reference_plus4"}
+    assert tracked.observation_space["pixels"]["reference_plus4"].shape == (SIZE, SIZE, 3)
+    cfg = ActionNavEnvConfig(reference_window=[2, 4], reference_alignment="thumbnail")
+    assert cfg.features_map["pixels/reference_plus4"] == "observation.images.reference_plus4"
+    assert "pixels/reference_plus2" in cfg.features and cfg.gym_kwargs["reference_window"] == (2, 4)
+    with pytest.raises(ValueError, match="choose one of"):
+        ActionNavEnvConfig(reference_alignment="pose")
+    with pytest.raises(ValueError, match="positive frame offsets"):
+        ActionNavEnv(task, "straight_line", reference_window=(0, 2))
+    clock.close()
+    tracked.close()

@@ -21,6 +21,18 @@ def test_eval_run_args_lowercase_switches_and_use_stage1_references_only_where_t
     assert not any(a.startswith("--env.reference_dataset") for a in held_out + drone)
 
 
+def _fake_baseline(root):
+    """A stand-in for a trained baseline checkpoint: its config names the window cameras it reads."""
+    def train(kind, policy, out, device):
+        ckpt = root / kind
+        ckpt.mkdir(exist_ok=True)
+        (ckpt / "config.json").write_text(json.dumps({"input_features": {
+            "observation.images.front": {}, "observation.images.reference": {},
+            "observation.images.reference_plus2": {}, "observation.images.reference_plus4": {}}}))
+        return ckpt
+    return train
+
+
 def test_report_runs_every_table_and_writes_markdown_json_and_plot(tmp_path, monkeypatch):
     ckpt = tmp_path / "ckpt"
     ckpt.mkdir()
@@ -33,7 +45,7 @@ def test_report_runs_every_table_and_writes_markdown_json_and_plot(tmp_path, mon
         return {"SR": sr, "ATE_m": 1.0 / len(runs), "DA": 50.0 + len(runs), "n_episodes": 4 * tasks}
 
     monkeypatch.setattr(report, "evaluate", fake_evaluate)
-    monkeypatch.setattr(report, "train_baseline", lambda kind, policy, out, device: tmp_path / kind)
+    monkeypatch.setattr(report, "train_baseline", _fake_baseline(tmp_path))
     out = report.run_report(ckpt, tmp_path / "out", tasks_per_category=2, mode="closed")
     names = [r.name for r in runs]
     assert names[:4] == ["flowdit_val_open", "flowdit_val_closed", "flowdit_test_open", "flowdit_test_closed"]
@@ -42,7 +54,9 @@ def test_report_runs_every_table_and_writes_markdown_json_and_plot(tmp_path, mon
     assert ablations["ablation_vision_only_closed"] == {"closed_loop": True, "use_goal_flow": False, "use_language": False}
     baselines = [r for r in runs if r.name.startswith("baseline_")]
     assert [r.policy for r in baselines] == [tmp_path / "diffusion", tmp_path / "multi_task_dit"]
-    assert all("--env.expose_pose=false" in r.args(tmp_path, 2, None, "cpu") for r in baselines)  # no world pose
+    for r in baselines:  # no world pose; the reference cameras they were trained with, aligned from the pixels
+        args = r.args(tmp_path, 2, None, "cpu")
+        assert {"--env.expose_pose=false", "--env.reference_window=[2, 4]", "--env.reference_alignment=thumbnail"} <= set(args)
     assert not any(r.env_args for r in runs if not r.name.startswith("baseline_"))
     assert {r.embodiment for r in runs if r.name.startswith("embodiment_")} == {"drone", "wheeled"}
     results = out["results"]
@@ -112,7 +126,7 @@ def test_gap_table_runs_flowdit_and_the_replay_under_each_gap(tmp_path, monkeypa
         return {"SR": float(len(runs)), "ATE_m": 1.0, "DA": 50.0, "n_episodes": 4}
 
     monkeypatch.setattr(report, "evaluate", fake_evaluate)
-    monkeypatch.setattr(report, "train_baseline", lambda kind, policy, out, device: tmp_path / kind)
+    monkeypatch.setattr(report, "train_baseline", _fake_baseline(tmp_path))
     out = report.run_report(ckpt, tmp_path / "out", tables=("gaps",), gaps=("none", "offset"), gap_splits=("val",),
                             reference_dataset="/goal_videos", baselines=("diffusion",))
     assert [r.name for r in runs] == ["flowdit_val_open", "flowdit_val_closed", "gap_val_none_replay", "baseline_diffusion",
@@ -123,7 +137,8 @@ def test_gap_table_runs_flowdit_and_the_replay_under_each_gap(tmp_path, monkeypa
     replay = runs[6]
     assert replay.policy == tmp_path / "out" / "replay_expert" and (replay.policy / "config.json").exists()
     assert replay.env_args == {"reference_gap": "offset", "expose_expert_action": True}
-    assert runs[7].policy == tmp_path / "diffusion" and runs[7].env_args == {"reference_gap": "offset", "expose_pose": False}
+    assert runs[7].policy == tmp_path / "diffusion" and runs[7].env_args == {
+        "reference_gap": "offset", "expose_pose": False, "reference_window": "[2, 4]", "reference_alignment": "thumbnail"}
     assert set(out["results"]) == {"gaps"}
     md = (tmp_path / "out" / "report.md").read_text()
     assert "| split | policy | none | offset |" in md
@@ -133,6 +148,11 @@ def test_gap_table_runs_flowdit_and_the_replay_under_each_gap(tmp_path, monkeypa
         report.run_report(ckpt, tmp_path / "out", tables=("gapz",))
     with pytest.raises(ValueError, match="choose one of"):
         report.run_report(ckpt, tmp_path / "out2", tables=("gaps",), gaps=("fog",))
+
+
+def test_baselines_read_flowdits_window_ahead():
+    assert report.baseline_window({"reference_offsets": [-2, 0, 2, 4, 6, 8]}) == (2, 4, 6, 8)
+    assert report.baseline_window({}) == (2, 4, 6, 8)
 
 
 def test_baselines_get_two_observation_steps_ddim_and_a_trainable_random_encoder():

@@ -19,6 +19,7 @@ from lerobot.envs.utils import _LazyAsyncVectorEnv
 from lerobot.utils.constants import ACTION, OBS_STATE
 
 from actionnav import schema
+from actionnav.envs.alignment import ALIGNMENTS
 from actionnav.envs.gym_env import ActionNavEnv
 from actionnav.envs.reference_gap import check_gap
 from actionnav.envs.tasks import EPISODE_CAP, NavTask, make_task_suite, suite_categories
@@ -42,6 +43,10 @@ class ActionNavEnvConfig(EnvConfig):
     # none | appearance | speed | offset | camera | all, drawn per task from (reference_gap_seed, task id)
     reference_gap: str = "none"
     reference_gap_seed: int = 0
+    # Reference frames as extra cameras (pixels/reference_plus{k}), k frames ahead of the aligned one, and
+    # what aligns it: clock (the step) or thumbnail (a tracker on the live pixels, actionnav.envs.alignment)
+    reference_window: list[int] | None = None
+    reference_alignment: str = "clock"
     fps: int = schema.FPS
     image_size: int = schema.IMAGE_SIZE
     metrics_dir: str | None = None  # where each finished episode appends its metrics (JSON lines)
@@ -68,6 +73,13 @@ class ActionNavEnvConfig(EnvConfig):
         if self.suite != "all" and self.suite not in suite_categories(self.embodiment):
             raise ValueError(f"suite {self.suite!r} is not a category of {self.embodiment}: {suite_categories(self.embodiment)}")
         check_gap(self.reference_gap)
+        if self.reference_alignment not in ALIGNMENTS:
+            raise ValueError(f"--env.reference_alignment={self.reference_alignment}: choose one of {ALIGNMENTS}")
+        window = list(self.reference_window or [])
+        if any(int(k) <= 0 for k in window):
+            raise ValueError(f"--env.reference_window={window}: give positive frame offsets")
+        for k in window:
+            self.features_map[f"pixels/{schema.reference_window_camera(k)}"] = schema.reference_window_image(k)
         if self.reference_gap != "none" and self.reference_dataset:
             raise ValueError(f"--env.reference_gap={self.reference_gap} renders the expert's rehearsal under a gap; a "
                              "--env.reference_dataset video already differs from the world: drop one of the two")
@@ -77,6 +89,8 @@ class ActionNavEnvConfig(EnvConfig):
             f"pixels/{schema.ENV_LIVE_CAMERA}": PolicyFeature(type=FeatureType.VISUAL, shape=(size, size, 3)),
             f"pixels/{schema.ENV_REFERENCE_CAMERA}": PolicyFeature(type=FeatureType.VISUAL, shape=(size, size, 3)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(len(schema.STATE_NAMES),)),
+            **{f"pixels/{schema.reference_window_camera(k)}": PolicyFeature(type=FeatureType.VISUAL, shape=(size, size, 3))
+               for k in window},
         }
 
     @property
@@ -87,6 +101,8 @@ class ActionNavEnvConfig(EnvConfig):
             "reference_dataset": self.reference_dataset,
             "reference_gap": self.reference_gap,
             "reference_gap_seed": self.reference_gap_seed,
+            "reference_window": tuple(int(k) for k in self.reference_window or ()),
+            "reference_alignment": self.reference_alignment,
             "metrics_dir": self.metrics_dir,
             "terminate_on_collision": self.terminate_on_collision,
             "expose_expert_action": self.expose_expert_action,

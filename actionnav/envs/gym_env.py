@@ -17,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from actionnav.envs.alignment import ReferenceProgress
 from actionnav.envs.embodiments import get_embodiment
 from actionnav.envs.episode import EpisodeMonitor
 from actionnav.envs.expert import ExpertRollout, run_expert
@@ -40,6 +41,7 @@ from actionnav.schema import (
     ENV_REFERENCE_VIDEO,
     FPS,
     IMAGE_SIZE,
+    reference_window_camera,
 )
 
 METRICS_FILE = "actionnav_episodes.jsonl"
@@ -57,7 +59,8 @@ class ActionNavEnv(gym.Env):
                  reference_dataset: str | None = None, reference_video: np.ndarray | None = None,
                  metrics_dir: str | None = None, expose_expert_action: bool = False, expose_pose: bool = True,
                  terminate_on_collision: bool = True, image_size: int = IMAGE_SIZE, render_mode: str = "rgb_array",
-                 reference_gap: str = "none", reference_gap_seed: int = 0) -> None:
+                 reference_gap: str = "none", reference_gap_seed: int = 0, reference_window: tuple[int, ...] = (),
+                 reference_alignment: str = "clock") -> None:
         super().__init__()
         self.gap: ReferenceGap = draw_gap(check_gap(reference_gap), task, reference_gap_seed)
         if not self.gap.is_identity and (reference_video is not None or reference_dataset):
@@ -75,6 +78,12 @@ class ActionNavEnv(gym.Env):
         self.reference_video = reference_video  # (T, H, W, 3) uint8 given directly (e.g. Stage I's output)
         self.expose_expert_action = expose_expert_action  # for the expert-replay reference policy only
         self.expose_pose = expose_pose  # False: agent_pos is zero (no simulator pose for state-reading baselines)
+        # Reference frames as cameras, `reference_window` frames ahead of the one the alignment calls "now"
+        self.reference_window = tuple(int(k) for k in reference_window)
+        if any(k <= 0 for k in self.reference_window):
+            raise ValueError(f"reference_window={list(self.reference_window)}: give positive frame offsets (0 is "
+                             f"the {ENV_REFERENCE_CAMERA!r} camera itself)")
+        self.reference_alignment = reference_alignment
         self.metrics_dir = metrics_dir
         self.terminate_on_collision = terminate_on_collision
         self.image_size = image_size
@@ -82,7 +91,9 @@ class ActionNavEnv(gym.Env):
         img = (image_size, image_size, 3)
         self.observation_space = spaces.Dict({
             "pixels": spaces.Dict({ENV_LIVE_CAMERA: spaces.Box(0, 255, img, dtype=np.uint8),
-                                   ENV_REFERENCE_CAMERA: spaces.Box(0, 255, img, dtype=np.uint8)}),
+                                   ENV_REFERENCE_CAMERA: spaces.Box(0, 255, img, dtype=np.uint8),
+                                   **{reference_window_camera(k): spaces.Box(0, 255, img, dtype=np.uint8)
+                                      for k in self.reference_window}}),
             "agent_pos": spaces.Box(-np.inf, np.inf, (4,), dtype=np.float32),
             ENV_REFERENCE_VIDEO: spaces.Box(0, 255, (self.reference_frames, *img), dtype=np.uint8),
             ENV_REFERENCE_LENGTH: spaces.Box(0, self.reference_frames, (1,), dtype=np.float32),
@@ -93,6 +104,7 @@ class ActionNavEnv(gym.Env):
         self._expert: ExpertRollout | None = None
         self._reference: tuple[np.ndarray, int] | None = None
         self._reference_commands: np.ndarray | None = None  # what drove the reference (blind-replay bound)
+        self._progress: ReferenceProgress | None = None
         self._monitor = EpisodeMonitor(task.goal)
         self._commands: list[np.ndarray] = []
         self._metrics: dict[str, float] | None = None  # the finished episode's, written once
@@ -119,6 +131,7 @@ class ActionNavEnv(gym.Env):
             gapped = render_reference(self.nav_task, self.gap, self.image_size)
             frames, self._reference_commands = gapped.frames, gapped.commands
         self._reference = pad_video(frames, self.reference_frames)
+        self._progress = ReferenceProgress(self.reference_alignment, *self._reference)
 
     def padded_reference(self) -> np.ndarray:
         """(T_ref, H, W, 3) uint8: the reference video every observation of this env carries."""
@@ -135,12 +148,15 @@ class ActionNavEnv(gym.Env):
     # ------------------------------------------------------------------ gym API
 
     def _observation(self) -> dict[str, Any]:
-        assert self._sim is not None and self._reference is not None
+        assert self._sim is not None and self._reference is not None and self._progress is not None
         self._frame = self._sim.render()
         video, n = self._reference
+        now = self._progress.update(self._steps, self._frame) if self._steps else self._progress.reset()
+        # The aligned reference frame too (and those ahead of it), for policies that take them as cameras.
+        cameras = {ENV_REFERENCE_CAMERA: video[now], **{reference_window_camera(k): video[min(now + k, n - 1)]
+                                                         for k in self.reference_window}}
         obs = {
-            # The time-aligned reference frame too, for policies that take it as a second camera.
-            "pixels": {ENV_LIVE_CAMERA: self._frame, ENV_REFERENCE_CAMERA: video[min(self._steps, n - 1)]},
+            "pixels": {ENV_LIVE_CAMERA: self._frame, **cameras},
             "agent_pos": self._sim.pose.astype(np.float32) if self.expose_pose else np.zeros(4, np.float32),
             ENV_REFERENCE_VIDEO: video,
             ENV_REFERENCE_LENGTH: np.array([n], dtype=np.float32),
@@ -218,3 +234,4 @@ class ActionNavEnv(gym.Env):
             self._sim.close()
             self._sim = None
         self._expert, self._reference, self._frame, self._reference_commands = None, None, None, None
+        self._progress = None
