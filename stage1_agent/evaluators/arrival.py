@@ -16,16 +16,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
 
+from actionnav.envs.embodiments import get_embodiment
+from stage1_agent.depth_grounding import ground_in_depth
 from stage1_agent.failure_modes import PENALTY, Graded
-from stage1_agent.perception.aim import BEYOND_M, obstacle_depth
-from stage1_agent.targets import instruction_target, on_route_side, resolve_target, route_side
+from stage1_agent.perception.aim import BEYOND_M, ViewMap, beyond, obstacle_depth
+from stage1_agent.targets import instruction_target, named_turns, on_route_side, resolve_target, route_side
 from stage1_agent.intent import Intent
-from stage1_agent.perception import camera_for, sight, sight_all
-from stage1_agent.records import Prompt, Task, Video
+from stage1_agent.evaluators.registration import FirstViewRegistrar, anchored_path
+from stage1_agent.perception import Camera, camera_for, lift, sight, sight_all
+from stage1_agent.records import MotionPlan, Prompt, Task, Video
 
 ARRIVE_TOL_M = 0.6  # stop within this of the re-located goal point
 # Landmarks whose stopping spot a flat-ground sighting cannot place: a rack's middle (its paint is on uprights
@@ -60,19 +64,26 @@ def _start_frame(poses: np.ndarray) -> np.ndarray:
 
 
 def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stride: int = 2,
-                  path: np.ndarray | None = None) -> ArrivalVerdict:
+                  path: np.ndarray | None = None, first_view: FirstView | None = None) -> ArrivalVerdict:
     """The verdict on where the clip ends; `path` (N, 4) stands in for a rehearsal's camera path when
-    the clip has none (`pixel_path`)."""
+    the clip has none (`pixel_path`); `first_view` (I_0's RGB and depth, the robot's own) places a landmark
+    the clip's pixels cannot (`_judge_from_first_view`)."""
     named = instruction_target(task.instruction)
     if named.noun is None and named.colour is None:  # "walk forward 3 m", "do not move": nothing to arrive at
         return ArrivalVerdict(note="no landmark named: the distance, turn and stop checks judge where it ends")
     poses_raw = video.info.get("poses") if path is None else path
     first = video.frames[0] if len(video.frames) else None
     target = resolve_target(named, first, camera_for(task.embodiment, _start_z(poses_raw, task)))
-    if not target.look or poses_raw is None or len(poses_raw) != len(video.frames):
+    has_path = poses_raw is not None and len(poses_raw) == len(video.frames)
+    moves = intent.moves
+    if has_path and moves and (not target.look or target.kind in UNPLACEABLE) and first_view is not None:
+        placed = _judge_from_first_view(task, intent, target, first_view, np.asarray(poses_raw, dtype=np.float64),
+                                        video.frames)
+        if placed is not None:
+            return placed
+    if not target.look or not has_path:
         return ArrivalVerdict(modes={"target_unverified": PENALTY["target_unverified"]},
                               note="arrival unverifiable (no landmark it can find in pixels, or no camera path)")
-    moves = intent.moves
     if moves and target.kind in UNPLACEABLE:
         return ArrivalVerdict(modes={"target_unverified": PENALTY["target_unverified"]},
                               note=f"arrival at a {target.kind} unverifiable from pixels (its middle is not where its paint meets the floor)")
@@ -96,6 +107,62 @@ def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stri
     # The prompter's rule, seen from each frame: a landmark against every instructed turn is not the goal.
     sightings = [(k, s) for k, s in sightings if on_route_side(_start_bearing(poses, k, s), side)]
     return _judge_approach(poses, sightings, last, target)
+
+
+@dataclass(frozen=True)
+class FirstView:
+    """I_0 as the robot has it: its RGB and its head camera's depth (m along the view axis), pixel-aligned."""
+
+    image: np.ndarray  # (H, W, 3) uint8
+    depth: np.ndarray  # (H, W) float
+    camera: Camera
+
+    @cached_property
+    def registrar(self) -> FirstViewRegistrar:
+        return FirstViewRegistrar(self.image, self.depth, self.camera)
+
+
+def _judge_from_first_view(task: Task, intent: Intent, target, first_view: FirstView,
+                           poses_raw: np.ndarray, frames: np.ndarray) -> ArrivalVerdict | None:
+    """Where a landmark the clip's pixels cannot place (a corridor's or aisle's end, furniture, a rack's middle,
+    a doorway, an unpainted obstacle to pass) lies, read by the judge itself from I_0's depth, never from the
+    prompt's goal; the clip is then judged by where its own camera path ends relative to that spot. Only for a
+    route with no named turn (a straight one, or one past an obstacle): round a corner, I_0 does not show the
+    target. Where the clip ends is read from its latest frame that registers against I_0 (`registration`), the
+    path's own motion after it added. None when I_0's depth does not settle it (the caller then calls the target
+    unverified)."""
+    if task.embodiment == "drone" or named_turns(task.instruction) or first_view.image.shape[:2] != first_view.depth.shape:
+        return None
+    # Where the clip ends, from its late frames registered against I_0 (the flow's path drifts on a long walk).
+    poses, anchor = anchored_path(_start_frame(poses_raw), frames, first_view.registrar)
+    last = len(poses) - 1
+    camera = first_view.camera
+    v = ArrivalVerdict(measurements={"registered_frame": anchor})
+    if intent.avoid and target.beyond:  # "... stop on the other side": the stretch past the obstacle I_0 shows ahead
+        emb = get_embodiment(task.embodiment)
+        view = ViewMap.from_points(lift(first_view.depth, camera), max(emb.body_height, camera.height_m) + 0.2)
+        seen = beyond(view, target.kind or "")
+        if seen is None:
+            return None
+        near, depth = seen
+        u, normal = np.array([1.0, 0.0]), np.array([0.0, 1.0])
+        lo, hi = near + depth + BEYOND_M[0] - BEYOND_TOL_M, near + depth + BEYOND_M[1] + BEYOND_TOL_M
+        final = poses[last, :2]
+        along, side = float(final @ u), float(final @ normal)
+        goal = u * float(np.clip(along, lo, hi)) + normal * float(np.clip(side, -BEYOND_SIDE_M, BEYOND_SIDE_M))
+        v.measurements.update(beyond_stretch_m=[round(lo, 3), round(hi, 3)], placed_from="first_view_depth")
+        return _charge_miss(v, goal, final, u, 0, f"the stretch {lo:.1f}-{hi:.1f} m past the {target.label} I_0's depth shows",
+                            tol_m=STRETCH_TOL_M)
+    if intent.avoid:
+        return None
+    plan = ground_in_depth(MotionPlan(), intent, task, target, first_view.image, first_view.depth, camera)
+    if plan is None or plan.goal_forward_m is None or plan.goal_left_m is None:
+        return None
+    goal = np.array([plan.goal_forward_m, plan.goal_left_m], dtype=np.float64)
+    yawf = poses[last, 3]
+    v.measurements["placed_from"] = "first_view_depth"
+    return _charge_miss(v, goal, poses[last, :2], np.array([math.cos(yawf), math.sin(yawf)]), 0,
+                        f"the {target.label} placed from I_0's depth")
 
 
 def pixel_path(yaw: np.ndarray, expansion: np.ndarray, travel: np.ndarray, length_m: float) -> np.ndarray:

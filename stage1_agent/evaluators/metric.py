@@ -15,13 +15,14 @@ from typing import Any
 
 import numpy as np
 
-from stage1_agent.evaluators.arrival import judge_arrival, name_stall, pixel_path, plan_shortfall
+from stage1_agent.evaluators.arrival import FirstView, judge_arrival, name_stall, pixel_path, plan_shortfall
 from stage1_agent.failure_modes import BLOCKING, BY_NAME, PENALTY, Graded
 from stage1_agent.flow import YAW_SCALE, ClipMotion, measure_clip
 from stage1_agent.intent import Intent, parse_instruction
 from stage1_agent.kinematics import Limits, limits_for
 from stage1_agent.perception import camera_for
 from stage1_agent.records import SCORE_KEYS, Critique, Evaluation, Prompt, Scores, Task, Video
+from stage1_agent.tasks import first_depth, first_image
 
 
 @dataclass(frozen=True)
@@ -130,6 +131,7 @@ class _Clip:
     turn: float  # total yaw, degrees (+ = left)
     forward: float  # summed expansion (+ = forward)
     lateral: float  # summed floor-vs-horizon parallax (+ = left)
+    first_view: FirstView | None = None  # I_0's RGB and depth, as the robot has them (None: a photo without depth)
 
 
 Judged = tuple[dict[str, float], dict[str, Any]]  # failure mode -> penalty, measurements
@@ -148,6 +150,16 @@ class MetricEvaluator:
 
     def __init__(self, thresholds: MetricThresholds | None = None) -> None:
         self.th = thresholds or MetricThresholds()
+        self._first_views: dict[str, FirstView | None] = {}  # per task: I_0 is the same for all its candidates
+
+    def _first_view(self, task: Task) -> FirstView | None:
+        """I_0's RGB and the head camera's depth (what the robot itself has at the start), read once per task."""
+        if task.task_id not in self._first_views:
+            image, depth = first_image(task), first_depth(task)
+            ok = image is not None and depth is not None and image.shape[:2] == depth.shape
+            view = FirstView(image, depth, camera_for(task.embodiment)) if ok else None
+            self._first_views = {task.task_id: view}  # one task at a time
+        return self._first_views[task.task_id]
 
     def evaluate(self, task: Task, video: Video, prompt: Prompt) -> Evaluation:
         if not self.use_sim_facts:  # pixels only: nothing the generator reported about its clip is read
@@ -160,7 +172,7 @@ class MetricEvaluator:
         yaw, exp, lat = (flow.series(k) for k in ("yaw", "expansion", "lateral_parallax"))
         c = _Clip(task, video, prompt, parse_instruction(task.instruction), lim, flow,
                   active=flow.series("magnitude") > self.th.active_px, turn=float(np.rad2deg(yaw.sum())),
-                  forward=float(exp.sum()), lateral=float(lat.sum()))
+                  forward=float(exp.sum()), lateral=float(lat.sum()), first_view=self._first_view(task))
         m: dict[str, Any] = {"turn_deg": round(c.turn, 2), "expansion_sum": round(c.forward, 4),
                              "lateral": round(c.lateral, 2)}
         pa, m_pa = self._adherence(c)
@@ -297,7 +309,7 @@ def _arrival(c: _Clip, modes: dict[str, float]) -> dict[str, Any]:
     if "poses" not in c.video.info and c.task.embodiment != "drone":  # pixels only: the path from the flow
         path = pixel_path(c.flow.series("yaw"), c.flow.series("expansion"), c.flow.series("floor_speed"),
                           c.prompt.motion.distance_m)
-    arrival = judge_arrival(c.task, c.video, c.prompt, c.intent, path=path)
+    arrival = judge_arrival(c.task, c.video, c.prompt, c.intent, path=path, first_view=c.first_view)
     for mode, pen in arrival.modes.items():
         _charge_max(modes, mode, pen)
     m = dict(arrival.measurements)
