@@ -13,7 +13,7 @@ import pytest
 from lerobot.datasets import LeRobotDataset
 
 from actionnav import schema
-from actionnav.datasets.build_sim import BuildConfig, build, ordered_ahead, parts_dir_for, plan_episodes
+from actionnav.datasets.build_sim import BuildConfig, build, ordered_ahead, parts_dir_for, plans_to_build
 from actionnav.datasets.build_sim import main as build_sim_main
 from actionnav.datasets.sim_episodes import align_progress
 
@@ -73,8 +73,8 @@ def test_align_progress_is_monotone_nearest():
 
 def test_resume_after_kill(tmp_path):
     out = tmp_path / "ds"
-    cmd = [sys.executable, "-m", "actionnav.datasets.build_sim", "--out", str(out), "--episodes", "3",
-           "--part-size", "1", "--workers", "0", "--perturb-fraction", "0"]
+    cmd = [sys.executable, "-m", "actionnav.datasets.build_sim", "--out", str(out), "--episodes", "4",
+           "--part-size", "1", "--workers", "0", "--perturb-fraction", "0"]  # its 3 training episodes
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     first_done = parts_dir_for(out) / "part_0000" / "done.json"
     deadline = time.time() + 240
@@ -90,7 +90,7 @@ def test_resume_after_kill(tmp_path):
     summary = json.loads("\n".join(lines[max(i for i, line in enumerate(lines) if line == "{"):]))
     assert summary["this_run_episodes"] == 3 - finished  # finished parts (part 0 at least) were reused, not rebuilt
     ds, side = _load(out)
-    plans = plan_episodes(BuildConfig(out=out, episodes=3, part_size=1, perturb_fraction=0.0))
+    plans = plans_to_build(BuildConfig(out=out, episodes=4, part_size=1, perturb_fraction=0.0))
     assert ds.num_episodes == 3 and [e["task_id"] for e in side["episodes"]] == [p.task.task_id for p in plans]
     assert sorted({int(x) for x in ds.hf_dataset["episode_index"]}) == [0, 1, 2]
     assert len(ds.hf_dataset) == ds.num_frames == sum(e["length"] for e in side["episodes"])
@@ -108,7 +108,8 @@ def test_a_part_with_a_short_video_is_encoded_again(tmp_path, monkeypatch):
 
     monkeypatch.setattr(build_sim, "_short_videos", flaky)
     out = tmp_path / "ds"
-    assert build(BuildConfig(out=out, episodes=2, part_size=2, workers=0, perturb_fraction=0.0))["episodes"] == 2
+    assert build(BuildConfig(out=out, episodes=2, part_size=2, workers=0, perturb_fraction=0.0,
+                             splits=("train", "val")))["episodes"] == 2
     assert len(seen) >= 2 and seen[-1] == []  # the first write was rejected, the part written again until whole
     ds, _ = _load(out)
     assert ds.num_frames == sum(e["length"] for e in _load(out)[1]["episodes"])
@@ -160,8 +161,6 @@ def test_the_streaming_encoder_queue_holds_a_whole_episode(tmp_path, monkeypatch
 
 
 def test_by_default_only_training_episodes_are_written_and_val_alone_is_numbered_from_zero():
-    from actionnav.datasets.build_sim import plans_to_build
-
     both = plans_to_build(BuildConfig(out=None, episodes=10, splits=("train", "val")))
     train = plans_to_build(BuildConfig(out=None, episodes=10))
     val = plans_to_build(BuildConfig(out=None, episodes=10, splits=("val",)))

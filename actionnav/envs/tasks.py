@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import asdict, dataclass, replace
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -110,16 +111,22 @@ def suite_categories(embodiment: str) -> list[str]:
 
 def make_task_suite(embodiment: str, split: str = "train", category: str | None = None) -> list[NavTask]:
     """The evaluation suite of `embodiment` on `split` scene seeds (optionally one category)."""
-    layout = SUITES[embodiment] if category in (None, "all") else {category: SUITES[embodiment][category]}
     if split not in SPLITS:
         raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+    return list(_task_suite(embodiment, split, None if category in (None, "all") else category))
+
+
+@lru_cache(maxsize=32)
+def _task_suite(embodiment: str, split: str, category: str | None) -> tuple[NavTask, ...]:
+    """Planning every task takes seconds: a process makes each suite once (the tasks are frozen)."""
+    layout = SUITES[embodiment] if category is None else {category: SUITES[embodiment][category]}
     base = _SPLIT_BASE[split] + _EMB_OFFSET[embodiment]
     tasks: list[NavTask] = []
     for c_idx, (cat, count) in enumerate(SUITES[embodiment].items()):
         if cat not in layout:
             continue
         tasks += _draw_tasks(embodiment, cat, count, base + c_idx * 1000, split, f"{embodiment}_{split}_{cat}")
-    return tasks
+    return tuple(tasks)
 
 
 def apportion(layout: dict[str, int], count: int) -> dict[str, int]:
