@@ -186,7 +186,7 @@ def _row(name: str, result: dict[str, float], extra: str = "") -> str:
 
 
 def gap_rows(policy: Path, out: Path, ev, gaps: tuple[str, ...], splits: tuple[str, ...],
-             baselines: dict[str, Path] | None = None) -> dict[str, dict[str, float]]:
+             baselines: dict[str, Path] | None = None, kinds: tuple[str, ...] = GAP_POLICIES) -> dict[str, dict[str, float]]:
     """{"split/gap/policy": summary} for FlowDiT open and closed loop, the blind replay and each trained
     baseline (`{kind: checkpoint}`) under each gap."""
     from actionnav.envs.reference_gap import check_gap
@@ -199,7 +199,7 @@ def gap_rows(policy: Path, out: Path, ev, gaps: tuple[str, ...], splits: tuple[s
     for split in splits:
         for gap in map(check_gap, gaps):
             env = {} if gap == "none" else {"reference_gap": gap}
-            for kind in GAP_POLICIES:
+            for kind in kinds:
                 if kind == "replay":
                     run = EvalRun(f"gap_{split}_{gap}_replay", replay, split=split,
                                   env_args={**env, "expose_expert_action": True})
@@ -308,12 +308,15 @@ def run_report(policy: Path, out: Path, tasks_per_category: int = 4, reference_d
                baselines: tuple[str, ...] = ("diffusion", "multi_task_dit"), embodiments: tuple[str, ...] = ("g1", "drone", "wheeled"),
                mode: str = "open", device: str = "cpu", tables: tuple[str, ...] = DEFAULT_TABLES,
                gaps: tuple[str, ...] = ("none", "appearance", "speed", "offset", "camera", "all"),
-               gap_splits: tuple[str, ...] = ("val",), mechanism_gaps: tuple[str, ...] = ("none", "all")) -> dict[str, Any]:
+               gap_splits: tuple[str, ...] = ("val",), mechanism_gaps: tuple[str, ...] = ("none", "all"),
+               gap_modes: tuple[str, ...] = GAP_POLICIES) -> dict[str, Any]:
     policy, out = Path(policy).resolve(), Path(out).resolve()
     if not (policy / "config.json").exists():
         raise FileNotFoundError(f"{policy} is not a saved policy (no config.json); pass the pretrained_model folder.")
     if mode not in ("open", "closed"):
         raise ValueError(f"mode={mode!r}: use 'open' or 'closed'.")
+    if set(gap_modes) - set(GAP_POLICIES):
+        raise ValueError(f"gap modes {sorted(set(gap_modes) - set(GAP_POLICIES))}: choose from {GAP_POLICIES}")
     unknown = set(tables) - set(TABLES)
     if unknown:
         raise ValueError(f"unknown tables {sorted(unknown)}: choose from {TABLES}")
@@ -338,7 +341,7 @@ def run_report(policy: Path, out: Path, tasks_per_category: int = 4, reference_d
     trained = {kind: train_baseline(kind, policy, out, device) for kind in baselines} \
         if {"baselines", "gaps"} & set(tables) else {}
     if "gaps" in tables:
-        results["gaps"] = gap_rows(policy, out, ev, gaps, gap_splits, trained)
+        results["gaps"] = gap_rows(policy, out, ev, gaps, gap_splits, trained, gap_modes)
     if "mechanisms" in tables:
         results["mechanisms"] = mechanism_rows(policy, ev, mechanism_gaps)
     if baselines and "baselines" in tables:
@@ -375,11 +378,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tables", default=",".join(DEFAULT_TABLES), help=f"comma list of {TABLES}")
     ap.add_argument("--gaps", default="none,appearance,speed,offset,camera,all", help="reference gaps of the gap table")
     ap.add_argument("--gap-splits", default="val", help="comma list of splits for the gap table")
+    ap.add_argument("--gap-modes", default=",".join(GAP_POLICIES), help="rows of the gap table: open,closed,replay")
     ap.add_argument("--mechanism-gaps", default="none,all", help="reference gaps of the mechanisms table")
     a = ap.parse_args(argv)
     split = lambda s: tuple(x for x in s.split(",") if x)  # noqa: E731
     run_report(a.policy, a.out, a.tasks_per_category, a.reference_dataset, split(a.baselines), split(a.embodiments),
-               a.mode, a.device, split(a.tables), split(a.gaps), split(a.gap_splits), split(a.mechanism_gaps))
+               a.mode, a.device, split(a.tables), split(a.gaps), split(a.gap_splits), split(a.mechanism_gaps),
+               split(a.gap_modes))
     print((a.out / "report.md").read_text())
     print(f"plot: {a.out / 'report.png'}")
     return 0

@@ -144,6 +144,11 @@ def test_gap_table_runs_flowdit_and_the_replay_under_each_gap(tmp_path, monkeypa
     assert "| split | policy | none | offset |" in md
     assert "| val | FlowDiT closed loop | 2.0 | 6.0 |" in md and "| val | blind replay (nav_replay expert) | 3.0 | 7.0 |" in md
     assert "| val | LeRobot diffusion | 4.0 | 8.0 |" in md
+    runs.clear()
+    report.run_report(ckpt, tmp_path / "out3", tables=("gaps",), gaps=("all",), baselines=(), gap_modes=("closed",))
+    assert [r.name for r in runs] == ["gap_val_all_closed"]
+    with pytest.raises(ValueError, match="gap modes"):
+        report.run_report(ckpt, tmp_path / "out", tables=("gaps",), gap_modes=("blind",))
     with pytest.raises(ValueError, match="unknown tables"):
         report.run_report(ckpt, tmp_path / "out", tables=("gapz",))
     with pytest.raises(ValueError, match="choose one of"):
