@@ -87,13 +87,24 @@ def test_unknown_baseline_is_named(tmp_path):
         report.train_baseline("act", ckpt, tmp_path / "out", "cpu")
 
 
-def test_mode_open_runs_the_ablation_and_embodiments_open(tmp_path, monkeypatch):
+def _stub_checkpoint(tmp_path: Path) -> Path:
     ckpt = tmp_path / "ckpt"
     ckpt.mkdir()
     (ckpt / "config.json").write_text("{}")
+    return ckpt
+
+
+def _record_runs(monkeypatch) -> list[EvalRun]:
+    """Stand in for lerobot-eval: every run is recorded, its SR is its position in the list."""
     runs: list[EvalRun] = []
     monkeypatch.setattr(report, "evaluate", lambda run, *a: runs.append(run) or {
-        "SR": 0.0, "ATE_m": 1.0, "DA": 50.0, "n_episodes": 4})
+        "SR": float(len(runs)), "ATE_m": 1.0, "DA": 50.0, "n_episodes": 4})
+    return runs
+
+
+def test_mode_open_runs_the_ablation_and_embodiments_open(tmp_path, monkeypatch):
+    ckpt = _stub_checkpoint(tmp_path)
+    runs = _record_runs(monkeypatch)
     out = report.run_report(ckpt, tmp_path / "out", baselines=())
     late = [r for r in runs if not r.name.startswith("flowdit_")]
     assert late and all(r.name.endswith("_open") and r.policy_args["closed_loop"] is False for r in late)
@@ -116,16 +127,8 @@ def test_baselines_train_with_lerobot_train_on_the_flowdit_data(kind, tiny_backb
 
 
 def test_gap_table_runs_flowdit_and_the_replay_under_each_gap(tmp_path, monkeypatch):
-    ckpt = tmp_path / "ckpt"
-    ckpt.mkdir()
-    (ckpt / "config.json").write_text("{}")
-    runs: list[EvalRun] = []
-
-    def fake_evaluate(run, *a):
-        runs.append(run)
-        return {"SR": float(len(runs)), "ATE_m": 1.0, "DA": 50.0, "n_episodes": 4}
-
-    monkeypatch.setattr(report, "evaluate", fake_evaluate)
+    ckpt = _stub_checkpoint(tmp_path)
+    runs = _record_runs(monkeypatch)
     monkeypatch.setattr(report, "train_baseline", _fake_baseline(tmp_path))
     out = report.run_report(ckpt, tmp_path / "out", tables=("gaps",), gaps=("none", "offset"), gap_splits=("val",),
                             reference_dataset="/goal_videos", baselines=("diffusion",))
@@ -173,12 +176,8 @@ def test_baselines_get_two_observation_steps_ddim_and_a_trainable_random_encoder
 
 
 def test_mechanism_table_switches_one_closed_loop_part_off_at_a_time(tmp_path, monkeypatch):
-    ckpt = tmp_path / "ckpt"
-    ckpt.mkdir()
-    (ckpt / "config.json").write_text("{}")
-    runs: list[EvalRun] = []
-    monkeypatch.setattr(report, "evaluate", lambda run, *a: runs.append(run) or {
-        "SR": float(len(runs)), "ATE_m": 1.0, "DA": 50.0, "n_episodes": 4})
+    ckpt = _stub_checkpoint(tmp_path)
+    runs = _record_runs(monkeypatch)
     out = report.run_report(ckpt, tmp_path / "out", tables=("mechanisms",), mechanism_gaps=("none", "all"))
     names = [r.name for r in runs]
     assert names[0] == "flowdit_val_closed" and names[5] == "gap_val_all_closed"  # shared with the other tables
