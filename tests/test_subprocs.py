@@ -55,14 +55,17 @@ def test_a_baseline_is_never_reused_for_other_steps(tmp_path, monkeypatch):
                                                         "steps": 4, "batch_size": 2}))
     (ckpt / "config.json").write_text(json.dumps({"text_encoder": "x", "hidden_dim": 64, "n_layers": 2, "n_heads": 2}))
     out = tmp_path / "out"
-    (out / "baselines" / "b_zero_state" / "meta").mkdir(parents=True)
-    (out / "baselines" / "b_zero_state" / "meta" / "info.json").write_text("{}")
-    _save(out / "baselines" / "diffusion_2", "000002")  # the same kind, trained for fewer steps
+    view = out / "baselines" / "b_window_2_4_6_8"  # the baselines' view of the data, already built
+    (view / "meta").mkdir(parents=True)
+    (view / "meta" / "info.json").write_text("{}")
+    version = f"diffusion_v{report.BASELINE_VERSION}"
+    _save(out / "baselines" / f"{version}_2", "000002")  # the same kind, trained for fewer steps
     runs = []
     monkeypatch.setattr(report, "train_resumable", lambda run, steps, fresh, log, every, label: runs.append(
         (run.name, steps, every, fresh)) or run)
     report.train_baseline("diffusion", ckpt, out, "cpu", save_every=3)
-    assert runs[0][:3] == ("diffusion_4", 4, 3) and "--policy.type=diffusion" in runs[0][3]
+    assert runs[0][:3] == (f"{version}_4", 4, 3) and "--policy.type=diffusion" in runs[0][3]
+    assert f"--dataset.root={view}" in runs[0][3]
 
 
 def test_thread_limit_sets_the_children_threads_and_restores(monkeypatch):
