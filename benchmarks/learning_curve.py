@@ -31,7 +31,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere
 
-from lerobot_policy_flowdit.report import BASELINE_ENV, EvalRun, evaluate, train_baseline
+from lerobot_policy_flowdit.report import EvalRun, baseline_env, evaluate, train_baseline
 from lerobot_policy_flowdit.subprocs import cores_each, entry_point, run_logged, say, thread_limit, train_resumable
 
 SPLITS = ("val", "test")
@@ -298,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
             _add(results, {"dataset": dataset.name, "policy": kind, "samples": steps * a.batch_size,
                            "checkpoint": str(ckpt),
                            "eval": eval_checkpoint(study, f"{dataset.name}_{kind}_{steps}", ckpt, ("policy",),
-                                                   BASELINE_ENV)})
+                                                   baseline_env(ckpt))})
             _save(study, results)
     print(_table(results))
     print(_stage1_table(results))
