@@ -122,7 +122,10 @@ def test_baselines_train_with_lerobot_train_on_the_flowdit_data(kind, tiny_backb
     (ckpt / "config.json").write_text(json.dumps(
         {"text_encoder": str(tiny_backbones[1]), "hidden_dim": 64, "n_layers": 2, "n_heads": 2}))
     trained = report.train_baseline(kind, ckpt, tmp_path / "out", "cpu")
-    assert json.loads((trained / "config.json").read_text())["type"] == kind
+    config = json.loads((trained / "config.json").read_text())
+    assert config["type"] == kind and config["n_obs_steps"] == 2
+    assert {f"observation.images.reference_plus{k}" for k in (2, 4, 6, 8)} <= set(config["input_features"])
+    assert report.baseline_env(trained)["reference_window"] == "[2, 4, 6, 8]"  # what its evaluation must give it
     assert (trained / "model.safetensors").exists()
 
 
