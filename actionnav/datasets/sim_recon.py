@@ -18,6 +18,7 @@ file; a rerun skips the files that exist and makes the same ones (every run is f
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import multiprocessing
@@ -164,20 +165,13 @@ def build_corpus(out: Path, episodes: int, workers: int = 2, legs: int = 3, rate
     t0 = time.perf_counter()
     samples, failed = 0, []
     jobs = [(r, str(out)) for r in todo]
-    with tqdm(total=len(runs), initial=len(runs) - len(todo), desc="sim_recon", unit="run") as bar:
-        if workers > 1:
-            with multiprocessing.get_context("forkserver").Pool(workers) as pool:
-                results = pool.imap_unordered(_make, jobs)
-                for index, n, err in results:
-                    samples += n
-                    failed += [f"{index}: {err}"] if err else []
-                    bar.update(1)
-        else:
-            for job in jobs:
-                index, n, err = _make(job)
-                samples += n
-                failed += [f"{index}: {err}"] if err else []
-                bar.update(1)
+    pool = multiprocessing.get_context("forkserver").Pool(workers) if workers > 1 else None
+    with tqdm(total=len(runs), initial=len(runs) - len(todo), desc="sim_recon", unit="run") as bar, \
+            pool if pool is not None else contextlib.nullcontext():
+        for index, n, err in (pool.imap_unordered(_make, jobs) if pool is not None else map(_make, jobs)):
+            samples += n
+            failed += [f"{index}: {err}"] if err else []
+            bar.update(1)
     usage = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
     summary = {"files": len(list(out.glob("sim_recon_*.hdf5"))), "this_run_files": len(todo) - len(failed),
                "this_run_samples": samples, "this_run_s": round(time.perf_counter() - t0, 1), "rate_hz": rate_hz,
