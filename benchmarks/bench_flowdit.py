@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import sys
 import tempfile
 import time
@@ -54,6 +55,10 @@ from lerobot_flowdit.modeling_flowdit import FlowDiTPolicy
 from lerobot_flowdit.tiny_backbones import make_tokenizer
 
 SMALL_IMAGE = 112  # the encoder resolution of the "trained so" rows: 64 patches instead of 256
+DEPLOY_RECIPE = Path(__file__).resolve().parents[1] / "configs" / "deploy_cpu.json"
+# the deploy recipe's policy fields that change inference (its training flags do not)
+DEPLOY_FIELDS = ("image_size", "flow_image_size", "closed_loop", "progress_features", "prediction_type",
+                 "num_inference_steps", "timestep_spacing", "inference_dtype", "encoder_dtype")
 ONE_STEP = {"num_inference_steps": 1, "prediction_type": "sample", "timestep_spacing": "trailing"}
 INSTRUCTION = "walk toward the table"  # what the checkpoint rows' preprocessor tokenises every step
 
@@ -62,6 +67,19 @@ def _base_sized_vision(root: Path) -> str:
     """The DINOv2-base architecture with random weights (no download needed)."""
     Dinov2Model(Dinov2Config()).save_pretrained(root / "dinov2-base-arch")
     return str(root / "dinov2-base-arch")
+
+
+def _small_sized_vision(root: Path) -> str:
+    """The DINOv2-small architecture (the deploy recipe's `facebook/dinov2-small`) with random weights."""
+    Dinov2Model(Dinov2Config(hidden_size=384, num_attention_heads=6)).save_pretrained(root / "dinov2-small-arch")
+    return str(root / "dinov2-small-arch")
+
+
+def deploy_settings(device: str) -> tuple[str, dict]:
+    """(DiT preset, inference overrides) of configs/deploy_cpu.json; off the CPU its int8 becomes bf16."""
+    policy = json.loads(DEPLOY_RECIPE.read_text())["policy"]
+    low = {"int8": "int8" if device == "cpu" else "bfloat16"}
+    return policy["model_preset"], {k: low.get(policy[k], policy[k]) for k in DEPLOY_FIELDS if k in policy}
 
 
 def _base_sized_text(root: Path) -> str:
@@ -81,8 +99,9 @@ def _action_features() -> dict[str, PolicyFeature]:
 
 
 def _reference_key(cfg: FlowDiTConfig) -> tuple:
-    """What a policy's reference features depend on, among policies that share weights (`Policies`)."""
-    return cfg.encoder_dtype, cfg.image_size, cfg.flow_image_size, tuple(cfg.reference_offsets), cfg.live_flow
+    """What a policy's reference features depend on (policies of one `Policies` share the weights)."""
+    return (cfg.vision_backbone, cfg.model_preset, cfg.encoder_dtype, cfg.image_size, cfg.flow_image_size,
+            tuple(cfg.reference_offsets), cfg.live_flow)
 
 
 class Policies:
@@ -203,24 +222,30 @@ class Bench:
             self._memo[key] = make()
         return self._memo[key]
 
+    @property
+    def text(self) -> str:
+        return self.args.text_encoder or self.memo("text", lambda: _base_sized_text(self._tmp))
+
     def make(self, **overrides) -> FlowDiTPolicy:
         def policies() -> Policies:
             vision = self.args.vision_backbone or _base_sized_vision(self._tmp)
-            text = self.args.text_encoder or _base_sized_text(self._tmp)
-            return Policies(vision, text, self.dev, self.args.preset)
+            return Policies(vision, self.text, self.dev, self.args.preset)
 
         return self.memo("policies", policies)(**overrides)
 
+    def deploy(self, **overrides) -> FlowDiTPolicy:
+        """A policy of the deploy recipe (DINOv2-small-sized random encoder, its preset, sizes and precisions)."""
+        preset, settings = deploy_settings(self.dev)
+        policies = self.memo("deploy", lambda: Policies(_small_sized_vision(self._tmp), self.text, self.dev, preset))
+        return policies(**{**settings, **overrides})
+
     @property
     def obs(self) -> dict[str, torch.Tensor]:
-        return self.obs_at(224)
-
-    def obs_at(self, size: int) -> dict[str, torch.Tensor]:
-        vocab = self.make().model.encoders.text.config.vocab_size
-        return self.memo(("obs", size), lambda: _observation(self.frames, self.dev, vocab, size))
+        return self.obs_for(self.make())
 
     def obs_for(self, policy: FlowDiTPolicy) -> dict[str, torch.Tensor]:
-        return self.obs_at(policy.config.image_size)
+        size, vocab = policy.config.image_size, policy.model.encoders.text.config.vocab_size
+        return self.memo(("obs", size, vocab), lambda: _observation(self.frames, self.dev, vocab, size))
 
     def start_episode(self, policy: FlowDiTPolicy) -> None:
         """Reset `policy` and give it the episode's reference features (encoded once per encoder setting)."""
@@ -375,15 +400,28 @@ def _error_row(label: str, mode: str, **extra):
     return measure
 
 
-def _commands_row(label: str | Callable[[Bench], str], extra: Callable[[Bench], dict]):
+def _commands_row(label: str | Callable[[Bench], str], make: Callable[[Bench], FlowDiTPolicy]):
     """A T-frame reference video to T commands (batched open_loop_commands), encoding included."""
     def measure(b: Bench) -> list[tuple]:
-        policy = b.make(**extra(b))
+        policy = make(b)
         policy.model.encoders.encode_images(b.obs_for(policy)[schema.LIVE_IMAGE])  # lazy int8 copies are made outside the clock
         policy.model.sample(torch.zeros(1, policy.model.cond_dim, device=b.dev))
         seconds, commands = _seconds(lambda: policy.open_loop_commands(b.obs_for(policy)), b.dev)
         assert commands.shape == (1, b.frames, 3) and torch.isfinite(commands).all()
         return [(label if isinstance(label, str) else label(b), seconds)]
+    return measure
+
+
+def _deploy_label(b: Bench) -> str:
+    cfg = b.deploy().config
+    return (f"deploy preset: {cfg.model_preset} DiT, DINOv2-small-sized at {cfg.image_size} px, "
+            f"{cfg.num_inference_steps}-step sampler, DiT {cfg.inference_dtype}, encoder {cfg.encoder_dtype}")
+
+
+def _deploy_step_row(closed_loop: bool):
+    def measure(b: Bench) -> list[tuple]:
+        loop = "closed loop (live frame encoded every step)" if closed_loop else "open loop"
+        return [(f"{_deploy_label(b)}, {loop}", b.time_steps(b.deploy(closed_loop=closed_loop)))]
     return measure
 
 
@@ -447,6 +485,8 @@ ROWS: list[Row] = [
     Row("closed-112px", "step", f"closed loop, 1-step sampler, DINOv2 at {SMALL_IMAGE} px",
         _step_row(f"closed loop, 1-step sampler, fp32, DINOv2 at {SMALL_IMAGE} px (trained so)",
                   closed_loop=True, **ONE_STEP, **SMALL)),
+    Row("deploy-open", "step", "the deploy preset (configs/deploy_cpu.json), open loop", _deploy_step_row(False)),
+    Row("deploy-closed", "step", "the deploy preset (configs/deploy_cpu.json), closed loop", _deploy_step_row(True)),
     Row("diffusion", "step", "LeRobot's diffusion policy as the study trains it", _diffusion_row),
     Row("policy-open", "step", "--policy: open loop, as deployed", _policy_step_row(False), needs="policy"),
     Row("policy-closed", "step", "--policy: closed loop, as deployed", _policy_step_row(True), needs="policy"),
@@ -462,14 +502,16 @@ ROWS: list[Row] = [
     Row("error-encoder-int8", "errors", "int8 vision encoder against fp32",
         _error_row("vision encoder int8", "closed", encoder_dtype="int8"), needs="cpu"),
     Row("commands-fp32", "commands", "T commands, fp32 (about a minute on a CPU)",
-        _commands_row("fp32", lambda b: {}), default=False),
+        _commands_row("fp32", lambda b: b.make()), default=False),
     Row("commands-1step", "commands", "T commands, 1-step sampler",
-        _commands_row("1-step sampler", lambda b: ONE_STEP), default=False),
+        _commands_row("1-step sampler", lambda b: b.make(**ONE_STEP)), default=False),
     Row("commands-1step-low", "commands", "T commands, 1-step sampler, vision encoder int8 (CPU) / bf16 (GPU)",
         _commands_row(lambda b: f"1-step sampler, vision encoder {b.low}",
-                      lambda b: {**ONE_STEP, "encoder_dtype": b.low}), default=False),
+                      lambda b: b.make(**ONE_STEP, encoder_dtype=b.low)), default=False),
     Row("commands-112px", "commands", f"T commands, 1-step sampler, DINOv2 at {SMALL_IMAGE} px",
-        _commands_row(f"1-step sampler, DINOv2 at {SMALL_IMAGE} px (trained so)", lambda b: {**ONE_STEP, **SMALL})),
+        _commands_row(f"1-step sampler, DINOv2 at {SMALL_IMAGE} px (trained so)", lambda b: b.make(**ONE_STEP, **SMALL))),
+    Row("deploy-commands", "commands", "T commands, the deploy preset (configs/deploy_cpu.json)",
+        _commands_row(_deploy_label, lambda b: b.deploy(closed_loop=False))),
     Row("policy-commands", "commands", "--policy: T commands as `action-agent run` makes them",
         _policy_commands_row, needs="policy"),
 ]

@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import json
 import math
 
 import pytest
 
 from benchmarks import bench_flowdit
+from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
 from tests.helpers import save_tiny_checkpoint
 
-ROWS = ["open-fp32", "open-int8", "closed-fastest", "closed-112px", "flops", "error-encoder-int8",
-        "commands-112px", "policy-open", "policy-closed", "policy-commands"]
+ROWS = ["open-fp32", "open-int8", "closed-fastest", "closed-112px", "deploy-closed", "flops", "error-encoder-int8",
+        "commands-112px", "deploy-commands", "policy-open", "policy-closed", "policy-commands"]
+DEPLOY = "deploy preset: small DiT, DINOv2-small-sized at 112 px, 1-step sampler, DiT int8, encoder int8"
 
 
 def _table_rows(text: str) -> dict[str, list[str]]:
@@ -40,6 +43,7 @@ def test_bench_prints_the_requested_rows_with_finite_numbers(tiny_backbones, tmp
         "closed-112px": "closed loop, 1-step sampler, fp32, DINOv2 at 112 px (trained so)",
         "flops": "fp32, 224 px", "error-encoder-int8": "vision encoder int8",
         "commands-112px": "1-step sampler, DINOv2 at 112 px (trained so)",
+        "deploy-closed": f"{DEPLOY}, closed loop (live frame encoded every step)", "deploy-commands": DEPLOY,
         "policy-open": "checkpoint, open loop (cached reference features), pre/post-processors included",
         "policy-closed": "checkpoint, closed loop (live frame encoded every step), pre/post-processors included",
         "policy-commands": "checkpoint (9 commands), pre/post-processors included",
@@ -76,10 +80,22 @@ def test_the_slow_rows_are_opt_in_and_listed_in_help(capsys):
     for slow in ("open-no-cache", "open-compile", "commands-fp32", "commands-1step", "commands-1step-low",
                  "profile-dinov2", "profile-dit"):
         assert slow not in defaults
-    assert {"open-fp32", "closed-fp32", "closed-fastest", "commands-112px"} <= defaults
+    assert {"open-fp32", "closed-fp32", "closed-fastest", "commands-112px", "deploy-open", "deploy-closed",
+            "deploy-commands"} <= defaults
     assert not any(name.startswith("policy-") for name in defaults)
     with pytest.raises(SystemExit):
         bench_flowdit.main(["--help"])
     helptext = capsys.readouterr().out
     for row in bench_flowdit.ROWS:
         assert row.name in helptext
+
+
+def test_deploy_settings_are_the_recipes_inference_fields():
+    preset, cpu = bench_flowdit.deploy_settings("cpu")
+    policy = json.loads(bench_flowdit.DEPLOY_RECIPE.read_text())["policy"]
+    assert preset == policy["model_preset"] and policy["vision_backbone"] == "facebook/dinov2-small"
+    assert cpu == {k: policy[k] for k in bench_flowdit.DEPLOY_FIELDS}
+    assert cpu["num_inference_steps"] == 1 and cpu["inference_dtype"] == cpu["encoder_dtype"] == "int8"
+    _, gpu = bench_flowdit.deploy_settings("cuda")  # dynamic int8 is CPU-only: a GPU runs the preset in bf16
+    assert gpu["inference_dtype"] == gpu["encoder_dtype"] == "bfloat16"
+    FlowDiTConfig(**{k: v for k, v in policy.items() if k != "type"})  # the recipe is a valid config

@@ -1,0 +1,92 @@
+"""The CPU deploy preset against the study's configuration: SR at equal training budget, from lerobot-eval.
+
+    python benchmarks/deploy_preset.py --study outputs/demo/train/checkpoints/last/pretrained_model \\
+        --out outputs/deploy [--modes closed,open] [--parallel-evals 2]
+
+`--study` is a trained FlowDiT checkpoint (the configuration the studies train). The deploy preset is
+trained from the study's own saved `train_config.json` (same dataset episodes, steps, batch size,
+learning-rate schedule, seed and encoders) with only the inference fields of `configs/deploy_cpu.json`
+changed: its image size, 1-step sampler (`prediction_type=sample`, `trailing`), int8 DiT and vision
+encoder. The encoders stay the study's own (offline, random weights here), so the SR difference is the
+preset's, not a backbone's: `bench_flowdit.py --rows deploy-closed` times it with the DINOv2-small
+architecture the recipe downloads. Both checkpoints are evaluated on all G1 val and test tasks with
+expert rehearsals as references, each as it is configured to run. Resumable; writes `deploy.json` and
+`deploy.md`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere
+
+from benchmarks.bench_flowdit import DEPLOY_RECIPE, deploy_settings
+from benchmarks.learning_curve import MODES, Study, eval_checkpoint, train_to
+
+
+def deploy_train_args(study: Path) -> tuple[list[str], int]:
+    """lerobot-train flags that retrain the study's run with the deploy preset's inference fields, and its steps."""
+    preset, settings = deploy_settings("cpu")
+    saved = json.loads((study / "train_config.json").read_text())
+    if saved["policy"]["model_preset"] != preset:
+        raise ValueError(f"the study at {study} uses model_preset={saved['policy']['model_preset']!r} and "
+                         f"{DEPLOY_RECIPE.name} {preset!r}: at equal budget they must share the DiT")
+    flags = [f"--config_path={study / 'train_config.json'}", "--job_name=deploy",
+             *(f"--policy.{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in settings.items())]
+    return flags, int(saved["steps"])
+
+
+def _table(rows: dict[str, dict]) -> str:
+    lines = ["| configuration | split | mode | SR (%) | SR vs study | DA (%) | ATE (m) | episodes |",
+             "|---|---|---|---:|---:|---:|---:|---:|"]
+    study = rows["study"]["eval"]
+    for name, row in rows.items():
+        for key, suites in row["eval"].items():
+            split, mode = key.split("/")
+            total, ref = suites["g1/all"], study[key]["g1/all"]
+            lines.append(f"| {row['label']} | {split} | {mode} | {total['SR']:.1f} | {total['SR'] - ref['SR']:+.1f} | "
+                         f"{total['DA']:.1f} | {total['ATE_m']:.3f} | {total['n_episodes']} |")
+    return "\n".join(lines)
+
+
+def _label(config: dict) -> str:
+    return (f"{config['model_preset']} DiT, vision at {config['image_size']} px ({config['encoder_dtype']}), "
+            f"{config['num_inference_steps']}-step sampler, DiT {config['inference_dtype']}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--study", type=Path, required=True, help="the study's trained FlowDiT pretrained_model folder")
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--modes", default="closed", help="execution modes to evaluate: closed, open or both")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--parallel-evals", type=int, default=2)
+    a = ap.parse_args(argv)
+    modes = tuple(m for m in a.modes.split(",") if m)
+    if set(modes) - set(MODES):
+        ap.error(f"--modes {a.modes!r}: choose from {', '.join(MODES)}")
+    out, study_ckpt = a.out.resolve(), a.study.resolve()
+    if not (study_ckpt / "train_config.json").is_file():
+        ap.error(f"{study_ckpt} has no train_config.json; pass a lerobot-train checkpoint's pretrained_model folder")
+    out.mkdir(parents=True, exist_ok=True)
+    flags, steps = deploy_train_args(study_ckpt)
+    study = Study(out, json.loads((study_ckpt / "train_config.json").read_text())["batch_size"], steps, (),
+                  a.device, max(1, a.parallel_evals))
+    deploy_ckpt = train_to(study, out / "runs" / "deploy", steps, flags, out / "logs" / "train_deploy.log", start=())
+    rows = {}
+    for name, ckpt in (("study", study_ckpt), ("deploy", deploy_ckpt)):
+        config = json.loads((ckpt / "config.json").read_text())
+        label = f"{'study' if name == 'study' else 'deploy preset'}: {_label(config)}"
+        rows[name] = {"label": label, "checkpoint": str(ckpt), "eval": eval_checkpoint(study, name, ckpt, modes)}
+        (out / "deploy.json").write_text(json.dumps(rows, indent=2))
+    table = _table(rows)
+    (out / "deploy.md").write_text(table + "\n")
+    print(table)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
