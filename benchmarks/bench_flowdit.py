@@ -57,7 +57,7 @@ from lerobot_flowdit.tiny_backbones import make_tokenizer
 SMALL_IMAGE = 112  # the encoder resolution of the "trained so" rows: 64 patches instead of 256
 DEPLOY_RECIPE = Path(__file__).resolve().parents[1] / "configs" / "deploy_cpu.json"
 # the deploy recipe's policy fields that change inference (its training flags do not)
-DEPLOY_FIELDS = ("image_size", "flow_image_size", "closed_loop", "progress_features", "prediction_type",
+DEPLOY_FIELDS = ("image_size", "flow_image_size", "closed_loop", "use_obs_vision", "progress_features", "prediction_type",
                  "num_inference_steps", "timestep_spacing", "inference_dtype", "encoder_dtype")
 ONE_STEP = {"num_inference_steps": 1, "prediction_type": "sample", "timestep_spacing": "trailing"}
 INSTRUCTION = "walk toward the table"  # what the checkpoint rows' preprocessor tokenises every step
@@ -412,16 +412,22 @@ def _commands_row(label: str | Callable[[Bench], str], make: Callable[[Bench], F
     return measure
 
 
-def _deploy_label(b: Bench) -> str:
-    cfg = b.deploy().config
+def _deploy_label(b: Bench, **overrides) -> str:
+    cfg = b.deploy(**overrides).config
     return (f"deploy preset: {cfg.model_preset} DiT, DINOv2-small-sized at {cfg.image_size} px, "
             f"{cfg.num_inference_steps}-step sampler, DiT {cfg.inference_dtype}, encoder {cfg.encoder_dtype}")
 
 
-def _deploy_step_row(closed_loop: bool):
+def _deploy_step_row(closed_loop: bool, **overrides):
     def measure(b: Bench) -> list[tuple]:
-        loop = "closed loop (live frame encoded every step)" if closed_loop else "open loop"
-        return [(f"{_deploy_label(b)}, {loop}", b.time_steps(b.deploy(closed_loop=closed_loop)))]
+        policy = b.deploy(closed_loop=closed_loop, **overrides)
+        if not closed_loop:
+            loop = "open loop"
+        elif policy.model.live_vision_used:
+            loop = "closed loop, DINOv2 on the live frame every step"
+        else:
+            loop = "closed loop, live frame through the flow CNN and thumbnails"
+        return [(f"{_deploy_label(b, **overrides)}, {loop}", b.time_steps(policy))]
     return measure
 
 
@@ -437,7 +443,7 @@ def _policy_step_row(closed_loop: bool):
         policy.reset()
         step()  # the episode's first step encodes the reference
         ms = _mean_ms(step, b.steps, b.dev)
-        what = "closed loop (live frame encoded every step)" if closed_loop else "open loop (cached reference features)"
+        what = "closed loop (a live frame every step)" if closed_loop else "open loop (cached reference features)"
         return [(f"checkpoint, {what}, pre/post-processors included", ms)]
     return measure
 
@@ -487,6 +493,8 @@ ROWS: list[Row] = [
                   closed_loop=True, **ONE_STEP, **SMALL)),
     Row("deploy-open", "step", "the deploy preset (configs/deploy_cpu.json), open loop", _deploy_step_row(False)),
     Row("deploy-closed", "step", "the deploy preset (configs/deploy_cpu.json), closed loop", _deploy_step_row(True)),
+    Row("deploy-closed-live-dinov2", "step", "the deploy preset with DINOv2 on the live frame (use_obs_vision)",
+        _deploy_step_row(True, use_obs_vision=True)),
     Row("diffusion", "step", "LeRobot's diffusion policy as the study trains it", _diffusion_row),
     Row("policy-open", "step", "--policy: open loop, as deployed", _policy_step_row(False), needs="policy"),
     Row("policy-closed", "step", "--policy: closed loop, as deployed", _policy_step_row(True), needs="policy"),

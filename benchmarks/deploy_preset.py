@@ -1,7 +1,7 @@
 """The CPU deploy preset against the study's configuration: SR at equal training budget, from lerobot-eval.
 
     python benchmarks/deploy_preset.py --study outputs/demo/train/checkpoints/last/pretrained_model \\
-        --out outputs/deploy [--modes closed,open] [--parallel-evals 2]
+        --out outputs/deploy [--modes closed,open] [--variant live_dinov2=use_obs_vision:true] [--parallel-evals 2]
 
 `--study` is a trained FlowDiT checkpoint (the configuration the studies train). The deploy preset is
 trained from the study's own saved `train_config.json` (same dataset episodes, steps, batch size,
@@ -10,8 +10,9 @@ changed: its image size, 1-step sampler (`prediction_type=sample`, `trailing`), 
 encoder. The encoders stay the study's own (offline, random weights here), so the SR difference is the
 preset's, not a backbone's: `bench_flowdit.py --rows deploy-closed` times it with the DINOv2-small
 architecture the recipe downloads. Both checkpoints are evaluated on all G1 val and test tasks with
-expert rehearsals as references, each as it is configured to run. Resumable; writes `deploy.json` and
-`deploy.md`.
+expert rehearsals as references, each as it is configured to run. A `--variant NAME=FIELD:VALUE,...` is
+the deploy preset with those policy fields changed, trained and evaluated the same way. Resumable; writes
+`deploy.json` and `deploy.md`.
 """
 
 from __future__ import annotations
@@ -27,9 +28,27 @@ from benchmarks.bench_flowdit import DEPLOY_RECIPE, deploy_settings
 from benchmarks.learning_curve import MODES, Study, eval_checkpoint, train_to
 
 
-def deploy_train_args(study: Path) -> tuple[list[str], int]:
-    """lerobot-train flags that retrain the study's run with the deploy preset's inference fields, and its steps."""
+def parse_variant(text: str) -> tuple[str, dict]:
+    """'NAME=FIELD:VALUE,...' -> (NAME, {FIELD: VALUE}), values read as JSON where they parse (true, 98)."""
+    name, _, fields = text.partition("=")
+    pairs = [f.split(":", 1) for f in fields.split(",") if f]
+    if not name.isidentifier() or not pairs or any(len(p) != 2 or not p[0] for p in pairs):
+        raise ValueError(f"--variant {text!r}: write NAME=FIELD:VALUE[,FIELD:VALUE...], e.g. live_dinov2=use_obs_vision:true")
+
+    def value(v: str):
+        try:
+            return json.loads(v)
+        except json.JSONDecodeError:
+            return v
+
+    return name, {k: value(v) for k, v in pairs}
+
+
+def deploy_train_args(study: Path, overrides: dict | None = None) -> tuple[list[str], int]:
+    """lerobot-train flags that retrain the study's run with the deploy preset's inference fields (and
+    `overrides`), and its steps."""
     preset, settings = deploy_settings("cpu")
+    settings = {**settings, **(overrides or {})}
     saved = json.loads((study / "train_config.json").read_text())
     if saved["policy"]["model_preset"] != preset:
         raise ValueError(f"the study at {study} uses model_preset={saved['policy']['model_preset']!r} and "
@@ -53,8 +72,9 @@ def _table(rows: dict[str, dict]) -> str:
 
 
 def _label(config: dict) -> str:
+    live = "DINOv2 + flow CNN" if config["use_obs_vision"] else "flow CNN + thumbnails"
     return (f"{config['model_preset']} DiT, vision at {config['image_size']} px ({config['encoder_dtype']}), "
-            f"{config['num_inference_steps']}-step sampler, DiT {config['inference_dtype']}")
+            f"{config['num_inference_steps']}-step sampler, DiT {config['inference_dtype']}, live frame: {live}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -64,7 +84,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--modes", default="closed", help="execution modes to evaluate: closed, open or both")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--parallel-evals", type=int, default=2)
+    ap.add_argument("--variant", action="append", default=[], metavar="NAME=FIELD:VALUE,...",
+                    help="also train and evaluate the deploy preset with these policy fields changed")
     a = ap.parse_args(argv)
+    try:
+        variants = dict(parse_variant(v) for v in a.variant)
+    except ValueError as err:
+        ap.error(str(err))
     modes = tuple(m for m in a.modes.split(",") if m)
     if set(modes) - set(MODES):
         ap.error(f"--modes {a.modes!r}: choose from {', '.join(MODES)}")
@@ -72,14 +98,16 @@ def main(argv: list[str] | None = None) -> int:
     if not (study_ckpt / "train_config.json").is_file():
         ap.error(f"{study_ckpt} has no train_config.json; pass a lerobot-train checkpoint's pretrained_model folder")
     out.mkdir(parents=True, exist_ok=True)
-    flags, steps = deploy_train_args(study_ckpt)
+    _, steps = deploy_train_args(study_ckpt)
     study = Study(out, json.loads((study_ckpt / "train_config.json").read_text())["batch_size"], steps, (),
                   a.device, max(1, a.parallel_evals))
-    deploy_ckpt = train_to(study, out / "runs" / "deploy", steps, flags, out / "logs" / "train_deploy.log", start=())
-    rows = {}
-    for name, ckpt in (("study", study_ckpt), ("deploy", deploy_ckpt)):
-        config = json.loads((ckpt / "config.json").read_text())
-        label = f"{'study' if name == 'study' else 'deploy preset'}: {_label(config)}"
+    rows = {"study": {"label": f"study: {_label(json.loads((study_ckpt / 'config.json').read_text()))}",
+                      "checkpoint": str(study_ckpt), "eval": eval_checkpoint(study, "study", study_ckpt, modes)}}
+    for name, overrides in {"deploy": {}, **variants}.items():
+        flags, _ = deploy_train_args(study_ckpt, overrides)
+        ckpt = train_to(study, out / "runs" / name, steps, flags, out / "logs" / f"train_{name}.log", start=())
+        changed = "".join(f", {k}={v}" for k, v in overrides.items())
+        label = f"deploy preset{changed}: {_label(json.loads((ckpt / 'config.json').read_text()))}"
         rows[name] = {"label": label, "checkpoint": str(ckpt), "eval": eval_checkpoint(study, name, ckpt, modes)}
         (out / "deploy.json").write_text(json.dumps(rows, indent=2))
     table = _table(rows)

@@ -70,7 +70,7 @@ class ReferenceFeatures:
 class LiveFeatures:
     """What closed loop needs from the live frame: DINOv2 features, flow-resolution pixels, a place descriptor."""
 
-    vision: Tensor  # (B, Dv)
+    vision: Tensor | None  # (B, Dv); None where nothing reads it (`FlowDiTModel.live_vision_used`)
     small: Tensor  # (B, 3, f, f)
     thumbs: Tensor  # (B, Dth)
     band: Tensor  # (B, h, w)
@@ -159,10 +159,17 @@ class FlowDiTModel(nn.Module):
     def encode_live(self, batch: dict[str, Tensor]) -> Tensor:
         return self.encoders.encode_images(self.live_frame(batch))  # (B, Dv)
 
+    @property
+    def live_vision_used(self) -> bool:
+        """Whether anything reads DINOv2 on the live frame: the condition's observation part, or the tracker.
+        Without it (`use_obs_vision=false`, `progress_features=thumbnail`) closed loop follows the live view
+        through the flow CNN's registration pair, the thumbnails and the servo alone, and skips the encoder."""
+        return self.config.use_obs_vision or self.config.progress_features == "vision"
+
     def encode_live_features(self, batch: dict[str, Tensor]) -> LiveFeatures:
         frame = self.live_frame(batch)
-        return LiveFeatures(self.encoders.encode_images(frame), self._flow_frames(frame), thumbnail_descriptor(frame),
-                            image_band(frame))
+        vision = self.encoders.encode_images(frame) if self.live_vision_used else None
+        return LiveFeatures(vision, self._flow_frames(frame), thumbnail_descriptor(frame), image_band(frame))
 
     def condition_from_window(self, batch: dict[str, Tensor]) -> Tensor:
         """Condition from a dataset batch whose reference window is (B, K, 3, S, S)."""
@@ -195,7 +202,7 @@ class FlowDiTModel(nn.Module):
             window = self._window(batch)
             vision = self.encoders.encode_images(window)  # (B, K, Dv)
             language = self.encode_language(batch)
-            obs = self.encode_live(batch) if cfg.closed_loop else vision[:, self.now]
+            obs = self.encode_live(batch) if cfg.closed_loop and cfg.use_obs_vision else vision[:, self.now]
         live = self._flow_frames(self.live_frame(batch)) if cfg.closed_loop and cfg.live_flow else None
         flow = self.flow(self._flow_frames(window), live, self.now)  # (B, flow_dim)
         return vision.mean(dim=1), flow, obs, language

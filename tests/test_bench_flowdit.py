@@ -43,9 +43,10 @@ def test_bench_prints_the_requested_rows_with_finite_numbers(tiny_backbones, tmp
         "closed-112px": "closed loop, 1-step sampler, fp32, DINOv2 at 112 px (trained so)",
         "flops": "fp32, 224 px", "error-encoder-int8": "vision encoder int8",
         "commands-112px": "1-step sampler, DINOv2 at 112 px (trained so)",
-        "deploy-closed": f"{DEPLOY}, closed loop (live frame encoded every step)", "deploy-commands": DEPLOY,
+        "deploy-closed": f"{DEPLOY}, closed loop, live frame through the flow CNN and thumbnails",
+        "deploy-commands": DEPLOY,
         "policy-open": "checkpoint, open loop (cached reference features), pre/post-processors included",
-        "policy-closed": "checkpoint, closed loop (live frame encoded every step), pre/post-processors included",
+        "policy-closed": "checkpoint, closed loop (a live frame every step), pre/post-processors included",
         "policy-commands": "checkpoint (9 commands), pre/post-processors included",
     }
     assert set(rows) == {*labels.values(), "fp32, 112 px"}, out

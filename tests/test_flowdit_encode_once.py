@@ -45,6 +45,34 @@ def test_closed_loop_encodes_the_live_frame_once_per_step(tiny_backbones, monkey
         assert calls == [1], (step, calls)
 
 
+def test_closed_loop_without_live_vision_never_encodes_the_live_frame(tiny_backbones, monkeypatch):
+    """use_obs_vision=false with the thumbnail tracker (the deploy preset): the live frame reaches the policy
+    through the registration pair, the thumbnails and the servo; the commands still follow the live view."""
+    torch.manual_seed(0)
+    cfg = tiny_config(tiny_backbones, closed_loop=True, live_flow=True, track_progress=True, servo_gain=1.0,
+                      progress_features="thumbnail", use_obs_vision=False, encoder_batch_size=8)
+    policy = FlowDiTPolicy(cfg).eval()
+    with torch.no_grad():  # off the zero init, so that the condition reaches the actions
+        for param in policy.parameters():
+            param.add_(0.02 * torch.randn_like(param))
+    assert not policy.model.live_vision_used
+    batch = _env_batch(policy, length=20, padded=20)
+    calls = _count_vision_calls(policy, monkeypatch)
+    policy.reset()
+    noise = torch.randn(1, cfg.horizon, 3)
+    first = policy.select_action(batch, noise=noise)
+    assert calls == [8, 8, 4]  # the reference only
+    calls.clear()
+    moved = policy.select_action({**batch, schema.LIVE_IMAGE: torch.rand(1, 3, 224, 224)}, noise=noise)
+    assert calls == [] and torch.isfinite(moved).all()
+    policy.reset()
+    again = policy.select_action(batch, noise=noise)
+    assert torch.equal(first, again)
+    policy.reset()  # another live view: another condition (the registration pair), so other commands
+    other = policy.select_action({**batch, schema.LIVE_IMAGE: torch.rand(1, 3, 224, 224)}, noise=noise)
+    assert not torch.allclose(first, other)
+
+
 def test_open_loop_step_encodes_nothing_after_the_first(tiny_backbones, monkeypatch):
     torch.manual_seed(0)
     policy = FlowDiTPolicy(tiny_config(tiny_backbones)).eval()
