@@ -62,7 +62,7 @@ def _table(rows: dict[str, dict]) -> str:
     lines = ["| configuration | split | mode | SR (%) | SR vs study | DA (%) | ATE (m) | episodes |",
              "|---|---|---|---:|---:|---:|---:|---:|"]
     study = rows["study"]["eval"]
-    for name, row in rows.items():
+    for row in rows.values():
         for key, suites in row["eval"].items():
             split, mode = key.split("/")
             total, ref = suites["g1/all"], study[key]["g1/all"]
