@@ -57,14 +57,6 @@ class ReferenceFeatures:
     thumbs: Tensor
     bands: Tensor
 
-    def rows(self, index: Tensor) -> "ReferenceFeatures":
-        """The features of the batch rows `index` (repeats allowed)."""
-        return ReferenceFeatures(
-            vision=self.vision[index], pairs={g: p[index] for g, p in self.pairs.items()},
-            length=self.length[index], language=self.language[index], small=self.small[index],
-            thumbs=self.thumbs[index], bands=self.bands[index],
-        )
-
 
 @dataclass
 class LiveFeatures:
@@ -247,16 +239,18 @@ class FlowDiTModel(nn.Module):
                                  thumbs=thumbnail_descriptor(frames), bands=image_band(frames))
 
     def condition_at(self, ref: ReferenceFeatures, position: Tensor, obs_vision: Tensor | None,
-                     live_small: Tensor | None = None) -> Tensor:
-        """Condition for the reference window starting at `position` (B,) along the cached video.
+                     live_small: Tensor | None = None, rows: Tensor | None = None) -> Tensor:
+        """Condition for the reference window starting at `position` (N,) along the cached video.
 
         `obs_vision` / `live_small`: the live frame's DINOv2 features and flow-resolution pixels (closed
-        loop); without them the reference's own frame at `position` stands in (open loop).
+        loop); without them the reference's own frame at `position` stands in (open loop). `rows` (N,):
+        the reference (batch row of `ref`) of each condition, repeats allowed; by default row i for i.
         """
+        if rows is None:
+            rows = torch.arange(position.shape[0], device=position.device)
         offsets = torch.tensor(self.config.reference_offsets, device=position.device)
         # clamped to the video like a dataset window to its episode
-        idx = (position[:, None] + offsets[None]).clamp(min=0).minimum((ref.length - 1)[:, None])  # (B, K)
-        rows = torch.arange(idx.shape[0], device=idx.device)
+        idx = (position[:, None] + offsets[None]).clamp(min=0).minimum((ref.length[rows] - 1)[:, None])  # (N, K)
         vision = ref.vision[rows[:, None], idx]  # (B, K, Dv)
         pairs = []
         for k, (a, b) in enumerate(zip(self.config.reference_offsets[:-1], self.config.reference_offsets[1:], strict=True)):
@@ -271,7 +265,7 @@ class FlowDiTModel(nn.Module):
         if self.flow.registration is not None:
             registration = (ref.pairs[0][rows, now] if live_small is None or not self.config.use_registration
                             else self.flow.pair_features(live_small, ref.small[rows, now]))
-        return self.assemble(vision.mean(dim=1), self.flow.pool(pair_feats, registration), obs, ref.language)
+        return self.assemble(vision.mean(dim=1), self.flow.pool(pair_feats, registration), obs, ref.language[rows])
 
     # ---- diffusion -----------------------------------------------------------------------------
     def compute_loss(self, batch: dict[str, Tensor]) -> Tensor:
@@ -481,7 +475,7 @@ class FlowDiTPolicy(PreTrainedPolicy):
         rows = torch.arange(b, device=positions.device).repeat_interleave(t)
         firsts = []
         for sl in torch.arange(b * t, device=positions.device).split(chunk):
-            cond = self.model.condition_at(ref.rows(rows[sl]), positions[sl], None)
+            cond = self.model.condition_at(ref, positions[sl], None, rows=rows[sl])
             firsts.append(self.model.sample(cond)[:, 0])
         plan = torch.cat(firsts).view(b, t, -1)  # (B, T, A)
         executed = torch.stack([self.postprocess(plan[:, i]) for i in range(t)], dim=1)

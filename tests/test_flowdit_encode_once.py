@@ -109,6 +109,6 @@ def test_padding_past_the_reference_is_not_encoded(tiny_backbones, monkeypatch):
     assert calls == [8, 4] and ref.vision.shape[1] == 30
     short = policy.model.encode_reference(exact[schema.REFERENCE_VIDEO], exact[schema.REFERENCE_LENGTH], language)
     positions = torch.arange(30)
-    got = policy.model.condition_at(ref.rows(torch.zeros(30, dtype=torch.long)), positions, None)
-    want = policy.model.condition_at(short.rows(torch.zeros(30, dtype=torch.long)), positions, None)
+    got = policy.model.condition_at(ref, positions, None, rows=torch.zeros(30, dtype=torch.long))
+    want = policy.model.condition_at(short, positions, None, rows=torch.zeros(30, dtype=torch.long))
     assert torch.allclose(got, want, atol=1e-5)
