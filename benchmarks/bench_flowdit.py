@@ -468,7 +468,7 @@ SMALL = {"image_size": SMALL_IMAGE}  # a policy trained so (feature cache at tha
 ROWS: list[Row] = [
     Row("open-fp32", "step", "open loop, fp32", _step_row("open loop, fp32")),
     Row("open-bf16", "step", "open loop, DiT stored in bf16",
-        _step_row("open loop, DiT stored in bf16", inference_dtype="bfloat16")),
+        _step_row("open loop, DiT stored in bf16", inference_dtype="bfloat16"), needs="bf16"),
     Row("open-int8", "step", "open loop, DiT int8", _step_row(
         "open loop, DiT int8 (dynamic quantization)", inference_dtype="int8"), needs="cpu"),
     Row("open-compile", "step", "open loop, torch.compile'd sampler (compiles for minutes on a CPU)",
@@ -517,7 +517,8 @@ ROWS: list[Row] = [
         _commands_row(lambda b: f"1-step sampler, vision encoder {b.low}",
                       lambda b: b.make(**ONE_STEP, encoder_dtype=b.low)), default=False),
     Row("commands-112px", "commands", f"T commands, 1-step sampler, DINOv2 at {SMALL_IMAGE} px",
-        _commands_row(f"1-step sampler, DINOv2 at {SMALL_IMAGE} px (trained so)", lambda b: b.make(**ONE_STEP, **SMALL))),
+        _commands_row(f"1-step sampler, DINOv2 at {SMALL_IMAGE} px (trained so)", lambda b: b.make(**ONE_STEP, **SMALL)),
+        default=False),
     Row("deploy-commands", "commands", "T commands, the deploy preset (configs/deploy_cpu.json)",
         _commands_row(_deploy_label, lambda b: b.deploy(closed_loop=False))),
     Row("policy-commands", "commands", "--policy: T commands as `action-agent run` makes them",
@@ -602,7 +603,7 @@ def _header(b: Bench, rows: list[Row]) -> str:
         line += (f"; {args.preset}-size DiT, 10 DDIM steps unless a row says otherwise, encoders "
                  f"{args.vision_backbone or 'DINOv2-base-sized'} / {args.text_encoder or 'CLIP-B-sized'}")
         if not (native_bf16(b.dev) or args.all_precisions):
-            line += "; no bf16 vision encoder rows by default: bf16 is emulated here (--all-precisions times them)"
+            line += "; no bf16 DiT or vision encoder rows by default: bf16 is emulated here (--all-precisions times them)"
     if args.policy:
         from lerobot.configs.policies import PreTrainedConfig
 

@@ -79,10 +79,9 @@ def test_the_slow_rows_are_opt_in_and_listed_in_help(capsys):
     args = argparse.Namespace(rows=None, policy=None, device="cpu", all_precisions=False, no_compile=False)
     defaults = {r.name for r in bench_flowdit.select_rows(argparse.ArgumentParser(), args)}
     for slow in ("open-no-cache", "open-compile", "commands-fp32", "commands-1step", "commands-1step-low",
-                 "profile-dinov2", "profile-dit"):
+                 "commands-112px", "profile-dinov2", "profile-dit"):
         assert slow not in defaults
-    assert {"open-fp32", "closed-fp32", "closed-fastest", "commands-112px", "deploy-open", "deploy-closed",
-            "deploy-commands"} <= defaults
+    assert {"open-fp32", "closed-fp32", "closed-fastest", "deploy-open", "deploy-closed", "deploy-commands"} <= defaults
     assert not any(name.startswith("policy-") for name in defaults)
     with pytest.raises(SystemExit):
         bench_flowdit.main(["--help"])

@@ -112,3 +112,22 @@ def test_padding_past_the_reference_is_not_encoded(tiny_backbones, monkeypatch):
     got = policy.model.condition_at(ref, positions, None, rows=torch.zeros(30, dtype=torch.long))
     want = policy.model.condition_at(short, positions, None, rows=torch.zeros(30, dtype=torch.long))
     assert torch.allclose(got, want, atol=1e-5)
+
+
+def test_batched_open_loop_commands_are_the_step_by_step_ones(tiny_backbones):
+    """open_loop_commands samples every step of every reference in one batch; each row's commands are those
+    select_action executes step by step on that reference alone (deterministic sampler)."""
+    torch.manual_seed(0)
+    policy = FlowDiTPolicy(tiny_config(tiny_backbones, inference_noise_scale=0.0, ema_alpha=0.3)).eval()
+    with torch.no_grad():
+        for param in policy.parameters():
+            param.add_(0.02 * torch.randn_like(param))
+    first, second = _env_batch(policy, length=9, padded=9), _env_batch(policy, length=9, padded=9)
+    second[schema.REFERENCE_VIDEO] = second[schema.REFERENCE_VIDEO].flip(1)  # another route
+    pair = {k: torch.cat([first[k], second[k]]) for k in first}
+    batched = policy.open_loop_commands(pair, chunk=4)  # chunks that straddle the two references
+    assert batched.shape == (2, 9, 3) and not torch.allclose(batched[0], batched[1])
+    for row, single in enumerate((first, second)):
+        policy.reset()
+        stepped = torch.stack([policy.select_action(single)[0] for _ in range(9)])
+        assert torch.allclose(batched[row], stepped, atol=1e-5), row
