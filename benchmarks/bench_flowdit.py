@@ -372,6 +372,35 @@ def _profile_dit(b: Bench) -> list[tuple]:
             ("DiT fp32, the 1-step sampler", _mean_ms(lambda: one_step.sample(cond, noise), 10, b.dev))]
 
 
+def _profile_deploy(b: Bench) -> list[tuple]:
+    """The parts of the deploy preset's closed-loop step and of its T commands, each timed alone."""
+    policy = b.deploy(closed_loop=True)
+    model, obs = policy.model, b.obs_for(policy)
+    b.start_episode(policy)
+    ref, frame = policy._reference, model.live_frame(obs)
+    live = model.encode_live_features(obs)
+    position = torch.zeros_like(ref.length)
+    cond = model.condition_at(ref, position, live.vision, live.small)
+    batch = frame.expand(model.encoders.batch_size, -1, -1, -1).contiguous()
+    rows = [
+        ("deploy step: live frame to flow resolution, thumbnail, servo band",
+         _mean_ms(lambda: model.encode_live_features(obs), 10, b.dev)),
+        ("deploy step: condition (tracker, registration pair through the flow CNN, window lookup)",
+         _mean_ms(lambda: model.condition_at(ref, policy._position_for(ref, live), live.vision, live.small), 10, b.dev)),
+        (f"deploy step: DiT, {policy.config.num_inference_steps}-step sampler, {policy.config.inference_dtype}",
+         _mean_ms(lambda: model.sample(cond), 10, b.dev)),
+        (f"deploy: DINOv2-small-sized {policy.config.encoder_dtype} on one frame (what use_obs_vision adds a step)",
+         _mean_ms(lambda: model.encoders.encode_images(frame), 5, b.dev)),
+        (f"deploy T commands: DINOv2-small-sized {policy.config.encoder_dtype}, per frame in a batch of "
+         f"{model.encoders.batch_size}", _mean_ms(lambda: model.encoders.encode_images(batch), 2, b.dev, 1)
+         / model.encoders.batch_size),
+    ]
+    small = model._flow_frames(batch)
+    rows.append((f"deploy T commands: flow CNN, per frame pair in a batch of {model.encoders.batch_size}",
+                 _mean_ms(lambda: model.flow.pair_features(small, small), 2, b.dev, 1) / model.encoders.batch_size))
+    return rows
+
+
 def _flops_row(b: Bench) -> list[tuple]:
     out = []
     for size in (224, SMALL_IMAGE):
@@ -501,6 +530,8 @@ ROWS: list[Row] = [
     Row("profile-dinov2", "profile", "DINOv2 per frame, alone and in a batch of 16, per precision",
         _profile_dinov2, default=False),
     Row("profile-dit", "profile", "the DiT's 10-step and 1-step samplers alone", _profile_dit, default=False),
+    Row("profile-deploy", "profile", "the parts of the deploy preset's closed-loop step and T commands",
+        _profile_deploy),
     Row("flops", "flops", f"DINOv2 GFLOP and GFLOP/s per frame at 224 and {SMALL_IMAGE} px", _flops_row),
     Row("error-dit-bf16", "errors", "bf16 DiT against fp32", _error_row("DiT bf16", "open", inference_dtype="bfloat16")),
     Row("error-dit-int8", "errors", "int8 DiT against fp32", _error_row("DiT int8", "open", inference_dtype="int8"),

@@ -99,3 +99,12 @@ def test_deploy_settings_are_the_recipes_inference_fields():
     _, gpu = bench_flowdit.deploy_settings("cuda")  # dynamic int8 is CPU-only: a GPU runs the preset in bf16
     assert gpu["inference_dtype"] == gpu["encoder_dtype"] == "bfloat16"
     FlowDiTConfig(**{k: v for k, v in policy.items() if k != "type"})  # the recipe is a valid config
+
+
+def test_deploy_profile_times_each_part(tiny_backbones, capsys):
+    _, text = tiny_backbones
+    assert bench_flowdit.main(["--rows", "profile-deploy", "--text-encoder", str(text), "--frames", "9",
+                               "--device", "cpu"]) == 0
+    rows = _table_rows(capsys.readouterr().out)
+    assert len(rows) == 6 and all(label.startswith("deploy") for label in rows)
+    assert all(math.isfinite(float(cells[0])) and float(cells[0]) > 0 for cells in rows.values())
