@@ -7,7 +7,7 @@ import json
 import pytest
 
 from benchmarks import deploy_preset
-from benchmarks.bench_flowdit import deploy_settings
+from benchmarks.bench_flowdit import DEPLOY_RECIPE, deploy_settings
 
 
 def _study(tmp_path, preset: str = "small"):
@@ -45,3 +45,20 @@ def test_variants_parse(text, expected):
 def test_malformed_variants_name_the_form(text):
     with pytest.raises(ValueError, match="NAME=FIELD:VALUE"):
         deploy_preset.parse_variant(text)
+
+
+@pytest.mark.parametrize("recipe", ["deploy_cpu.json", "pretrain_recon.json", "finetune_g1.json"])
+def test_training_recipes_parse_as_lerobot_train_configs(recipe):
+    """What `lerobot-train --config_path=configs/RECIPE` reads: a FlowDiT policy with the recipe's fields."""
+    import draccus
+    from lerobot.configs.train import TrainPipelineConfig
+
+    import lerobot_policy_flowdit  # noqa: F401  (registers the flowdit policy type)
+    from lerobot_flowdit.configuration_flowdit import FlowDiTConfig
+
+    path = DEPLOY_RECIPE.parent / recipe
+    cfg = draccus.parse(TrainPipelineConfig, config_path=str(path), args=[])
+    assert isinstance(cfg.policy, FlowDiTConfig)
+    for key, value in json.loads(path.read_text())["policy"].items():
+        if key not in ("type", "pretrained_path"):
+            assert getattr(cfg.policy, key) == value, key
