@@ -7,7 +7,7 @@
 trained from the study's own saved `train_config.json` (same dataset episodes, steps, batch size,
 learning-rate schedule, seed and encoders) with only the inference fields of `configs/deploy_cpu.json`
 changed: its image size, 1-step sampler (`prediction_type=sample`, `trailing`), int8 DiT and vision
-encoder. The encoders stay the study's own (offline, random weights here), so the SR difference is the
+encoder, and no encoder on the live frame (`use_obs_vision=false`). The encoders stay the study's own (offline, random weights here), so the SR difference is the
 preset's, not a backbone's: `bench_flowdit.py --rows deploy-closed` times it with the DINOv2-small
 architecture the recipe downloads. Both checkpoints are evaluated on all G1 val and test tasks with
 expert rehearsals as references, each as it is configured to run. A `--variant NAME=FIELD:VALUE,...` is
