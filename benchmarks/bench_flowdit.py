@@ -11,6 +11,9 @@ with DINOv2-base / CLIP-B-sized frozen encoders (random weights of the real arch
     with the int8 DiT; the same step re-encoding the reference every step (no cache);
   * the closed-loop step (cached reference + DINOv2 on the live frame) with the vision encoder in fp32,
     bf16 (where the hardware has bf16, or with --all-precisions) and int8, and the fastest combination;
+  * the CPU deploy preset (configs/deploy_cpu.json: DINOv2-small-sized encoder at 112 px on the reference
+    only, small DiT, 1-step sampler, int8; bf16 off the CPU) open and closed loop, with DINOv2 back on the
+    live frame, its T commands, and a profile of the parts of its step;
   * LeRobot's `diffusion` policy as the study trains it (report.train_baseline), timed the same way;
   * a T-frame reference video to T commands (batched `open_loop_commands`, encoding included);
   * a profile of the parts (DINOv2 per frame, one DiT denoising step), DINOv2's FLOPs, and the error of
