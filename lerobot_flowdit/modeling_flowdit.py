@@ -251,14 +251,14 @@ class FlowDiTModel(nn.Module):
         offsets = torch.tensor(self.config.reference_offsets, device=position.device)
         # clamped to the video like a dataset window to its episode
         idx = (position[:, None] + offsets[None]).clamp(min=0).minimum((ref.length[rows] - 1)[:, None])  # (N, K)
-        vision = ref.vision[rows[:, None], idx]  # (B, K, Dv)
+        vision = ref.vision[rows[:, None], idx]  # (N, K, Dv)
         pairs = []
         for k, (a, b) in enumerate(zip(self.config.reference_offsets[:-1], self.config.reference_offsets[1:], strict=True)):
             if a >= 0:  # precomputed once per episode: (frame i, frame min(i + gap, length - 1))
                 pairs.append(ref.pairs[b - a][rows, idx[:, k]])
             else:
                 pairs.append(self.flow.pair_features(ref.small[rows, idx[:, k]], ref.small[rows, idx[:, k + 1]]))
-        pair_feats = torch.stack(pairs, dim=1)  # (B, K-1, Dp)
+        pair_feats = torch.stack(pairs, dim=1)  # (N, K-1, Dp)
         now = idx[:, self.now]
         obs = vision[:, self.now] if obs_vision is None else obs_vision
         registration = None
