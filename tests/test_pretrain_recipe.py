@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from safetensors.torch import load_file
 
@@ -65,3 +66,61 @@ def test_pretrain_on_the_corpus_then_fine_tune_on_g1_with_the_shipped_configs(ti
         stat = k.split(".", 1)[1]
         if stat in g1_meta:
             assert g1_stats[k].tolist() == pytest.approx(g1_meta[stat], rel=1e-4, abs=1e-6)
+
+
+@pytest.mark.slow
+def test_the_hub_layout_copy_converts_and_trains_like_the_hdf5_files(tiny_backbones, tmp_path):
+    from lerobot.datasets import LeRobotDataset
+
+    from actionnav.datasets import recon_hub, sim_recon_hub
+
+    src = tmp_path / "hdf5"
+    build_corpus(src, episodes=2, workers=0, legs=1, image_size=64)
+    limits = ["--vx-max", "0.8", "--omega-max", "1.5"]
+    assert convert_recon.main(["--src", str(src), "--out", str(tmp_path / "files"), *limits]) == 0
+    assert sim_recon_hub.write_hub_copy(src, tmp_path / "hub") == 2
+    with pytest.raises(FileExistsError, match="remove it or pass another --out"):
+        sim_recon_hub.write_hub_copy(src, tmp_path / "hub")
+    assert recon_hub.main(["--src", str(tmp_path / "hub"), "--out", str(tmp_path / "from_hub"), *limits]) == 0
+    files = LeRobotDataset("local/recon", root=tmp_path / "files", video_backend="pyav")
+    hub = LeRobotDataset("local/recon_hub", root=tmp_path / "from_hub", video_backend="pyav")
+    shapes = lambda ds: {k: tuple(v["shape"]) for k, v in ds.meta.features.items()}  # noqa: E731
+    assert shapes(hub) == shapes(files) and hub.fps == files.fps and hub.num_episodes == files.num_episodes
+    # commands (the files) and velocities from the 3 Hz poses (the Hub path) describe the same drive
+    mean = lambda ds: np.mean([ds.hf_dataset[i]["action"].numpy() for i in range(ds.num_frames)], axis=0)  # noqa: E731
+    assert mean(files)[0] > 0.2  # the runs drive forward
+    np.testing.assert_allclose(mean(hub), mean(files), atol=0.06)
+    vision, text = tiny_backbones
+    _train("pretrain_recon.json", tmp_path / "pretrain",
+           [f"--policy.vision_backbone={vision}", f"--policy.text_encoder={text}",
+            f"--dataset.root={tmp_path / 'from_hub'}", "--dataset.repo_id=local/recon_hub"])
+
+
+def _summary(sr: float) -> dict:
+    return {"g1/all": {"SR": sr, "DA": 50.0, "ATE_m": 0.5}, "g1/turning": {"SR": sr}}
+
+
+def test_recipe_tables_put_each_policy_in_its_row_and_mark_what_is_missing():
+    from benchmarks.pretrain_recipe import _axis_table, _table
+
+    policies = {"scratch_162": {"label": "scratch", "g1_episodes": 162, "eval": {"val/closed": _summary(40.0)}},
+                "finetune_162": {"label": "fine-tuned", "g1_episodes": 162, "eval": {"val/closed": _summary(55.0)}},
+                "finetune_81": {"label": "fine-tuned", "g1_episodes": 81, "eval": {"val/closed": _summary(45.0)}},
+                "pretrain_only": {"label": "zero-shot", "g1_episodes": 0, "eval": {"val/closed": _summary(5.0)}}}
+    rows = _table(policies).splitlines()
+    assert len(rows) == 2 + 4 and "| zero-shot | 0 | val | closed | 5.0 |" in rows[-1]
+    axis = _axis_table(policies, [162, 81, 41]).splitlines()
+    assert axis[0].count("val/closed") == 2
+    assert axis[2:] == ["| 162 | 40.0 | 55.0 |", "| 81 | - | 45.0 |", "| 41 | - | - |"]
+
+
+@pytest.mark.parametrize("flags, message", [(["--g1-episodes", "162,x"], "episode counts such as"),
+                                            (["--modes", "sideways"], "choose from"),
+                                            (["--axis-splits", "train"], "choose from"),
+                                            (["--g1-episodes", "0"], "positive episode counts")])
+def test_recipe_refuses_bad_flags_before_building_anything(flags, message, tmp_path, capsys):
+    from benchmarks.pretrain_recipe import main
+
+    with pytest.raises(SystemExit):
+        main(["--out", str(tmp_path / "recipe"), *flags])
+    assert message in capsys.readouterr().err and not (tmp_path / "recipe").exists()
