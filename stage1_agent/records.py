@@ -59,6 +59,9 @@ class MotionPlan:
     end_heading_deg: float | None = None
     # A point (forward, left; start frame) the route passes first, e.g. where a look saw the goal from; None: none.
     via_m: tuple[float, float] | None = None
+    # Points (forward, left; start frame) where an earlier clip of the task was stopped, read from its pixels:
+    # the planner takes each for an obstacle, so the next route goes another way.
+    blocked_m: tuple[tuple[float, float], ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -66,6 +69,8 @@ class MotionPlan:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> MotionPlan:
         known = {k: data[k] for k in cls.__dataclass_fields__ if k in data}
+        if known.get("blocked_m"):
+            known["blocked_m"] = tuple((float(f), float(left)) for f, left in known["blocked_m"])
         return cls(**known)
 
     def with_(self, **changes: Any) -> MotionPlan:

@@ -117,6 +117,21 @@ def _measured_turn(p: Prompt, measurements: dict) -> Prompt | None:
 STALL_SHIFT_M = 0.6  # sideways step of the goal when the route to it stalled
 
 
+def _measured_block(p: Prompt, measurements: dict) -> Prompt | None:
+    """Add the point where the judge saw the clip stopped (`blocked_at`, read from its pixels) to the plan's
+    blocked points: the planner takes it for an obstacle, so the next route goes round it another way."""
+    point = measurements.get("blocked_at")
+    if not point or p.motion.goal_forward_m is None:
+        return None
+    blocked = (*p.motion.blocked_m, (round(float(point[0]), 3), round(float(point[1]), 3)))
+    return replace(p, motion=p.motion.with_(blocked_m=blocked),
+                   descriptors=_with_descriptor(p, "it takes another way round what blocked the last route"))
+
+
+def _unmeasured_block(p: Prompt, it: Intent) -> Prompt:
+    return p  # without the judge's stall point there is nothing to block; the loop's other edits remain
+
+
 def _shift_goal(side: float) -> Callable[[Prompt, Intent], Prompt]:
     """Move the planned goal sideways (perpendicular to the way there): a goal the route cannot reach
     (blocked, or hard against an obstacle) is approached from a freer line. After a shift to the other
@@ -270,6 +285,10 @@ CATALOGUE: tuple[Refinement, ...] = (
                repeatable=True, primable=False, measured=_measured_goal, applicable=_has_route),
     Refinement("shorter_path", ("PA",), ("scale_mismatch_long", "overshoot"), _scale_distance(0.75),
                repeatable=True, primable=False, measured=_measured_goal, applicable=_has_route),
+    # A stalled route first goes round what stopped it (the judge's stall point joins the map); moving the
+    # goal sideways only helps where the goal itself was set against the obstacle.
+    Refinement("route_around", ("PA",), ("route_stalled",), _unmeasured_block, repeatable=True, primable=False,
+               measured=_measured_block, applicable=_has_goal),
     Refinement("shift_goal_left", ("PA",), ("route_stalled",), _shift_goal(1.0), primable=False,
                applicable=_has_goal),
     Refinement("shift_goal_right", ("PA",), ("route_stalled",), _shift_goal(-1.0), primable=False,

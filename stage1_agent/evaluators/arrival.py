@@ -351,6 +351,28 @@ def plan_shortfall(video: Video, prompt: Prompt, intent: Intent, path: np.ndarra
     return max(0.0, float(np.linalg.norm(d)) - float(m.stop_distance_m or 0.0))
 
 
+BLOCK_AHEAD_M = 0.35  # what stopped a stalled clip lies this far past its body's edge along its last motion
+BLOCK_RUN_M = 0.5  # the last motion's direction: over this much of the path before the end
+
+
+def stall_block(video: Video, prompt: Prompt, intent: Intent, radius_m: float, path: np.ndarray | None = None,
+                shortfall: float | None = None) -> tuple[float, float] | None:
+    """Where (forward, left; start frame) the thing that stopped a stalled clip stands: just ahead of where
+    its camera path ends, along the way it was last moving; None unless the clip stalled (`plan_shortfall`
+    over STALL_M). Reads the same path `plan_shortfall` does: the pixels' own for a judge without facts."""
+    poses_raw = video.info.get("poses") if path is None else path
+    if shortfall is None or shortfall <= STALL_M or poses_raw is None or len(poses_raw) < 2:
+        return None
+    xy = _start_frame(np.asarray(poses_raw, dtype=np.float64))[:, :2]
+    run = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
+    back = xy[int(np.searchsorted(run, run[-1] - BLOCK_RUN_M, side="right")) - 1]
+    way = xy[-1] - back
+    if float(np.linalg.norm(way)) < 0.05:  # the clip never moved: nothing says which way it was blocked
+        return None
+    point = xy[-1] + way / np.linalg.norm(way) * (radius_m + BLOCK_AHEAD_M)
+    return round(float(point[0]), 3), round(float(point[1]), 3)
+
+
 def name_stall(modes: dict[str, float], shortfall: float | None) -> None:
     """Rename a miss of the landmark to `route_stalled` when the clip also stopped well short of its own
     plan (`plan_shortfall` > STALL_M): it did not fail on scale, its route was blocked on the way, so the

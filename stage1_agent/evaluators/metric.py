@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from stage1_agent.evaluators.arrival import FirstView, judge_arrival, name_stall, pixel_path, plan_shortfall
+from actionnav.envs.embodiments import get_embodiment
+from stage1_agent.evaluators.arrival import FirstView, judge_arrival, name_stall, pixel_path, plan_shortfall, stall_block
 from stage1_agent.failure_modes import BLOCKING, BY_NAME, PENALTY, Graded
 from stage1_agent.flow import YAW_SCALE, ClipMotion, measure_clip
 from stage1_agent.intent import Intent, parse_instruction
@@ -317,6 +318,9 @@ def _arrival(c: _Clip, modes: dict[str, float]) -> dict[str, Any]:
         m["arrival"] = arrival.note
     shortfall = plan_shortfall(c.video, c.prompt, c.intent, path=path)
     m["plan_shortfall_m"] = None if shortfall is None else round(shortfall, 3)
+    block = stall_block(c.video, c.prompt, c.intent, get_embodiment(c.task.embodiment).radius, path=path, shortfall=shortfall)
+    if block is not None:
+        m["blocked_at"] = list(block)
     name_stall(modes, shortfall)
     return m
 

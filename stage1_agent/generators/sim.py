@@ -54,14 +54,18 @@ class SimRehearsalGenerator:
     def oracle(self) -> bool:
         return self.world == "oracle" or self.goal == "oracle"
 
-    def known_map(self, nav_task: NavTask) -> KnownMap | None:
-        """inflate -> the grid the route is planned on; None: the planner's own (the whole true scene)."""
+    def known_map(self, nav_task: NavTask, blocked: tuple[tuple[float, float], ...] = ()) -> KnownMap | None:
+        """inflate -> the grid the route is planned on; None: the planner's own (the whole true scene).
+        `blocked` (start frame) are points earlier clips were stopped at: each joins the map as a disc."""
         if self.world == "oracle":
             return None
         key = str(nav_task.task_id)
         if key not in self._seen:
             self._seen = {key: first_view(nav_task)}
         view = self._seen[key]
+        if blocked:
+            discs = np.concatenate([_disc(_world(nav_task, b)) for b in blocked])
+            view = replace(view, points=np.concatenate([view.points, discs]))
         return lambda inflate: first_view_grid(nav_task, inflate, view=view)
 
     def planned_task(self, nav_task: NavTask, prompt: Prompt, known_map: KnownMap | None = None) -> NavTask:
@@ -101,7 +105,7 @@ class SimRehearsalGenerator:
         if task.sim_task is None:
             raise RuntimeError(f"the sim generator rehearses sim tasks only; {task.task_id} is a photo task")
         kwargs = self.planner_kwargs(prompt, seed)
-        known_map = self.known_map(task.sim_task)
+        known_map = self.known_map(task.sim_task, prompt.motion.blocked_m)
         planned = self.planned_task(task.sim_task, prompt, known_map)
         via = None if self.goal == "oracle" or prompt.motion.via_m is None else _world(task.sim_task, prompt.motion.via_m)
         commands = np.asarray(plan_route(planned, known_map=known_map, via=via, **kwargs), dtype=np.float32).reshape(-1, 3)
@@ -140,6 +144,16 @@ class OracleGoalRehearsalGenerator(SimRehearsalGenerator):
 
     def __init__(self, fps: int | None = None, hold_s: float = 1.0) -> None:
         super().__init__(fps=fps, hold_s=hold_s, world="oracle", goal="oracle")
+
+
+BLOCK_RADIUS_M = 0.3  # a blocked point stands for an obstacle this wide (a pallet's, a rack end's half width)
+
+
+def _disc(center: tuple[float, float], radius: float = BLOCK_RADIUS_M, step: float = 0.1) -> np.ndarray:
+    """(N, 2) points filling a disc: an obstacle the planner keeps its clearance from."""
+    r = np.arange(-radius, radius + 1e-9, step)
+    pts = np.stack(np.meshgrid(r, r), -1).reshape(-1, 2)
+    return np.asarray(center, np.float64)[None] + pts[np.hypot(pts[:, 0], pts[:, 1]) <= radius + 1e-9]
 
 
 def _world(nav_task: NavTask, offset: tuple[float, float]) -> tuple[float, float]:
