@@ -6,8 +6,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
-from stage1_agent.evaluators.arrival import judge_arrival, plan_shortfall
+from actionnav.envs.embodiments import get_embodiment
+from stage1_agent.evaluators.arrival import BLOCK_AHEAD_M, judge_arrival, plan_shortfall
 from stage1_agent.grounding import ground_plan
 from stage1_agent.targets import instruction_target, resolve_target
 from stage1_agent.intent import parse_instruction
@@ -99,7 +101,7 @@ def test_plan_shortfall_measures_the_clip_against_its_own_plan() -> None:
     assert plan_shortfall(_walk(2.0), prompt, parse_instruction("Turn left 90 degrees")) is None
 
 
-def test_stalled_route_is_named_and_only_sideways_shifts_address_it() -> None:
+def test_stalled_route_is_named_and_only_rerouting_edits_address_it() -> None:
     from stage1_agent.evaluators.metric import OracleMetricEvaluator  # a stall is read from the camera path
 
     task = Task("t", "Walk to the red marker and stop.", "g1")
@@ -109,7 +111,9 @@ def test_stalled_route_is_named_and_only_sideways_shifts_address_it() -> None:
     assert "target_not_seen" not in ev.critique.failure_modes and "scale_mismatch_short" not in ev.critique.failure_modes
     memory = MemoryView(load_rules(), LongTermMemory(None), ShortTermMemory())
     keys = [r.key for r in allowed(task, prompt, "PA", memory, parse_instruction(task.instruction)) if "route_stalled" in r.modes]
-    assert keys == ["shift_goal_left", "shift_goal_right"]
+    assert keys == ["route_around", "shift_goal_left", "shift_goal_right"]  # first: go round what stopped it
+    radius = get_embodiment("g1").radius
+    assert ev.critique.measurements["blocked_at"] == pytest.approx([2.0 + radius + BLOCK_AHEAD_M, 0.0], abs=1e-3)
     left = apply_refinement(prompt, "shift_goal_left", parse_instruction(task.instruction))
     assert left.motion.goal_left_m > 0.0 and abs(math.hypot(left.motion.goal_forward_m, left.motion.goal_left_m) - 5.0) < 0.1
     # A clip that reached its plan but missed the landmark is a scale problem, not a stall.

@@ -14,9 +14,7 @@ from actionnav.envs.tasks import make_task_suite
 from stage1_agent.evaluators.arrival import BLOCK_AHEAD_M, plan_shortfall, stall_block
 from stage1_agent.generators.sim import BLOCK_RADIUS_M, SimRehearsalGenerator, _world
 from stage1_agent.intent import parse_instruction
-from stage1_agent.orchestrators.candidates import allowed
-from stage1_agent.memory import LongTermMemory, MemoryView, ShortTermMemory, load_rules
-from stage1_agent.records import MotionPlan, Prompt, Task, Video
+from stage1_agent.records import MotionPlan, Prompt, Video
 from stage1_agent.refinements import apply_refinement
 
 RADIUS = get_embodiment("g1").radius
@@ -58,14 +56,6 @@ def test_route_around_adds_the_measured_block_and_stacks_them():
     assert apply_refinement(_prompt(), "route_around", intent, {}).motion.blocked_m == ()
     # reports store plans as JSON: the blocked points come back as the same tuples
     assert MotionPlan.from_dict(twice.motion.to_dict()) == twice.motion
-
-
-def test_a_stalled_route_tries_another_way_before_moving_its_goal():
-    task = Task("t", INSTRUCTION, "g1", image=np.zeros((8, 8, 3), np.uint8), category="obstacle_avoidance")
-    memory = MemoryView(load_rules(), LongTermMemory(None), ShortTermMemory())
-    keys = [r.key for r in allowed(task, _prompt(), "PA", memory, parse_instruction(INSTRUCTION), "route_stalled")
-            if "route_stalled" in r.modes]
-    assert keys[0] == "route_around" and {"shift_goal_left", "shift_goal_right"} <= set(keys)
 
 
 def test_the_planner_keeps_clear_of_a_blocked_point():
