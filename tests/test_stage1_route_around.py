@@ -37,14 +37,14 @@ def test_the_judge_places_the_block_just_ahead_of_where_a_stalled_clip_ends():
     stalled = _clip(np.stack([np.linspace(0.0, 1.5, 16), np.linspace(0.0, 0.5, 16)], axis=1))
     shortfall = plan_shortfall(stalled, prompt, intent)
     assert shortfall > 2.0
-    point = np.array(stall_block(stalled, prompt, intent, RADIUS, shortfall=shortfall))
+    point = np.array(stall_block(stalled, RADIUS, shortfall))
     way = np.array([1.5, 0.5]) / np.hypot(1.5, 0.5)  # along the last motion, past the body's edge
     np.testing.assert_allclose(point, np.array([1.5, 0.5]) + way * (RADIUS + BLOCK_AHEAD_M), atol=1e-3)
     # a clip that reaches its plan did not stall; one that never moved says nothing about where it was blocked
     arrived = _clip(np.stack([np.linspace(0.0, 3.9, 16), np.zeros(16)], axis=1))
-    assert stall_block(arrived, prompt, intent, RADIUS, shortfall=plan_shortfall(arrived, prompt, intent)) is None
+    assert stall_block(arrived, RADIUS, plan_shortfall(arrived, prompt, intent)) is None
     still = _clip(np.zeros((16, 2)))
-    assert stall_block(still, prompt, intent, RADIUS, shortfall=plan_shortfall(still, prompt, intent)) is None
+    assert stall_block(still, RADIUS, plan_shortfall(still, prompt, intent)) is None
 
 
 def test_route_around_adds_the_measured_block_and_stacks_them():

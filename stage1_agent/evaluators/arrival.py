@@ -355,8 +355,8 @@ BLOCK_AHEAD_M = 0.35  # what stopped a stalled clip lies this far past its body'
 BLOCK_RUN_M = 0.5  # the last motion's direction: over this much of the path before the end
 
 
-def stall_block(video: Video, prompt: Prompt, intent: Intent, radius_m: float, path: np.ndarray | None = None,
-                shortfall: float | None = None) -> tuple[float, float] | None:
+def stall_block(video: Video, radius_m: float, shortfall: float | None,
+                path: np.ndarray | None = None) -> tuple[float, float] | None:
     """Where (forward, left; start frame) the thing that stopped a stalled clip stands: just ahead of where
     its camera path ends, along the way it was last moving; None unless the clip stalled (`plan_shortfall`
     over STALL_M). Reads the same path `plan_shortfall` does: the pixels' own for a judge without facts."""

@@ -318,7 +318,7 @@ def _arrival(c: _Clip, modes: dict[str, float]) -> dict[str, Any]:
         m["arrival"] = arrival.note
     shortfall = plan_shortfall(c.video, c.prompt, c.intent, path=path)
     m["plan_shortfall_m"] = None if shortfall is None else round(shortfall, 3)
-    block = stall_block(c.video, c.prompt, c.intent, get_embodiment(c.task.embodiment).radius, path=path, shortfall=shortfall)
+    block = stall_block(c.video, get_embodiment(c.task.embodiment).radius, shortfall, path=path)
     if block is not None:
         m["blocked_at"] = list(block)
     name_stall(modes, shortfall)
