@@ -110,7 +110,8 @@ def _table(policies: dict[str, dict]) -> str:
 
 
 def _axis_table(policies: dict[str, dict], sizes: list[int]) -> str:
-    keys = sorted({k for row in policies.values() if row["g1_episodes"] for k in row["eval"]})
+    found = {k for row in policies.values() if row["g1_episodes"] for k in row["eval"]}
+    keys = [f"{split}/{mode}" for split in SPLITS for mode in MODES if f"{split}/{mode}" in found]
     lines = ["| G1 episodes | " + " | ".join(f"scratch {k} | pretrained + fine-tuned {k}" for k in keys) + " |",
              "|---:|" + "---:|" * (2 * len(keys))]
     for n in sizes:
@@ -121,6 +122,17 @@ def _axis_table(policies: dict[str, dict], sizes: list[int]) -> str:
                 cells.append(f"{ev['g1/all']['SR']:.1f}" if ev else "-")
         lines.append(f"| {n} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def tables(results: dict[str, Any], sizes: list[int]) -> str:
+    """The corpus figures, the three-policy table and the data axis, as markdown."""
+    c = results["corpus"]
+    corpus = (f"Corpus: {c['runs']} runs, {c['samples']} samples at {c['rate_hz']:g} Hz ({c['hdf5_mb']} MB of HDF5), "
+              f"{c['episodes']} episodes and {c['frames']} frames at {c['fps']} fps after conversion; "
+              f"{c['build_s_per_run']} s per run to simulate, {c['convert_s']:.0f} s to convert, "
+              f"peak RSS {c['peak_rss_mb_build_or_convert']:.0f} MB.")
+    return (f"{corpus}\n\n{_table(results['policies'])}\n\nData axis, SR (%):\n\n"
+            f"{_axis_table(results['policies'], sizes)}\n")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -137,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=2, help="processes for the corpus and the G1 build")
     ap.add_argument("--parallel-evals", type=int, default=2)
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--report", action="store_true", help="only print the tables of an earlier run's recipe.json")
     a = ap.parse_args(argv)
     modes = tuple(m for m in a.modes.split(",") if m)
     axis_splits = tuple(s for s in a.axis_splits.split(",") if s)
@@ -149,9 +162,17 @@ def main(argv: list[str] | None = None) -> int:
     if not sizes or min(sizes) < 1:
         ap.error(f"--g1-episodes {a.g1_episodes!r}: give positive episode counts")
 
+    out = a.out.resolve()
+    if a.report:
+        if not (out / "recipe.json").is_file():
+            ap.error(f"{out} has no recipe.json: run the study first (without --report)")
+        results = json.loads((out / "recipe.json").read_text())
+        print(tables(results, sorted({r["g1_episodes"] for r in results["policies"].values() if r["g1_episodes"]},
+                                     reverse=True)))
+        return 0
+
     from lerobot_flowdit.tiny_backbones import save_tiny_backbones
 
-    out = a.out.resolve()
     (out / "logs").mkdir(parents=True, exist_ok=True)
     study = Study(out, a.batch_size, max(a.steps, a.pretrain_steps), (), a.device, max(1, a.parallel_evals))
     vision, text = save_tiny_backbones(out / "backbones")
@@ -165,9 +186,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def save() -> None:
         (out / "recipe.json").write_text(json.dumps(results, indent=1))
-        text_out = (f"{_table(results['policies'])}\n\nData axis, SR (%):\n\n"
-                    f"{_axis_table(results['policies'], sizes)}\n")
-        (out / "recipe.md").write_text(text_out)
+        (out / "recipe.md").write_text(tables(results, sizes))
 
     pre = train_to(study, out / "runs" / "pretrain", a.pretrain_steps,
                    ["--dataset.repo_id=local/recon", f"--dataset.root={out / 'recon'}", *flags],

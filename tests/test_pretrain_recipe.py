@@ -114,6 +114,24 @@ def test_recipe_tables_put_each_policy_in_its_row_and_mark_what_is_missing():
     assert axis[2:] == ["| 162 | 40.0 | 55.0 |", "| 81 | - | 45.0 |", "| 41 | - | - |"]
 
 
+def test_recipe_report_prints_the_tables_of_a_finished_run(tmp_path, capsys):
+    from benchmarks.pretrain_recipe import main
+
+    with pytest.raises(SystemExit):
+        main(["--out", str(tmp_path), "--report"])
+    assert "has no recipe.json" in capsys.readouterr().err
+    corpus = {"runs": 2, "samples": 60, "rate_hz": 3.0, "hdf5_mb": 1.5, "episodes": 2, "frames": 200, "fps": 10,
+              "build_s_per_run": 3.1, "convert_s": 12.0, "peak_rss_mb_build_or_convert": 900.0}
+    policies = {"scratch_162": {"label": "scratch", "g1_episodes": 162,
+                                "eval": {"val/closed": _summary(40.0), "test/closed": _summary(30.0)}},
+                "finetune_81": {"label": "fine-tuned", "g1_episodes": 81, "eval": {"val/closed": _summary(45.0)}}}
+    (tmp_path / "recipe.json").write_text(json.dumps({"corpus": corpus, "policies": policies}))
+    assert main(["--out", str(tmp_path), "--report"]) == 0
+    out = capsys.readouterr().out
+    assert "Corpus: 2 runs, 60 samples at 3 Hz" in out and "| scratch | 162 | test | closed | 30.0 |" in out
+    assert "| 162 | 40.0 | - | 30.0 | - |" in out and "| 81 | - | 45.0 | - | - |" in out  # val columns first
+
+
 @pytest.mark.parametrize("flags, message", [(["--g1-episodes", "162,x"], "episode counts such as"),
                                             (["--modes", "sideways"], "choose from"),
                                             (["--axis-splits", "train"], "choose from"),
