@@ -124,15 +124,38 @@ def _axis_table(policies: dict[str, dict], sizes: list[int]) -> str:
     return "\n".join(lines)
 
 
-def tables(results: dict[str, Any], sizes: list[int]) -> str:
-    """The corpus figures, the three-policy table and the data axis, as markdown."""
+LOG_EVERY = 100  # train_to's --log_freq
+LOSS_AT = (100, 200, 400, 800, 1600)  # steps the loss table shows
+
+
+def logged_losses(log: Path) -> list[float]:
+    """The training loss lerobot-train printed every LOG_EVERY steps, in order."""
+    text = log.read_text().replace("\r", "\n") if log.is_file() else ""
+    return [float(tok.split(":", 1)[1]) for line in text.splitlines() if " smpl:" in line
+            for tok in line.split() if tok.startswith("loss:")]
+
+
+def _loss_table(out: Path, names: list[str]) -> str:
+    lines = ["| run | " + " | ".join(f"step {s}" for s in LOSS_AT) + " |", "|---|" + "---:|" * len(LOSS_AT)]
+    for name in names:
+        losses = logged_losses(out / "logs" / f"train_{name}.log")
+        cells = [f"{losses[s // LOG_EVERY - 1]:.3f}" if len(losses) >= s // LOG_EVERY else "-" for s in LOSS_AT]
+        if losses:
+            lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def tables(results: dict[str, Any], sizes: list[int], out: Path) -> str:
+    """The corpus figures, the three-policy table, the data axis and the training losses, as markdown."""
     c = results["corpus"]
     corpus = (f"Corpus: {c['runs']} runs, {c['samples']} samples at {c['rate_hz']:g} Hz ({c['hdf5_mb']} MB of HDF5), "
               f"{c['episodes']} episodes and {c['frames']} frames at {c['fps']} fps after conversion; "
               f"{c['build_s_per_run']} s per run to simulate, {c['convert_s']:.0f} s to convert, "
               f"peak RSS {c['peak_rss_mb_build_or_convert']:.0f} MB.")
+    runs = ["pretrain", *(name for name in results["policies"] if name != "pretrain_only")]
     return (f"{corpus}\n\n{_table(results['policies'])}\n\nData axis, SR (%):\n\n"
-            f"{_axis_table(results['policies'], sizes)}\n")
+            f"{_axis_table(results['policies'], sizes)}\n\nTraining loss (lerobot-train's log):\n\n"
+            f"{_loss_table(out, runs)}\n")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -168,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(f"{out} has no recipe.json: run the study first (without --report)")
         results = json.loads((out / "recipe.json").read_text())
         print(tables(results, sorted({r["g1_episodes"] for r in results["policies"].values() if r["g1_episodes"]},
-                                     reverse=True)))
+                                     reverse=True), out))
         return 0
 
     from lerobot_flowdit.tiny_backbones import save_tiny_backbones
@@ -186,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def save() -> None:
         (out / "recipe.json").write_text(json.dumps(results, indent=1))
-        (out / "recipe.md").write_text(tables(results, sizes))
+        (out / "recipe.md").write_text(tables(results, sizes, out))
 
     pre = train_to(study, out / "runs" / "pretrain", a.pretrain_steps,
                    ["--dataset.repo_id=local/recon", f"--dataset.root={out / 'recon'}", *flags],

@@ -126,10 +126,14 @@ def test_recipe_report_prints_the_tables_of_a_finished_run(tmp_path, capsys):
                                 "eval": {"val/closed": _summary(40.0), "test/closed": _summary(30.0)}},
                 "finetune_81": {"label": "fine-tuned", "g1_episodes": 81, "eval": {"val/closed": _summary(45.0)}}}
     (tmp_path / "recipe.json").write_text(json.dumps({"corpus": corpus, "policies": policies}))
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "logs" / "train_scratch_162.log").write_text(  # lerobot-train's lines, \r-separated by tqdm
+        "\r".join(f"INFO step:{100 * (i + 1)} smpl:{800 * (i + 1)} ep:1 epch:0.1 loss:{1.0 / (i + 1):.3f}" for i in range(4)))
     assert main(["--out", str(tmp_path), "--report"]) == 0
     out = capsys.readouterr().out
     assert "Corpus: 2 runs, 60 samples at 3 Hz" in out and "| scratch | 162 | test | closed | 30.0 |" in out
     assert "| 162 | 40.0 | - | 30.0 | - |" in out and "| 81 | - | 45.0 | - | - |" in out  # val columns first
+    assert "| scratch_162 | 1.000 | 0.500 | 0.250 | - | - |" in out and "| finetune_81 |" not in out  # no log: no row
 
 
 @pytest.mark.parametrize("flags, message", [(["--g1-episodes", "162,x"], "episode counts such as"),
