@@ -74,8 +74,8 @@ def train_to(study: Study, run: Path, steps: int, base_args: list[str], log: Pat
 def eval_checkpoint(study: Study, name: str, policy: Path, closed_options: tuple[str, ...],
                     env_args: dict[str, Any] | None = None, policy_args: dict[str, Any] | None = None,
                     references: dict[str, Path] | None = None,
-                    splits: tuple[str, ...] = SPLITS) -> dict[str, Any]:
-    """{split/mode: {suite: summary}} for each of `splits` and every execution mode of one checkpoint.
+                    splits: tuple[str, ...] | None = None) -> dict[str, Any]:
+    """{split/mode: {suite: summary}} for each of `splits` (default: SPLITS) and every execution mode of one checkpoint.
 
     `references`: a goal-video dataset per split to use instead of the expert's rehearsals.
 
@@ -85,7 +85,7 @@ def eval_checkpoint(study: Study, name: str, policy: Path, closed_options: tuple
     runs = {f"{split}/{mode}": EvalRun(f"{name}_{split}_{mode}", policy, split=split, policy_args={
         "use_amp": False, **(policy_args or {}), **({"closed_loop": mode == "closed"} if mode in MODES else {})},
         env_args={**(env_args or {}), **({"reference_dataset": references[split]} if references else {})})
-        for split in splits for mode in closed_options}
+        for split in (splits or SPLITS) for mode in closed_options}
     with thread_limit(cores_each(study.parallel)), ThreadPoolExecutor(study.parallel) as pool:
         list(pool.map(lambda run: evaluate(run, study.out, ALL_TASKS, None, study.device), runs.values()))
     return {key: json.loads((study.out / "evals" / run.name / "actionnav_metrics.json").read_text())["per_suite"]

@@ -69,7 +69,7 @@ def test_every_mode_the_judges_emit_parses_from_a_vlm_reply() -> None:
 
 
 CONDITIONAL = ("fix_turn_direction", "fix_translation", "turn_more", "turn_less", "add_stop", "longer_path",
-               "shorter_path", "shift_goal_left", "shift_goal_right", "spread_turn", "no_lateral")
+               "shorter_path", "route_around", "shift_goal_left", "shift_goal_right", "spread_turn", "no_lateral")
 
 
 @pytest.mark.parametrize(("instruction", "embodiment", "motion", "expected"), [
@@ -79,7 +79,7 @@ CONDITIONAL = ("fix_turn_direction", "fix_translation", "turn_more", "turn_less"
     ("Turn left 90 degrees", "g1", MotionPlan(forward=0.0, turn_deg=-90.0, turn_phase="throughout"),
      ["fix_turn_direction", "turn_more", "turn_less", "add_stop", "longer_path", "shorter_path"]),
     ("Walk to the red door and stop", "g1", MotionPlan(goal_forward_m=4.0, goal_left_m=0.5),
-     ["add_stop", "longer_path", "shorter_path", "shift_goal_left", "shift_goal_right"]),
+     ["add_stop", "longer_path", "shorter_path", "route_around", "shift_goal_left", "shift_goal_right"]),
     ("Walk forward three meters", "wheeled", MotionPlan(lateral=0.3, turn_deg=20.0),
      ["fix_turn_direction", "fix_translation", "turn_more", "turn_less", "add_stop", "longer_path",
       "shorter_path", "spread_turn", "no_lateral"]),
@@ -99,5 +99,5 @@ def test_allowed_offers_the_applicable_edits_aimed_at_the_bottleneck() -> None:
     prompt = Prompt("x", motion=MotionPlan(goal_forward_m=4.0, goal_left_m=0.5))
     memory = MemoryView(load_rules(), LongTermMemory(None), ShortTermMemory())
     keys = [r.key for r in allowed(task, prompt, "PA", memory, parse_instruction(task.instruction))]
-    assert keys == ["add_stop", "longer_path", "shorter_path", "shift_goal_left", "shift_goal_right",
+    assert keys == ["add_stop", "longer_path", "shorter_path", "route_around", "shift_goal_left", "shift_goal_right",
                     "emphasise_motion", "stop_earlier", "reseed"]
