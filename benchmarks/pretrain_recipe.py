@@ -32,6 +32,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere
 
 from benchmarks.learning_curve import MODES, SPLITS, Study, eval_checkpoint, train_to
+from lerobot_policy_flowdit.demo import train_losses
 from lerobot_policy_flowdit.subprocs import run_logged, say
 
 # the settings every policy here trains with: the demo's CPU recipe, with the 1-step directly trained sampler
@@ -128,17 +129,11 @@ LOG_EVERY = 100  # train_to's --log_freq
 LOSS_AT = (100, 200, 400, 800, 1600)  # steps the loss table shows
 
 
-def logged_losses(log: Path) -> list[float]:
-    """The training loss lerobot-train printed every LOG_EVERY steps, in order."""
-    text = log.read_text().replace("\r", "\n") if log.is_file() else ""
-    return [float(tok.split(":", 1)[1]) for line in text.splitlines() if " smpl:" in line
-            for tok in line.split() if tok.startswith("loss:")]
-
-
 def _loss_table(out: Path, names: list[str]) -> str:
     lines = ["| run | " + " | ".join(f"step {s}" for s in LOSS_AT) + " |", "|---|" + "---:|" * len(LOSS_AT)]
     for name in names:
-        losses = logged_losses(out / "logs" / f"train_{name}.log")
+        log = out / "logs" / f"train_{name}.log"
+        losses = train_losses(log) if log.is_file() else []
         cells = [f"{losses[s // LOG_EVERY - 1]:.3f}" if len(losses) >= s // LOG_EVERY else "-" for s in LOSS_AT]
         if losses:
             lines.append(f"| {name} | " + " | ".join(cells) + " |")

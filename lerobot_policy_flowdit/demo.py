@@ -41,7 +41,8 @@ class DemoSizes:
 QUICK = DemoSizes(episodes=6, train_steps=20, batch_size=4, model_preset="tiny", flow_image_size=32, eval_tasks=1)
 
 
-def _train_losses(log_file: Path) -> list[float]:
+def train_losses(log_file: Path) -> list[float]:
+    """The training losses lerobot-train logged in `log_file`, in order."""
     return [float(part.split(":")[1]) for line in log_file.read_text().splitlines() if " loss:" in line
             for part in line.split() if part.startswith("loss:")]
 
@@ -120,7 +121,7 @@ def run_demo(out: str | Path = "outputs/demo", quick: bool = False, gap_fraction
              f"--save_freq={sizes.train_steps}", "--log_freq=20", "--num_workers=0", f"--output_dir={run_dir}",
              "--policy.optimizer_lr=3e-4"],
             logs / "train.log")
-    losses = _train_losses(logs / "train.log") if (logs / "train.log").exists() else []
+    losses = train_losses(logs / "train.log") if (logs / "train.log").exists() else []
     results["train"] = {"first_loss": losses[0] if losses else None, "last_loss": losses[-1] if losses else None}
 
     _say(f"[4/6] Stage I: imagine reference videos for {sizes.eval_tasks} validation task(s) per category")
