@@ -123,6 +123,14 @@ def ground_in_depth(plan: MotionPlan, intent: Intent, task: Task, target: Target
     return _plan(plan, target, goal, f"{how}; stop at {goal[0]:.2f}, {goal[1]:+.2f} m", f"depth:{noun or 'landmark'}")
 
 
+def way_off(task: Task, depth: np.ndarray, camera: Camera, side: float) -> tuple[float, float] | None:
+    """(how far ahead, how far to the side the wall stands) of the first way off to `side` along the way
+    ahead that I_0's depth shows (`ViewMap.opening`): where "go ahead, then turn left" turns. None if none."""
+    emb = get_embodiment(task.embodiment)
+    view = ViewMap.from_points(lift(depth, camera), max(emb.body_height, camera.height_m) + 0.2)
+    return view.opening(side, view.hit(0.0, emb.radius + 0.1))
+
+
 def _face(plan: MotionPlan, intent: Intent, target: Target, image: np.ndarray, points: np.ndarray) -> MotionPlan | None:
     """A turn in place toward a landmark already in view: face it (else the caller's instructed turn)."""
     if not target.look or not intent.turn_sign:

@@ -20,6 +20,7 @@ import numpy as np
 
 from actionnav.envs.embodiments import get_embodiment
 from stage1_agent.evaluators.arrival import MIN_RANGE_M, pixel_path
+from stage1_agent.evaluators.registration import FirstViewRegistrar, anchored_path
 from stage1_agent.flow import YAW_SCALE, measure_clip
 from stage1_agent.grounding import start_height
 from stage1_agent.intent import Intent, parse_instruction
@@ -28,7 +29,7 @@ from stage1_agent.perception import camera_for, lift, sight_all
 from stage1_agent.perception.aim import ViewMap
 from stage1_agent.records import MotionPlan, Prompt, Task, Video
 from stage1_agent.targets import instruction_target, route_side
-from stage1_agent.tasks import first_depth
+from stage1_agent.tasks import first_depth, first_image
 from stage1_agent.vlms.motion_text import describe
 
 EXPLORE = "explore"  # the refinement key of an exploration clip
@@ -50,7 +51,7 @@ def exploration(prompt: Prompt, intent: Intent, task: Task) -> Prompt | None:
     if not instruction_target(task.instruction).look:
         return None  # nothing the pixels can find: looking would not settle the goal
     if intent.moves:
-        return _corner_look(prompt, intent, task) if m.grounding_method in CORNER_GUESSES else None
+        return _corner_look(prompt, intent, task) if m.grounding_method.split(":")[0] in CORNER_GUESSES else None
     if not m.grounding_method.startswith(UNGROUNDED_TURNS):
         return None
     sign = 1.0 if m.turn_deg >= 0 else -1.0
@@ -69,8 +70,11 @@ def _corner_look(prompt: Prompt, intent: Intent, task: Task) -> Prompt | None:
     camera = camera_for(task.embodiment, start_height(task))
     emb = get_embodiment(task.embodiment)
     view = ViewMap.from_points(lift(depth, camera), max(emb.body_height, camera.height_m) + 0.2)
-    ahead = float(np.clip(view.hit(0.0, emb.radius + 0.1) - LOOK_SHORT_M, 0.0, LOOK_MAX_M))
+    free = view.hit(0.0, emb.radius + 0.1)
     sign = float(route_side(task.instruction) or intent.turn_sign or 1.0)
+    corner = view.opening(sign, free)
+    # In front of the first way off to that side, or as far as the floor ahead goes
+    ahead = max(0.0, min(corner[0] if corner else free, LOOK_MAX_M, free - LOOK_SHORT_M))
     m = prompt.motion
     plan = m.with_(goal_forward_m=round(ahead, 2), goal_left_m=0.0, distance_m=round(ahead, 2), turn_deg=sign * LOOK_TURN_DEG,
                    turn_phase="end", end_heading_deg=sign * LOOK_TURN_DEG, stop=True,
@@ -110,6 +114,11 @@ def goal_from_look(task: Task, video: Video, walked_m: float
     flow = measure_clip(video.frames, video.fps, limits_for(task.embodiment).fovy_deg, camera=(camera.height_m, camera.pitch_deg),
                         yaw_scale=YAW_SCALE.get(task.embodiment, 1.0))
     path = pixel_path(flow.series("yaw"), flow.series("expansion"), flow.series("floor_speed"), walked_m)
+    image, depth = first_image(task), first_depth(task)
+    if image is not None and depth is not None and image.shape[:2] == depth.shape:
+        # Where the look stood: its latest frame that still registers against I_0 (the walk before the turn),
+        # the flow's motion after it; the floor flow alone over-reads a walk by up to a fifth.
+        path, _ = anchored_path(path, video.frames, FirstViewRegistrar(image, depth, camera), tries=len(video.frames))
     side = float(route_side(task.instruction) or parse_instruction(task.instruction).turn_sign or 1.0)
     looks = []
     for k in range(0, len(video.frames), 2):

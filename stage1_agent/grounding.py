@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from stage1_agent.depth_grounding import ground_in_depth
+from stage1_agent.depth_grounding import ground_in_depth, way_off
 from stage1_agent.intent import Intent
 from stage1_agent.perception import camera_for, sight
 from stage1_agent.records import MotionPlan, Task
@@ -25,6 +25,7 @@ from stage1_agent.tasks import first_depth, first_image
 NOMINAL_RANGE_M = 4.0  # goal distance assumed when the landmark cannot be located in I_0
 PATH_GUESS_M = (3.0, 2.5)  # forward, sideways guess for a route whose goal is round a corner
 PATH_GUESS_U_M = (1.5, 4.5)  # ... round two corners the same way (a U: back alongside the way in)
+THROUGH_M = 1.8  # a goal round the corner of a way off that I_0's depth shows: this far past the wall's line
 
 
 def _offset(range_m: float, bearing_deg: float) -> tuple[float, float]:
@@ -63,6 +64,7 @@ def ground_plan(plan: MotionPlan, intent: Intent, task: Task, image: np.ndarray 
             return found
     seen = sight(image, target.look, camera, kind=target.kind) if (image is not None and target.look) else None
     notes: list[str] = []
+    via: tuple[float, float] | None = None
     moves = intent.moves
     side = route_side(task.instruction) if moves else 0
     if seen is not None and not on_route_side(seen.bearing_deg, side):
@@ -99,9 +101,18 @@ def ground_plan(plan: MotionPlan, intent: Intent, task: Task, image: np.ndarray 
         left = (side or intent.turn_sign) * sideways
         how = "goal round two corners the same way: U-turn guess" if double else "goal round the corner: nominal forward + turn-side guess"
         method = "u_turn_guess" if double else "corner_guess"
+        corner = way_off(task, depth, camera, float(side or intent.turn_sign)) if depth is not None else None
+        if corner is not None:  # turn where I_0 shows the way off: pass in front of it, then go through
+            ahead, wall = corner
+            via = (round(ahead, 2), 0.0)
+            if not double:
+                fwd, left = ahead, (side or intent.turn_sign) * (wall + THROUGH_M)
+            how = f"{how}, turning at the way off {ahead:.1f} m ahead (wall {wall:.1f} m to the side)"
+            method = f"{method}:opening"
     else:
         fwd, left = NOMINAL_RANGE_M * (1.0 if intent.forward >= 0 else -1.0), 0.0
         how = "target not located in I_0: nominal range ahead"
         method = "nominal"
-    return plan.with_(goal_forward_m=round(fwd, 3), goal_left_m=round(left, 3), distance_m=round(math.hypot(fwd, left), 3),
-                      target=target.label, grounding="; ".join([*notes, how]), grounding_method=method)
+    length = math.hypot(fwd, left) if via is None else math.hypot(*via) + math.hypot(fwd - via[0], left - via[1])
+    return plan.with_(goal_forward_m=round(fwd, 3), goal_left_m=round(left, 3), distance_m=round(length, 3),
+                      target=target.label, grounding="; ".join([*notes, how]), grounding_method=method, via_m=via)

@@ -96,6 +96,32 @@ def test_a_stopping_spot_keeps_clear_of_what_depth_shows_and_of_its_shadow():
     assert ViewMap(np.zeros((0, 2))).hit(0.0, 0.25) > 10.0
 
 
+def test_the_first_way_off_to_the_asked_side_is_where_its_wall_breaks():
+    def wall(x0: float, x1: float, y: float) -> np.ndarray:
+        return np.stack([np.arange(x0, x1, 0.05), np.full(len(np.arange(x0, x1, 0.05)), y)], axis=1)
+
+    room = np.stack([np.linspace(2.1, 3.1, 20), np.full(20, 4.0)], axis=1)  # seen through the doorway
+    left = np.concatenate([wall(0.8, 2.0, 0.7), room, wall(3.2, 6.0, 0.7), wall(0.8, 6.0, -0.8)])
+    x, side_wall = ViewMap(left).opening(1.0, 5.5)
+    assert x == pytest.approx(2.6, abs=0.2) and side_wall == pytest.approx(0.7, abs=0.05)
+    assert ViewMap(left).opening(-1.0, 5.5) is None  # the right wall runs on unbroken
+    # Out of view at first is not open; a way off still open where the view ends is turned into a little way.
+    aisle = np.concatenate([wall(1.5, 3.0, -0.6), wall(0.8, 6.0, 0.9)])
+    x, _ = ViewMap(aisle).opening(-1.0, 5.5)
+    assert 3.0 <= x <= 3.0 + 1.3
+
+
+def test_a_goal_round_the_corner_turns_where_i0_shows_the_way_off():
+    from stage1_agent.grounding import ground_plan
+
+    nav = _by_id("g1_train_path_following_001")  # "go ahead, turn left, ... the yellow marker": in a room on the left
+    task, image, depth, _ = _seen(nav)
+    plan = ground_plan(MotionPlan(), parse_instruction(task.instruction), task, image, depth)
+    door = _start_frame(nav, nav.scene().landmark("door2").position)  # the doorway the true route takes
+    assert plan.grounding_method == "corner_guess:opening" and plan.via_m is not None
+    assert abs(plan.via_m[0] - door[0]) < 0.6 and plan.goal_left_m > door[1]
+
+
 def test_a_blob_above_the_horizon_is_no_floor_pad():
     cam = Camera(75.0, 1.2, -12.0)
     row = int(horizon_row(cam, 224))

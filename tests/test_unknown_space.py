@@ -127,3 +127,27 @@ def test_a_seen_gap_at_a_tighter_clearance_beats_a_detour_through_the_unseen(g1_
     full = OccupancyGrid(origin, res, np.maximum(clearance, 0.0).astype(np.float64), emb.radius + 0.12)
     detour, _ = plan_task_route(task, emb, ExpertParams(), lambda inflate: replace(full, inflate=inflate))
     assert np.abs(detour[:, 1] - y0).max() > 1.0  # with nothing unseen the standard clearance goes round
+
+
+def test_a_doorway_is_not_closed_by_its_lintel_overhead():
+    # Hospital start view with a doorway on the left: its lintel (1.7-3.2 m up) is above the G1's body
+    nav = next(t for t in make_task_suite("g1", "train", "path_following") if t.task_id == "g1_train_path_following_001")
+    door = np.asarray(nav.scene().landmark("door2").position)
+    view = first_view(nav)
+    assert view.faces > 0
+    gap = np.linalg.norm(view.points[:view.faces] - door, axis=1)
+    assert gap.min() > 0.45  # the jambs stand 0.6 m either side; nothing seen in between
+
+
+def test_a_passage_the_plan_saw_open_lifts_the_assumed_backs_along_it_but_keeps_what_was_seen():
+    from actionnav.envs.first_view import FirstView
+    from stage1_agent.generators.sim import PASSAGE_M, _open_passage
+
+    faces = np.array([[1.0, 0.05], [3.0, 2.0]])
+    shadows = np.array([[1.0, 0.2], [1.0, 1.4], [2.0, 0.3]])  # two on the way from (0, 0) to (2, 0), one off it
+    view = FirstView(np.concatenate([faces, shadows]), np.zeros((0, 2)), faces=2)
+    opened = _open_passage(view, np.array([0.0, 0.0]), np.array([2.0, 0.0]))
+    assert opened.faces == 2 and np.array_equal(opened.points[:2], faces)  # seen surfaces stay
+    assert opened.points[2:].tolist() == [[1.0, 1.4]]  # only the assumed back off the passage stays
+    assert len(opened.seen) >= 20 and np.abs(opened.seen[:, 1]).max() == 0.0  # the passage itself is seen floor
+    assert PASSAGE_M >= get_embodiment("g1").radius

@@ -35,6 +35,8 @@ DEPTH_SIZE = 160  # depth image side (px): finer than a 0.1 m cell at the useful
 RAY_STEP_M = 0.1  # seen floor is sampled along each ray at this spacing (one grid cell)
 RAY_STRIDE = 4  # ... from every 4th pixel row and column (neighbouring rays cross the same cells)
 BODY_SEEN_M = 0.6  # the floor the robot stands on counts as seen
+LOW_RAY_M = 1.0  # a ray this low over a cell would have hit the wall-high back a seen face is assumed to have
+HEADROOM_M = 0.2  # structure higher than the body (or the camera) by more than this is overhead: a lintel, a beam
 
 
 @dataclass(frozen=True)
@@ -123,15 +125,27 @@ def first_view(task: NavTask, size: int = DEPTH_SIZE) -> FirstView:
     cam = np.stack([(u - w / 2) / f * depth, -(v - h / 2) / f * depth, -depth], axis=-1)
     world = pos + cam.reshape(-1, 3) @ axes.T
     d = depth.reshape(-1)
-    keep = (d > 0) & (d < MAX_RANGE_M) & (world[:, 2] > FLOOR_M) & (world[:, 2] < WALL_HEIGHT - CEILING_MARGIN_M)
+    top = min(max(get_embodiment(task.embodiment).body_height, float(pos[2])) + HEADROOM_M, WALL_HEIGHT - CEILING_MARGIN_M)
+    keep = (d > 0) & (d < MAX_RANGE_M) & (world[:, 2] > FLOOR_M) & (world[:, 2] < top)
     lengths, directions = shadow_geometry(world.reshape(h, w, 3), keep.reshape(h, w), pos[:2])
     faces = world[keep, :2]
     shadow = shadow_points(faces, lengths.reshape(-1)[keep], directions.reshape(-1, 2)[keep])
+    # An object's assumed back never stands where a ray passed low enough that the object would have stopped it.
+    shadow = shadow[~_on_cells(shadow, _seen_floor(world, d, pos, size, below_m=LOW_RAY_M))]
     return FirstView(np.concatenate([faces, shadow]), _seen_floor(world, d, pos, size), len(faces))
 
 
-def _seen_floor(world: np.ndarray, depth: np.ndarray, pos: np.ndarray, size: int) -> np.ndarray:
-    """(M, 2) points along the rays from the camera to what each pixel hit (or the range limit)."""
+def _on_cells(points: np.ndarray, marks: np.ndarray, cell_m: float = RAY_STEP_M) -> np.ndarray:
+    """(N,) whether each point falls in a `cell_m` cell that holds one of `marks` (both (., 2) world x, y)."""
+    if not len(points) or not len(marks):
+        return np.zeros(len(points), bool)
+    cells = {(int(i), int(j)) for i, j in np.floor(marks / cell_m).astype(np.int64)}
+    return np.array([(int(i), int(j)) in cells for i, j in np.floor(points / cell_m).astype(np.int64)], bool)
+
+
+def _seen_floor(world: np.ndarray, depth: np.ndarray, pos: np.ndarray, size: int, below_m: float | None = None) -> np.ndarray:
+    """(M, 2) points along the rays from the camera to what each pixel hit (or the range limit); with
+    `below_m`, only where the ray passes lower than that above the floor (and never the robot's own patch)."""
     grid = np.zeros((size, size), bool)
     grid[::RAY_STRIDE, ::RAY_STRIDE] = True
     ok = grid.reshape(-1) & (depth > 0)
@@ -143,6 +157,9 @@ def _seen_floor(world: np.ndarray, depth: np.ndarray, pos: np.ndarray, size: int
     frac = t[None, :] / np.maximum(flat[:, None], 1e-6)  # (R, S) share of each ray's ground run
     keep = frac < 1.0
     pts = pos[None, None, :2] + (ray[:, None, :2] * scale[:, None, None]) * np.minimum(frac, 1.0)[..., None]
+    if below_m is not None:
+        height = pos[2] + ray[:, None, 2] * scale[:, None] * np.minimum(frac, 1.0)
+        return pts[keep & (height < below_m)]
     body = np.stack(np.meshgrid(np.arange(-BODY_SEEN_M, BODY_SEEN_M + 1e-9, RAY_STEP_M),
                                 np.arange(-BODY_SEEN_M, BODY_SEEN_M + 1e-9, RAY_STEP_M)), -1).reshape(-1, 2)
     return np.concatenate([pts[keep], pos[None, :2] + body])

@@ -54,15 +54,20 @@ class SimRehearsalGenerator:
     def oracle(self) -> bool:
         return self.world == "oracle" or self.goal == "oracle"
 
-    def known_map(self, nav_task: NavTask, blocked: tuple[tuple[float, float], ...] = ()) -> KnownMap | None:
+    def known_map(self, nav_task: NavTask, blocked: tuple[tuple[float, float], ...] = (),
+                  passage: tuple[tuple[float, float], tuple[float, float]] | None = None) -> KnownMap | None:
         """inflate -> the grid the route is planned on; None: the planner's own (the whole true scene).
-        `blocked` (start frame) are points earlier clips were stopped at: each joins the map as a disc."""
+        `blocked` (start frame) are points earlier clips were stopped at: each joins the map as a disc.
+        `passage` (start frame, from, to) is a way the plan saw open (from where a look saw its goal, or into a
+        way off I_0 shows): the shadows assumed behind seen faces are lifted along it (the faces stay)."""
         if self.world == "oracle":
             return None
         key = str(nav_task.task_id)
         if key not in self._seen:
             self._seen = {key: first_view(nav_task)}
         view = self._seen[key]
+        if passage is not None:
+            view = _open_passage(view, np.asarray(_world(nav_task, passage[0])), np.asarray(_world(nav_task, passage[1])))
         if blocked:
             discs = np.concatenate([_disc(_world(nav_task, b)) for b in blocked])
             view = replace(view, points=np.concatenate([view.points, discs]))
@@ -105,7 +110,10 @@ class SimRehearsalGenerator:
         if task.sim_task is None:
             raise RuntimeError(f"the sim generator rehearses sim tasks only; {task.task_id} is a photo task")
         kwargs = self.planner_kwargs(prompt, seed)
-        known_map = self.known_map(task.sim_task, prompt.motion.blocked_m)
+        plan = prompt.motion
+        passage = None if plan.via_m is None or plan.goal_forward_m is None or plan.goal_left_m is None else \
+            (tuple(plan.via_m), (plan.goal_forward_m, plan.goal_left_m))
+        known_map = self.known_map(task.sim_task, plan.blocked_m, passage)
         planned = self.planned_task(task.sim_task, prompt, known_map)
         via = None if self.goal == "oracle" or prompt.motion.via_m is None else _world(task.sim_task, prompt.motion.via_m)
         commands = np.asarray(plan_route(planned, known_map=known_map, via=via, **kwargs), dtype=np.float32).reshape(-1, 3)
@@ -144,6 +152,20 @@ class OracleGoalRehearsalGenerator(SimRehearsalGenerator):
 
     def __init__(self, fps: int | None = None, hold_s: float = 1.0) -> None:
         super().__init__(fps=fps, hold_s=hold_s, world="oracle", goal="oracle")
+
+
+PASSAGE_M = 0.5  # shadows this close to a passage's line are lifted: the robot's radius and clearance, and a cell
+
+
+def _open_passage(view: FirstView, a: np.ndarray, b: np.ndarray) -> FirstView:
+    """`view` with the shadows within PASSAGE_M of the segment a-b (world) lifted and the segment seen."""
+    ab = b - a
+    shadows = view.points[view.faces:]
+    t = np.clip(((shadows - a) @ ab) / max(float(ab @ ab), 1e-9), 0.0, 1.0)
+    keep = np.linalg.norm(shadows - (a + t[:, None] * ab), axis=1) > PASSAGE_M
+    line = a + np.linspace(0.0, 1.0, max(2, int(np.linalg.norm(ab) / 0.1) + 1))[:, None] * ab
+    return replace(view, points=np.concatenate([view.points[:view.faces], shadows[keep]]),
+                   seen=np.concatenate([view.seen, line]))
 
 
 BLOCK_RADIUS_M = 0.3  # a blocked point stands for an obstacle this wide (a pallet's, a rack end's half width)

@@ -8,6 +8,7 @@ a goal never lands in what could be the back of a pallet.
 
 from __future__ import annotations
 
+import math
 
 import cv2
 import numpy as np
@@ -25,6 +26,13 @@ FOOTPRINT_M = {"pallet": (1.2, 1.0), "box": (0.7, 0.7), "chair": (0.48, 0.48), "
 BEYOND_M = (1.3, 2.6)  # "stop on the other side": how far past the far face such a route ends
 AISLE_END_PAST_M = 0.8  # an aisle's end lies this far past the last rack face beside the way
 CORRIDOR_END_SHORT_M = 0.3  # a corridor's end is this far before its far wall
+# A way off to the side ("go ahead, turn left"): seen surfaces binned along the way ...
+OPENING_BIN_M = 0.25
+SIDE_MIN_M = 0.25  # ... on the asked side (nearer the way than this is the robot's own lane) ...
+WALL_MAX_M = 1.6  # ... the nearest within this is the wall beside the way ...
+OPEN_BEYOND_M = 0.8  # ... and a stretch with nothing this close behind the wall's line ...
+OPEN_MIN_M = 0.5  # ... at least this long (a 1.2 m doorway seen at a slant, a cross aisle) is the way off
+CORNER_IN_M = 1.2  # a way off still open where the view ends (an aisle) is turned into this far past its start
 
 
 class ViewMap:
@@ -85,6 +93,32 @@ class ViewMap:
     def hit(self, bearing_deg: float, radius_m: float) -> float:
         """How far ahead along `bearing_deg` the robot's disc meets a seen obstacle."""
         return free_run(self.obstacles, bearing_deg, radius_m)
+
+    def opening(self, side: float, ahead_m: float) -> tuple[float, float] | None:
+        """The first way off to `side` (+1 left, -1 right) along the way ahead, up to `ahead_m`: (how far
+        ahead its middle is, how far to the side the wall before it stood), or None.
+
+        The seen surfaces are binned along the way; the wall beside it is the nearest one on that side. An
+        opening (a doorway, a cross aisle, a rack's end) is a stretch after a seen wall where nothing stands
+        within OPEN_BEYOND_M behind the wall's line. Bins before the first seen wall are outside the field
+        of view, not open. A stretch still open where the view ends (an aisle) is taken CORNER_IN_M in."""
+        lateral = side * self.obstacles[:, 1]
+        xs = self.obstacles[:, 0]
+        wall = start = None
+        for x0 in np.arange(0.0, max(ahead_m, 0.0), OPENING_BIN_M):
+            inside = (xs >= x0) & (xs < x0 + OPENING_BIN_M) & (lateral > SIDE_MIN_M)
+            near = float(lateral[inside].min()) if inside.any() else math.inf
+            if wall is None:
+                wall = near if near <= WALL_MAX_M else None
+            elif near > wall + OPEN_BEYOND_M:
+                start = x0 if start is None else start
+            else:
+                if start is not None and x0 - start >= OPEN_MIN_M:
+                    return 0.5 * (start + x0), wall
+                wall, start = near, None
+        if wall is not None and start is not None and ahead_m - start >= OPEN_MIN_M:
+            return start + min(0.5 * (ahead_m - start), CORNER_IN_M), wall
+        return None
 
 
 def corridor_end(view: ViewMap, radius_m: float, aisle: bool) -> tuple[np.ndarray, str]:
