@@ -108,8 +108,10 @@ GUESS_METHODS = ("nominal", "corner_guess", "u_turn_guess", "turn_instruction")
 
 
 def is_guess(method: str) -> bool:
-    """Whether a grounding method guessed from the words alone (nothing located in I_0)."""
-    return (method or "").split(":")[0] in GUESS_METHODS
+    """Whether a grounding method guessed from the words alone (nothing located in I_0; a corner guess that
+    turns at a way off I_0's depth shows, `corner_guess:opening`, read the image)."""
+    head, _, tail = (method or "").partition(":")
+    return head in GUESS_METHODS and tail != "opening"
 
 
 def calibration_scope(embodiment: str, kind: str, method: str) -> str:

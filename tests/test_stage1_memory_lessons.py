@@ -14,6 +14,7 @@ from stage1_agent.records import Critique, Evaluation, MotionPlan, Prompt, Score
 
 def test_guessed_turns_take_the_typical_accepted_turn_but_sightings_need_agreement() -> None:
     assert is_guess("turn_instruction:90") and is_guess("nominal") and not is_guess("range:shelf")
+    assert is_guess("corner_guess") and not is_guess("corner_guess:opening")  # that one read I_0's depth
     memory = LongTermMemory(None)
     ratios = (1.0, 1.5, 1.3, 1.6, 1.1)
     for r in ratios:
