@@ -31,6 +31,7 @@ MIN_TOP_M = {"door": 1.6, "shelf": 1.6}  # a door or rack seen only in part stil
 STRAIGHT_GOAL_DEG = 9.0  # ... and the spot it stops at, closer still ...
 AHEAD_WEIGHT = 0.3  # ... the nearer the line ahead the better (per metre off it)
 COMFORT_M = {"door": 0.12}  # a doorway is walked into: less room kept than beside a rack or a chair
+LINTEL_SEEN_M = 1.0  # a lintel footprint this long is most of a doorway's (1.36 m): it places the door
 FURNITURE_BEARING_DEG = 25.0  # a straight route's unpainted landmark: the nearest furniture about this close ahead
 
 
@@ -86,7 +87,7 @@ def ground_in_depth(plan: MotionPlan, intent: Intent, task: Task, target: Target
     points = lift(depth, camera)
     radius = get_embodiment(task.embodiment).radius
     emb = get_embodiment(task.embodiment)
-    view = ViewMap.from_points(points, max(emb.body_height, camera.height_m) + 0.2)
+    view = ViewMap.seen_by(points, camera.height_m, emb.body_height)
     turns = named_turns(task.instruction)
     side = route_side(task.instruction) if intent.moves else 0
     straight = intent.moves and not turns and not intent.avoid
@@ -110,7 +111,9 @@ def ground_in_depth(plan: MotionPlan, intent: Intent, task: Task, target: Target
     elif target.look:
         inst = _pick(find_instances(image, points, target.look), target, straight, side)
         if inst is not None:
-            centre = np.asarray(inst.upper if noun == "door" and inst.upper else inst.centre)
+            # A door is where its lintel is, when most of the lintel shows (a sliver of it seen past a jamb is not)
+            lintel = noun == "door" and inst.upper is not None and inst.upper_span_m >= LINTEL_SEEN_M
+            centre = np.asarray(inst.upper if lintel else inst.centre)
             how = f"{target.label} ({inst.kind}, {inst.parts} part(s)) at {inst.centre[0]:.2f}, {inst.centre[1]:+.2f} m"
     elif noun == "corridor_end" and straight:
         centre, how = corridor_end(view, radius, aisle="aisle" in task.instruction.lower())
@@ -127,7 +130,7 @@ def way_off(task: Task, depth: np.ndarray, camera: Camera, side: float) -> tuple
     """(how far ahead, how far to the side the wall stands) of the first way off to `side` along the way
     ahead that I_0's depth shows (`ViewMap.opening`): where "go ahead, then turn left" turns. None if none."""
     emb = get_embodiment(task.embodiment)
-    view = ViewMap.from_points(lift(depth, camera), max(emb.body_height, camera.height_m) + 0.2)
+    view = ViewMap.seen_by(lift(depth, camera), camera.height_m, emb.body_height)
     return view.opening(side, view.hit(0.0, emb.radius + 0.1))
 
 

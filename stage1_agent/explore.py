@@ -69,7 +69,7 @@ def _corner_look(prompt: Prompt, intent: Intent, task: Task) -> Prompt | None:
         return None
     camera = camera_for(task.embodiment, start_height(task))
     emb = get_embodiment(task.embodiment)
-    view = ViewMap.from_points(lift(depth, camera), max(emb.body_height, camera.height_m) + 0.2)
+    view = ViewMap.seen_by(lift(depth, camera), camera.height_m, emb.body_height)
     free = view.hit(0.0, emb.radius + 0.1)
     sign = float(route_side(task.instruction) or intent.turn_sign or 1.0)
     corner = view.opening(sign, free)

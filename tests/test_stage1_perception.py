@@ -96,6 +96,23 @@ def test_a_stopping_spot_keeps_clear_of_what_depth_shows_and_of_its_shadow():
     assert ViewMap(np.zeros((0, 2))).hit(0.0, 0.25) > 10.0
 
 
+def test_no_assumed_back_stands_where_a_ray_passed_low_and_a_door_is_placed_by_its_whole_lintel():
+    face = np.stack([np.full(20, 2.0), np.linspace(-0.5, 0.5, 20)], axis=1)  # a face 2 m ahead, its back behind
+    closed = ViewMap(face)
+    opened = ViewMap(face, low_rays=np.stack([np.arange(2.3, 3.8, 0.1), np.zeros(15)], axis=1))
+    j, i = closed._cells(np.array([[3.0, 0.0]]))
+    assert closed.clearance[i[0], j[0]] == 0.0 and opened.clearance[i[0], j[0]] > 0.0
+    assert opened.hit(0.0, 0.25) == closed.hit(0.0, 0.25)  # the seen face itself stays
+    # A doorway seen side-on: only a sliver of its lintel shows past the near jamb, so the door's whole
+    # footprint places it (the sliver's middle is 0.8 m off).
+    nav = _by_id("g1_val_path_following_003")
+    task, image, depth, _ = _seen(nav)
+    plan = ground_in_depth(MotionPlan(), parse_instruction(task.instruction), task, instruction_target(task.instruction),
+                           image, depth, camera_for("g1"))
+    truth = _start_frame(nav, nav.goal.position)
+    assert plan is not None and math.hypot(plan.goal_forward_m - truth[0], plan.goal_left_m - truth[1]) < 0.5
+
+
 def test_the_first_way_off_to_the_asked_side_is_where_its_wall_breaks():
     def wall(x0: float, x1: float, y: float) -> np.ndarray:
         return np.stack([np.arange(x0, x1, 0.05), np.full(len(np.arange(x0, x1, 0.05)), y)], axis=1)

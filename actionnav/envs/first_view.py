@@ -131,8 +131,8 @@ def first_view(task: NavTask, size: int = DEPTH_SIZE) -> FirstView:
     faces = world[keep, :2]
     shadow = shadow_points(faces, lengths.reshape(-1)[keep], directions.reshape(-1, 2)[keep])
     # An object's assumed back never stands where a ray passed low enough that the object would have stopped it.
-    shadow = shadow[~_on_cells(shadow, _seen_floor(world, d, pos, size, below_m=LOW_RAY_M))]
-    return FirstView(np.concatenate([faces, shadow]), _seen_floor(world, d, pos, size), len(faces))
+    shadow = shadow[~_on_cells(shadow, seen_floor(world, d, pos, size, below_m=LOW_RAY_M))]
+    return FirstView(np.concatenate([faces, shadow]), seen_floor(world, d, pos, size), len(faces))
 
 
 def _on_cells(points: np.ndarray, marks: np.ndarray, cell_m: float = RAY_STEP_M) -> np.ndarray:
@@ -143,7 +143,7 @@ def _on_cells(points: np.ndarray, marks: np.ndarray, cell_m: float = RAY_STEP_M)
     return np.array([(int(i), int(j)) in cells for i, j in np.floor(points / cell_m).astype(np.int64)], bool)
 
 
-def _seen_floor(world: np.ndarray, depth: np.ndarray, pos: np.ndarray, size: int, below_m: float | None = None) -> np.ndarray:
+def seen_floor(world: np.ndarray, depth: np.ndarray, pos: np.ndarray, size: int, below_m: float | None = None) -> np.ndarray:
     """(M, 2) points along the rays from the camera to what each pixel hit (or the range limit); with
     `below_m`, only where the ray passes lower than that above the floor (and never the robot's own patch)."""
     grid = np.zeros((size, size), bool)

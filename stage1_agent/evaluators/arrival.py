@@ -140,7 +140,7 @@ def _judge_from_first_view(task: Task, intent: Intent, target, first_view: First
     v = ArrivalVerdict(measurements={"registered_frame": anchor})
     if intent.avoid and target.beyond:  # "... stop on the other side": the stretch past the obstacle I_0 shows ahead
         emb = get_embodiment(task.embodiment)
-        view = ViewMap.from_points(lift(first_view.depth, camera), max(emb.body_height, camera.height_m) + 0.2)
+        view = ViewMap.seen_by(lift(first_view.depth, camera), camera.height_m, emb.body_height)
         seen = beyond(view, target.kind or "")
         if seen is None:
             return None

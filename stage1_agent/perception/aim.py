@@ -13,7 +13,7 @@ import math
 import cv2
 import numpy as np
 
-from actionnav.envs.first_view import SHADOW_M, shadow_geometry, shadow_points  # the world planner's own shadows
+from actionnav.envs.first_view import HEADROOM_M, LOW_RAY_M, SHADOW_M, seen_floor, shadow_geometry, shadow_points  # the world planner's own
 from stage1_agent.perception.instances import MAX_RANGE_M, OBSTACLE_Z_M, free_run, obstacle_points
 
 RESOLUTION_M = 0.1
@@ -39,9 +39,10 @@ class ViewMap:
     """Obstacles of I_0 (with their shadows) on a grid in the start frame, and each cell's clearance."""
 
     def __init__(self, obstacles: np.ndarray, extent_m: float = 16.0, shadows: np.ndarray | None = None,
-                 directions: np.ndarray | None = None) -> None:
+                 directions: np.ndarray | None = None, low_rays: np.ndarray | None = None) -> None:
         """`obstacles` (N, 2) seen surfaces in the start frame; `shadows` (N,) how deep each one's object is
-        taken to be behind it (default SHADOW_M) and `directions` (N, 2) which way (default: the viewing ray)."""
+        taken to be behind it (default SHADOW_M) and `directions` (N, 2) which way (default: the viewing ray);
+        `low_rays` (M, 2) floor a ray of the view passed low over: no assumed back stands there."""
         self.obstacles = obstacles
         self.origin = np.array([-2.0, -extent_m])
         n_x, n_y = int((extent_m + 2.0) / RESOLUTION_M) + 1, int(2 * extent_m / RESOLUTION_M) + 1
@@ -50,7 +51,16 @@ class ViewMap:
             lengths = np.full(len(obstacles), SHADOW_M) if shadows is None else shadows
             if directions is None:
                 directions = obstacles / np.maximum(np.linalg.norm(obstacles, axis=1, keepdims=True), 1e-6)
-            pts = np.concatenate([obstacles, shadow_points(obstacles, lengths, directions, RESOLUTION_M)])
+            behind = shadow_points(obstacles, lengths, directions, RESOLUTION_M)
+            if low_rays is not None and len(low_rays) and len(behind):
+                low = np.zeros((n_y, n_x), bool)
+                lj, li = self._cells(low_rays)
+                inside = (li >= 0) & (li < n_y) & (lj >= 0) & (lj < n_x)
+                low[li[inside], lj[inside]] = True
+                bj, bi = self._cells(behind)
+                inside = (bi >= 0) & (bi < n_y) & (bj >= 0) & (bj < n_x)
+                behind = behind[~inside | ~low[np.clip(bi, 0, n_y - 1), np.clip(bj, 0, n_x - 1)]]
+            pts = np.concatenate([obstacles, behind])
             j, i = self._cells(pts)
             ok = (i >= 0) & (i < n_y) & (j >= 0) & (j < n_x)
             occ[i[ok], j[ok]] = 1
@@ -59,14 +69,27 @@ class ViewMap:
         self.clearance = np.maximum(cells.astype(np.float64) - 0.5, 0.0) * RESOLUTION_M
 
     @classmethod
-    def from_points(cls, points: np.ndarray, top_m: float) -> ViewMap:
+    def from_points(cls, points: np.ndarray, top_m: float, eye_m: float | None = None) -> ViewMap:
         """The map of I_0's lifted depth (H, W, 3), obstacles up to `top_m` (what the body can hit), with each
         object's shadow cut at its top's far edge where its top shows, straight into its face
-        (`first_view.shadow_geometry`)."""
+        (`first_view.shadow_geometry`), and, given the camera's height `eye_m`, none where a ray passed under
+        `first_view.LOW_RAY_M` (the world planner's rule)."""
         ok = np.isfinite(points[..., 0]) & (points[..., 2] > OBSTACLE_Z_M) & (points[..., 2] < top_m)
         ok &= np.linalg.norm(np.nan_to_num(points[..., :2], nan=np.inf), axis=-1) < MAX_RANGE_M
         lengths, directions = shadow_geometry(points, ok, np.zeros(2))
-        return cls(obstacle_points(points, top_m), shadows=lengths[ok], directions=directions[ok])
+        low = None
+        if eye_m is not None and points.shape[0] == points.shape[1]:
+            eye = np.array([0.0, 0.0, eye_m])
+            world = np.nan_to_num(points.reshape(-1, 3), nan=0.0)
+            reach = np.where(np.isfinite(points[..., 0]).reshape(-1), np.linalg.norm(world - eye, axis=1), 0.0)
+            low = seen_floor(world, reach, eye, points.shape[0], below_m=LOW_RAY_M)
+        return cls(obstacle_points(points, top_m), shadows=lengths[ok], directions=directions[ok], low_rays=low)
+
+    @classmethod
+    def seen_by(cls, points: np.ndarray, camera_height_m: float, body_height_m: float) -> ViewMap:
+        """`from_points` for a robot: obstacles up to what its body (or its camera) can hit, + HEADROOM_M (a
+        door's lintel overhead is no obstacle), with the low-ray rule from its camera's height."""
+        return cls.from_points(points, max(body_height_m, camera_height_m) + HEADROOM_M, eye_m=camera_height_m)
 
     def _cells(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ij = np.round((pts - self.origin) / RESOLUTION_M).astype(int)

@@ -43,6 +43,7 @@ class Instance:
     pixels: int
     parts: int = 1  # image blobs merged into it (a rack's uprights)
     upper: tuple[float, float] | None = None  # footprint middle of its parts above head height (a door's lintel)
+    upper_span_m: float = 0.0  # how long that footprint is (a whole lintel spans its doorway, 1.2 m and more)
 
     @property
     def bearing_deg(self) -> float:
@@ -75,12 +76,13 @@ def _summarise(look: str, pts: np.ndarray, pixels: int, parts: int) -> Instance:
     spread = float(np.linalg.norm(hi - lo))
     top = float(np.percentile(pts[:, 2], 99))
     high = xy[pts[:, 2] > UPPER_Z_M]
-    upper = None
+    upper, span = None, 0.0
     if len(high) >= MIN_PIXELS:
-        u = 0.5 * (np.percentile(high, 2, axis=0) + np.percentile(high, 98, axis=0))
-        upper = (float(u[0]), float(u[1]))
+        h_lo, h_hi = np.percentile(high, 2, axis=0), np.percentile(high, 98, axis=0)
+        u = 0.5 * (h_lo + h_hi)
+        upper, span = (float(u[0]), float(u[1])), float(np.linalg.norm(h_hi - h_lo))
     return Instance(look, _classify(top, parts, spread), (float(centre[0]), float(centre[1])),
-                    float(np.min(np.linalg.norm(xy, axis=1))), width, top, pixels, parts, upper)
+                    float(np.min(np.linalg.norm(xy, axis=1))), width, top, pixels, parts, upper, span)
 
 
 def find_instances(image: np.ndarray, points: np.ndarray, look: str) -> list[Instance]:
