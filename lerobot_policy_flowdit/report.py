@@ -21,11 +21,12 @@ from __future__ import annotations
 
 import argparse
 import json
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from lerobot_policy_flowdit.subprocs import entry_point, run_logged, say, train_resumable
+from lerobot_policy_flowdit.subprocs import cores_each, entry_point, run_logged, say, thread_limit, train_resumable
 
 METRICS = ("SR", "ATE_m", "DA")
 
@@ -186,16 +187,17 @@ def _row(name: str, result: dict[str, float], extra: str = "") -> str:
 
 
 def gap_rows(policy: Path, out: Path, ev, gaps: tuple[str, ...], splits: tuple[str, ...],
-             baselines: dict[str, Path] | None = None, kinds: tuple[str, ...] = GAP_POLICIES) -> dict[str, dict[str, float]]:
+             baselines: dict[str, Path] | None = None, kinds: tuple[str, ...] = GAP_POLICIES,
+             parallel: int = 1) -> dict[str, dict[str, float]]:
     """{"split/gap/policy": summary} for FlowDiT open and closed loop, the blind replay and each trained
-    baseline (`{kind: checkpoint}`) under each gap."""
+    baseline (`{kind: checkpoint}`) under each gap; `parallel` lerobot-eval processes at a time."""
     from actionnav.envs.reference_gap import check_gap
     from actionnav.nav_replay.__main__ import save_replay_checkpoint
 
     replay = out / "replay_expert"
     if not (replay / "config.json").exists():
         save_replay_checkpoint(replay, "expert")
-    rows: dict[str, dict[str, float]] = {}
+    runs: dict[str, EvalRun] = {}
     for split in splits:
         for gap in map(check_gap, gaps):
             env = {} if gap == "none" else {"reference_gap": gap}
@@ -206,11 +208,15 @@ def gap_rows(policy: Path, out: Path, ev, gaps: tuple[str, ...], splits: tuple[s
                 else:  # with no gap this is the modes table's run, reused
                     name = f"flowdit_{split}_{kind}" if gap == "none" else f"gap_{split}_{gap}_{kind}"
                     run = EvalRun(name, policy, split=split, policy_args={"closed_loop": kind == "closed"}, env_args=env)
-                rows[f"{split}/{gap}/{kind}"] = ev(run)
+                runs[f"{split}/{gap}/{kind}"] = run
             for kind, ckpt in (baselines or {}).items():  # with no gap on val: the baselines table's run
                 name = f"baseline_{kind}" if gap == "none" and split == "val" else f"gap_{split}_{gap}_{kind}"
-                rows[f"{split}/{gap}/{kind}"] = ev(EvalRun(name, ckpt, split=split, env_args={**env, **baseline_env(ckpt)}))
-    return rows
+                runs[f"{split}/{gap}/{kind}"] = EvalRun(name, ckpt, split=split, env_args={**env, **baseline_env(ckpt)})
+    if parallel <= 1:
+        return {key: ev(run) for key, run in runs.items()}
+    # an episode steps mostly on one thread: several processes with a share of the cores each finish sooner
+    with thread_limit(cores_each(parallel)), ThreadPoolExecutor(parallel) as pool:
+        return dict(zip(runs, pool.map(ev, runs.values()), strict=True))
 
 
 def mechanism_rows(policy: Path, ev, gaps: tuple[str, ...]) -> dict[str, dict[str, float]]:
@@ -309,7 +315,7 @@ def run_report(policy: Path, out: Path, tasks_per_category: int = 4, reference_d
                mode: str = "open", device: str = "cpu", tables: tuple[str, ...] = DEFAULT_TABLES,
                gaps: tuple[str, ...] = ("none", "appearance", "speed", "offset", "camera", "all"),
                gap_splits: tuple[str, ...] = ("val",), mechanism_gaps: tuple[str, ...] = ("none", "all"),
-               gap_modes: tuple[str, ...] = GAP_POLICIES) -> dict[str, Any]:
+               gap_modes: tuple[str, ...] = GAP_POLICIES, parallel: int = 1) -> dict[str, Any]:
     policy, out = Path(policy).resolve(), Path(out).resolve()
     if not (policy / "config.json").exists():
         raise FileNotFoundError(f"{policy} is not a saved policy (no config.json); pass the pretrained_model folder.")
@@ -341,7 +347,7 @@ def run_report(policy: Path, out: Path, tasks_per_category: int = 4, reference_d
     trained = {kind: train_baseline(kind, policy, out, device) for kind in baselines} \
         if {"baselines", "gaps"} & set(tables) else {}
     if "gaps" in tables:
-        results["gaps"] = gap_rows(policy, out, ev, gaps, gap_splits, trained, gap_modes)
+        results["gaps"] = gap_rows(policy, out, ev, gaps, gap_splits, trained, gap_modes, parallel)
     if "mechanisms" in tables:
         results["mechanisms"] = mechanism_rows(policy, ev, mechanism_gaps)
     if baselines and "baselines" in tables:
@@ -380,11 +386,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--gap-splits", default="val", help="comma list of splits for the gap table")
     ap.add_argument("--gap-modes", default=",".join(GAP_POLICIES), help="rows of the gap table: open,closed,replay")
     ap.add_argument("--mechanism-gaps", default="none,all", help="reference gaps of the mechanisms table")
+    ap.add_argument("--parallel-evals", type=int, default=1, help="lerobot-eval processes at a time (gap table)")
     a = ap.parse_args(argv)
     split = lambda s: tuple(x for x in s.split(",") if x)  # noqa: E731
     run_report(a.policy, a.out, a.tasks_per_category, a.reference_dataset, split(a.baselines), split(a.embodiments),
                a.mode, a.device, split(a.tables), split(a.gaps), split(a.gap_splits), split(a.mechanism_gaps),
-               split(a.gap_modes))
+               split(a.gap_modes), a.parallel_evals)
     print((a.out / "report.md").read_text())
     print(f"plot: {a.out / 'report.png'}")
     return 0

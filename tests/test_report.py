@@ -153,6 +153,13 @@ def test_gap_table_runs_flowdit_and_the_replay_under_each_gap(tmp_path, monkeypa
     runs.clear()
     report.run_report(ckpt, tmp_path / "out3", tables=("gaps",), gaps=("all",), baselines=(), gap_modes=("closed",))
     assert [r.name for r in runs] == ["gap_val_all_closed"]
+    names = ["flowdit_test_closed", "flowdit_val_closed", "gap_test_offset_closed", "gap_val_offset_closed"]
+    monkeypatch.setattr(report, "evaluate", lambda run, *a: {  # two processes at a time: each row is its own run's
+        "SR": float(names.index(run.name)), "ATE_m": 1.0, "DA": 50.0, "n_episodes": 4})
+    both = report.run_report(ckpt, tmp_path / "out4", tables=("gaps",), gaps=("none", "offset"), baselines=(),
+                             gap_splits=("val", "test"), gap_modes=("closed",), parallel=2)["results"]["gaps"]
+    assert {k: v["SR"] for k, v in both.items()} == {"val/none/closed": 1.0, "val/offset/closed": 3.0,
+                                                     "test/none/closed": 0.0, "test/offset/closed": 2.0}
     with pytest.raises(ValueError, match="gap modes"):
         report.run_report(ckpt, tmp_path / "out", tables=("gaps",), gap_modes=("blind",))
     with pytest.raises(ValueError, match="unknown tables"):
