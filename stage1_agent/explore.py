@@ -19,7 +19,7 @@ from dataclasses import replace
 import numpy as np
 
 from actionnav.envs.embodiments import get_embodiment
-from stage1_agent.evaluators.arrival import MIN_RANGE_M, pixel_path
+from stage1_agent.evaluators.arrival import MIN_FRACTION, MIN_RANGE_M, facing_turn, pixel_path
 from stage1_agent.evaluators.registration import FirstViewRegistrar, anchored_path
 from stage1_agent.flow import YAW_SCALE, measure_clip
 from stage1_agent.grounding import start_height
@@ -34,8 +34,6 @@ from stage1_agent.vlms.motion_text import describe
 
 EXPLORE = "explore"  # the refinement key of an exploration clip
 SWEEP_DEG = 175.0  # how far the exploring turn goes (under 180, so a planner turning the short way keeps the side)
-CENTRED_DEG = 20.0  # sightings this close to the image centre are trusted for the bearing (less lens edge)
-MIN_FRACTION = 0.0015  # a blob smaller than this share of the image is too small to be the target
 UNGROUNDED_TURNS = ("turn_instruction",)  # grounding methods that only read the turn from the words
 CORNER_GUESSES = ("corner_guess", "u_turn_guess")  # ... that guess a goal round a corner
 LOOK_MAX_M = 3.5  # the corner look walks ahead at most this far ...
@@ -149,18 +147,12 @@ def turn_to_target(task: Task, video: Video, sign: float) -> tuple[float, str] |
     flow = measure_clip(video.frames, video.fps, limits_for(task.embodiment).fovy_deg, yaw_scale=YAW_SCALE.get(task.embodiment, 1.0))
     heading = np.degrees(np.concatenate([[0.0], np.cumsum(flow.series("yaw"))]))  # (T,) + = left
     camera = camera_for(task.embodiment)
-    looks = []
-    for k in range(0, len(video.frames), 2):
-        for s in sight_all(video.frames[k], target.look, camera, limit=2, kind=target.kind):
-            if s.area_fraction < MIN_FRACTION:
-                continue
-            desired = float(heading[k] + s.bearing_deg)
-            if desired * sign >= 30.0:  # on the asked side, and a real turn (not what was already ahead)
-                looks.append((abs(s.bearing_deg), -s.area_fraction, desired, k))
-    if not looks:
+    looks = [(k, float(heading[k]), sight_all(video.frames[k], target.look, camera, limit=2, kind=target.kind))
+             for k in range(0, len(video.frames), 2)]
+    found = facing_turn(looks, sign)
+    if found is None:
         return None
-    centred = [look for look in looks if look[0] <= CENTRED_DEG] or looks
-    _, _, desired, k = min(centred)
+    desired, k = found
     return desired, f"{target.label} seen in the exploring clip's frame {k}, {desired:+.0f} deg round"
 
 

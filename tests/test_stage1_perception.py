@@ -178,6 +178,26 @@ def test_a_sweep_finds_a_turn_target_i0_does_not_show(task_id):
     assert found is not None and abs(found[0] - truth) < 20.0
 
 
+def test_a_turn_faces_where_the_target_crossed_the_image_centre():
+    from stage1_agent.evaluators.arrival import CENTRED_DEG, MIN_ASKED_TURN_DEG, facing_turn
+    from stage1_agent.perception import Sighting
+
+    def seen(bearing, area=0.01):
+        return Sighting(bearing_deg=bearing, range_m=None, area_fraction=area, bottom_row=100)
+
+    # A rack beside the aisle: its paint nears the centre at frame 6 (90 + 19 = 109 deg round), and at the
+    # end its biggest blob lies far to the left, where its near end fills the frame.
+    looks = [(0, 0.0, [seen(-15.0)]), (2, 30.0, []), (4, 60.0, [seen(50.0)]), (6, 90.0, [seen(19.0), seen(40.0)]),
+             (8, 117.0, [seen(26.0, area=0.2), seen(-4.0, area=0.001)])]
+    assert 19.0 <= CENTRED_DEG < 26.0
+    desired, k = facing_turn(looks, 1.0)
+    assert (round(desired), k) == (109, 6)  # the -4 deg blob at the end is too small to count
+    # what was ahead at the start (or to the other side) is not what "turn left toward X" ends facing
+    assert facing_turn([(0, 0.0, [seen(MIN_ASKED_TURN_DEG - 5.0)]), (2, -40.0, [seen(0.0)])], 1.0) is None
+    assert facing_turn([(0, 0.0, [seen(-40.0)])], -1.0) == (-40.0, 0)
+    assert facing_turn([(0, 0.0, [seen(10.0)])], 0.0) == (10.0, 0)  # no side asked
+
+
 def _pixels(video):
     """The clip as a judge sees it: frames only, no generator facts."""
     from stage1_agent.records import Video

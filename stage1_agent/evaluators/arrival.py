@@ -28,7 +28,7 @@ from stage1_agent.perception.aim import BEYOND_M, ViewMap, beyond, obstacle_dept
 from stage1_agent.targets import instruction_target, named_turns, on_route_side, resolve_target, route_side
 from stage1_agent.intent import Intent
 from stage1_agent.evaluators.registration import FirstViewRegistrar, anchored_path
-from stage1_agent.perception import Camera, camera_for, lift, sight, sight_all
+from stage1_agent.perception import Camera, Sighting, camera_for, lift, sight, sight_all
 from stage1_agent.records import MotionPlan, Prompt, Task, Video
 
 ARRIVE_TOL_M = 0.6  # stop within this of the re-located goal point
@@ -93,16 +93,16 @@ def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stri
     cams = {k: camera_for(task.embodiment, float(poses[k, 2]) if task.embodiment == "drone" else None) for k in idx}
     if moves and target.beyond:
         return _judge_beyond(poses, [(k, sight_all(video.frames[k], target.look, cams[k])) for k in idx], last, target)
+    if not moves:
+        sign = float(intent.turn_sign or np.sign(poses[last, 3]) or 1.0)
+        looks = [(k, float(np.rad2deg(poses[k, 3])), sight_all(video.frames[k], target.look, cams[k], limit=2,
+                                                                kind=target.kind)) for k in idx]
+        return _judge_turn(poses, looks, last, sign, target.label)
     sightings = []
     for k in idx:
         s = sight(video.frames[k], target.look, cams[k], kind=target.kind)
         if s is not None:
             sightings.append((k, s))
-    if not moves:
-        sign = float(intent.turn_sign or np.sign(poses[last, 3]) or 1.0)
-        if intent.turn_sign and not intent.turn_any:
-            sightings = [(k, s) for k, s in sightings if _asked_side(poses, k, s, sign)]
-        return _judge_turn(poses, sightings, last, prompt, target.label)
     side = route_side(task.instruction)
     # The prompter's rule, seen from each frame: a landmark against every instructed turn is not the goal.
     sightings = [(k, s) for k, s in sightings if on_route_side(_start_bearing(poses, k, s), side)]
@@ -292,21 +292,36 @@ def _judge_beyond(poses: np.ndarray, per_frame: list, last: int, target) -> Arri
                         tol_m=STRETCH_TOL_M)
 
 
-MIN_ASKED_TURN_DEG = 20.0  # "turn left toward X": X lies at least this far round on the asked side
+MIN_ASKED_TURN_DEG = 30.0  # "turn left toward X": X lies at least this far round on the asked side
+CENTRED_DEG = 20.0  # sightings this close to the image centre are trusted for the bearing (less lens edge)
+MIN_FRACTION = 0.0015  # a blob smaller than this share of the image is too small to be the target
 
 
-def _asked_side(poses: np.ndarray, k: int, s, sign: float) -> bool:
-    """Whether a sighting can be the landmark an instructed turn ends facing: the turn it implies is on
-    the asked side and a real turn (something of the same colour straight ahead, or behind the other
-    shoulder, is not what "turn left toward the yellow marker" means)."""
-    desired = float(np.rad2deg(poses[k, 3])) + s.bearing_deg
-    return desired * sign >= MIN_ASKED_TURN_DEG
+def facing_turn(looks: list[tuple[int, float, list[Sighting]]], sign: float) -> tuple[float, int] | None:
+    """(the turn from the start heading that faces the target, the frame that shows it) from each frame's
+    (index, heading in degrees, sightings): the sighting nearest the image centre, the larger on a tie, among
+    those big enough and, where `sign` is not 0, at least MIN_ASKED_TURN_DEG round on the asked side (what
+    was already ahead is not what "turn left toward X" means). A long target (a rack seen along its side)
+    fills the last frame with paint whose middle is not where it is; where it crossed the image centre is.
+    The sweep that looks for the target and the judge of a turn read it this one way."""
+    cands = []
+    for k, heading, found in looks:
+        for s in found:
+            desired = heading + s.bearing_deg
+            if s.area_fraction >= MIN_FRACTION and (not sign or desired * sign >= MIN_ASKED_TURN_DEG):
+                cands.append((abs(s.bearing_deg), -s.area_fraction, desired, k))
+    if not cands:
+        return None
+    _, _, desired, k = min([c for c in cands if c[0] <= CENTRED_DEG] or cands)
+    return desired, k
 
 
-def _judge_turn(poses: np.ndarray, sightings: list, last: int, prompt: Prompt, label: str) -> ArrivalVerdict:
+def _judge_turn(poses: np.ndarray, looks: list[tuple[int, float, list[Sighting]]], last: int, sign: float,
+                label: str) -> ArrivalVerdict:
     v = ArrivalVerdict()
     turned = float(np.rad2deg(poses[last, 3]))
-    if not sightings:
+    found = facing_turn(looks, sign)
+    if found is None:
         # Never in view (occluded, its paint not showing from here, e.g. a rack faced between its uprights):
         # the turn is judged from the instruction by the flow checks alone; charging a turn error here
         # only makes the loop keep turning past a target it cannot see.
@@ -314,18 +329,13 @@ def _judge_turn(poses: np.ndarray, sightings: list, last: int, prompt: Prompt, l
         v.modes["target_unverified"] = PENALTY["target_unverified"]
         v.note = f"{label} never in view; facing it is not verifiable"
         return v
-    final = [s for k, s in sightings if k == last]
-    if final:
-        desired = turned + final[0].bearing_deg
-    else:  # seen on the way but not at the end: the look closest to the image centre says where it is
-        k, s = min(sightings, key=lambda ks: abs(ks[1].bearing_deg))
-        desired = float(np.rad2deg(poses[k, 3])) + s.bearing_deg
+    desired, k = found
     residual = desired - turned
     v.measurements.update(turned_deg=round(turned, 1), turn_correction_deg=round(desired, 1))
     if abs(residual) > FACING_TOL_DEG:
         mode = "under_turn" if abs(desired) > abs(turned) else "over_turn"
         v.modes[mode] = MISSED_FACING(abs(residual) - FACING_TOL_DEG)
-        v.note = f"{mode}: {label} {'not in view' if not final else f'at {final[0].bearing_deg:+.0f} deg'} at the end"
+        v.note = f"{mode}: {label} faced at {desired:+.0f} deg (frame {k}), the clip ends at {turned:+.0f}"
     return v
 
 
