@@ -119,7 +119,8 @@ def stage1_references(study: Study) -> tuple[dict[str, Path], dict[str, Any]]:
     return {split: out / "dataset" for split, out in outs.items()}, stats
 
 
-def split_by_reference(study: Study, name: str, stats: dict[str, Any]) -> dict[str, Any]:
+def split_by_reference(study: Study, name: str, stats: dict[str, Any],
+                       modes: tuple[str, ...] = MODES) -> dict[str, Any]:
     """{split/mode: [successes, episodes] where the Stage I reference reaches the goal, and where it does not}.
 
     Tells the policy's errors from the references' own: following a reference that misses the goal fails.
@@ -127,7 +128,7 @@ def split_by_reference(study: Study, name: str, stats: dict[str, Any]) -> dict[s
     out = {}
     for split in SPLITS:
         reaching = set(stats[split]["reaching"])
-        for mode in MODES:
+        for mode in modes:
             path = study.out / "evals" / f"{name}_{split}_{mode}" / "actionnav_episodes.jsonl"
             episodes = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
             out[f"{split}/{mode}"] = {

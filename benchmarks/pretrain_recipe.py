@@ -12,7 +12,9 @@ Every step runs LeRobot's and this package's own entry points, as a user with th
    from scratch, and from the pretrained checkpoint (`--policy.pretrained_path`), on the first 162, 81 and
    41 training episodes;
 4. `lerobot-eval` runs the pretrained model zero-shot and the 162-episode pair on all G1 val and test tasks,
-   and the smaller fine-tunes on `--axis-splits`, with the expert's rehearsals as references.
+   and the smaller fine-tunes on `--axis-splits`, with the expert's rehearsals as references;
+5. with `--stage1-references`, Stage I (offline defaults, first frame and instruction only) imagines a
+   reference for every val and test task, and the 162-episode pair runs end to end on those.
 
 The encoders are the demo's small random DINOv2 / CLIP-text architectures (offline: no weights), the DiT
 the `small` preset with the 1-step sampler trained directly (`prediction_type=sample`); every policy uses the
@@ -31,7 +33,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere
 
-from benchmarks.learning_curve import MODES, SPLITS, Study, eval_checkpoint, train_to
+from benchmarks.learning_curve import MODES, SPLITS, Study, eval_checkpoint, split_by_reference, stage1_references, train_to
 from lerobot_policy_flowdit.demo import train_losses
 from lerobot_policy_flowdit.subprocs import run_logged, say
 
@@ -148,9 +150,24 @@ def tables(results: dict[str, Any], sizes: list[int], out: Path) -> str:
               f"{c['build_s_per_run']} s per run to simulate, {c['convert_s']:.0f} s to convert, "
               f"peak RSS {c['peak_rss_mb_build_or_convert']:.0f} MB.")
     runs = ["pretrain", *(name for name in results["policies"] if name != "pretrain_only")]
+    e2e = _e2e_table(results["end_to_end"]) if "end_to_end" in results else ""
     return (f"{corpus}\n\n{_table(results['policies'])}\n\nData axis, SR (%):\n\n"
             f"{_axis_table(results['policies'], sizes)}\n\nTraining loss (lerobot-train's log):\n\n"
-            f"{_loss_table(out, runs)}\n")
+            f"{_loss_table(out, runs)}\n" + (f"\nEnd to end, on Stage I's references:\n\n{e2e}\n" if e2e else ""))
+
+
+def _e2e_table(e2e: dict[str, Any]) -> str:
+    lines = ["| policy | G1 episodes | split | mode | Stage I passed | references reaching the goal (sim, after the loop) "
+             "| SR (%) | successes where the reference reaches the goal | where it does not |",
+             "|---|---:|---|---|---:|---:|---:|---:|---:|"]
+    for row in e2e["policies"].values():
+        for key, suites in row["eval"].items():
+            split, mode = key.split("/")
+            st, by = e2e["stage1"][split], row["by_reference"][key]
+            lines.append(f"| {row['label']} | {row['g1_episodes']} | {split} | {mode} | {st['passed']} / {st['tasks']} | "
+                         f"{st['reach_goal_in_sim']} / {st['tasks']} | {suites['g1/all']['SR']:.1f} | "
+                         f"{by['reaching'][0]} / {by['reaching'][1]} | {by['missing'][0]} / {by['missing'][1]} |")
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -167,6 +184,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=2, help="processes for the corpus and the G1 build")
     ap.add_argument("--parallel-evals", type=int, default=2)
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--stage1-references", action="store_true",
+                    help="also run the full-data pair end to end: on Stage I's imagined references of every val and test task")
     ap.add_argument("--report", action="store_true", help="only print the tables of an earlier run's recipe.json")
     a = ap.parse_args(argv)
     modes = tuple(m for m in a.modes.split(",") if m)
@@ -232,6 +251,17 @@ def main(argv: list[str] | None = None) -> int:
             run("pretrain_only", "pretrained only (zero-shot on G1)", 0, pre, SPLITS)
         else:
             run(f"{kind}_{n}", labels[kind], n, g1_policy(kind, n), SPLITS if n == sizes[0] else axis_splits)
+    if a.stage1_references:  # instruction in, velocities out: Stage I imagines each task's reference from I_0
+        refs, stats = stage1_references(study)
+        results["end_to_end"] = {"stage1": stats, "policies": {}}
+        for kind in labels:
+            name = f"{kind}_{sizes[0]}"
+            e2e = f"{name}_stage1"
+            results["end_to_end"]["policies"][name] = {
+                "label": labels[kind], "g1_episodes": sizes[0],
+                "eval": eval_checkpoint(study, e2e, Path(policies[name]["checkpoint"]), modes, references=refs),
+                "by_reference": split_by_reference(study, e2e, stats, modes)}
+            save()
     print((out / "recipe.md").read_text())
     return 0
 

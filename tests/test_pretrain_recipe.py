@@ -125,7 +125,10 @@ def test_recipe_report_prints_the_tables_of_a_finished_run(tmp_path, capsys):
     policies = {"scratch_162": {"label": "scratch", "g1_episodes": 162,
                                 "eval": {"val/closed": _summary(40.0), "test/closed": _summary(30.0)}},
                 "finetune_81": {"label": "fine-tuned", "g1_episodes": 81, "eval": {"val/closed": _summary(45.0)}}}
-    (tmp_path / "recipe.json").write_text(json.dumps({"corpus": corpus, "policies": policies}))
+    e2e = {"stage1": {"val": {"tasks": 50, "passed": 31, "reach_goal_in_sim": 30}},
+           "policies": {"scratch_162": {"label": "scratch", "g1_episodes": 162, "eval": {"val/closed": _summary(36.0)},
+                                        "by_reference": {"val/closed": {"reaching": [17, 30], "missing": [1, 20]}}}}}
+    (tmp_path / "recipe.json").write_text(json.dumps({"corpus": corpus, "policies": policies, "end_to_end": e2e}))
     (tmp_path / "logs").mkdir()
     (tmp_path / "logs" / "train_scratch_162.log").write_text(  # lerobot-train's lines, \r-separated by tqdm
         "\r".join(f"INFO step:{100 * (i + 1)} smpl:{800 * (i + 1)} ep:1 epch:0.1 loss:{1.0 / (i + 1):.3f}" for i in range(4)))
@@ -134,6 +137,8 @@ def test_recipe_report_prints_the_tables_of_a_finished_run(tmp_path, capsys):
     assert "Corpus: 2 runs, 60 samples at 3 Hz" in out and "| scratch | 162 | test | closed | 30.0 |" in out
     assert "| 162 | 40.0 | - | 30.0 | - |" in out and "| 81 | - | 45.0 | - | - |" in out  # val columns first
     assert "| scratch_162 | 1.000 | 0.500 | 0.250 | - | - |" in out and "| finetune_81 |" not in out  # no log: no row
+    assert "End to end, on Stage I's references" in out
+    assert "| scratch | 162 | val | closed | 31 / 50 | 30 / 50 | 36.0 | 17 / 30 | 1 / 20 |" in out
 
 
 @pytest.mark.parametrize("flags, message", [(["--g1-episodes", "162,x"], "episode counts such as"),
