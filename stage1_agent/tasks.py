@@ -100,7 +100,7 @@ def sim_task_by_id(task_id: str) -> Task:
             if str(t.task_id) == task_id:
                 return task_from_nav(t)
     raise InputError(f"no sim task {task_id!r}: ids read <embodiment>_<split>_<category>_<index>, "
-                     "e.g. g1_val_straight_line_000 (embodiments g1, drone, wheeled; splits train, val, test)")
+                     "e.g. g1_val_straight_line_000 (embodiments g1, drone, wheeled; splits train, val, test, fresh)")
 
 
 def task_from_flags(*, task: str | None, instruction: str | None, image: str | Path | None, embodiment: str | None,

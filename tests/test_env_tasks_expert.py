@@ -35,6 +35,10 @@ def test_splits_use_disjoint_scene_seeds(suites):
     train = {t.scene_seed for t in make_task_suite("g1", "train", category="turning")}
     variants = {t.scene_seed for t in make_task_variants("g1", 8)}
     assert not (val & train) and not (val & variants) and not (train & variants)
+    fresh = make_task_suite("g1", "fresh")  # the final tables' range: the suite's layout, seeds nobody used
+    assert [t.category for t in fresh] == [t.category for t in suites["g1"]] and {t.split for t in fresh} == {"fresh"}
+    test = {t.scene_seed for t in make_task_suite("g1", "test")}
+    assert not ({t.scene_seed for t in fresh} & (val | train | variants | test))
 
 
 def test_task_round_trips_json(suites):

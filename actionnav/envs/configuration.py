@@ -33,7 +33,7 @@ class ActionNavEnvConfig(EnvConfig):
 
     task: str | None = None  # unused (tasks come from `suite`); kept for EnvConfig compatibility
     embodiment: str = "g1"
-    split: str = "val"  # scene seeds: train | val | test (val/test rooms are never in training data)
+    split: str = "val"  # scene seeds: train | val | test | fresh (only train rooms are in training data)
     suite: str = "all"
     task_ids: list[int] | None = None  # restrict each suite to these task indices
     reference_dataset: str | None = None  # Stage I goal-video dataset root; None: expert rehearsal

@@ -46,9 +46,10 @@ SUITES: dict[str, dict[str, int]] = {
     WHEELED: {STRAIGHT: 4, OBSTACLE: 4, PATH: 2, TURNING: 2},
     DRONE: {FORWARD: 5, ALTITUDE: 4, BANKING: 4},
 }
-SPLITS = ("train", "val", "test")
+# `fresh`: a range kept for a study's final table, evaluated once, that no tuning or diagnosis has touched.
+SPLITS = ("train", "val", "test", "fresh")
 # Disjoint scene-seed ranges per split (and per embodiment inside a split).
-_SPLIT_BASE = {"train": 0, "val": 1_000_000, "test": 2_000_000}
+_SPLIT_BASE = {"train": 0, "val": 1_000_000, "test": 2_000_000, "fresh": 3_000_000}
 _EMB_OFFSET = {G1: 0, WHEELED: 200_000, DRONE: 400_000}
 _VARIANT_OFFSET = 10_000  # training variants start after the train suite's seeds
 
