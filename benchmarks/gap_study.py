@@ -28,33 +28,16 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere
 
 from benchmarks.learning_curve import ALL_TASKS, Study, train_to
-from benchmarks.pretrain_recipe import make_g1, policy_flags
+from benchmarks.pretrain_recipe import g1_repo_id, make_g1, policy_flags
 from lerobot_policy_flowdit.report import GAP_POLICIES, format_gap_table, run_report
-from lerobot_policy_flowdit.subprocs import run_logged, say
 
 POLICIES = ("identical", "gapped")
 G1_EPISODES = 162
 
 
-def make_gapped_g1(out: Path, workers: int, gap_fraction: float) -> Path:
-    """The recipe's G1 build with `gap_fraction` of its training references gapped (built once)."""
-    from actionnav import schema
-
-    data = out / "g1_sim_gap"
-    if not (data / schema.SIDECAR_FILE).exists():
-        say(f"G1: build_sim --recipe g1_sim --gap-fraction {gap_fraction} -> {data}")
-        run_logged([sys.executable, "-m", "actionnav.datasets.build_sim", "--out", str(data), "--recipe", "g1_sim",
-                    "--perturb-fraction", "0.8", "--gap-fraction", str(gap_fraction), "--workers", str(workers),
-                    "--repo-id", "local/recipe_g1_sim_gap"], out / "logs" / "build_sim_gap.log")
-    return data
-
-
-def train_policy(study: Study, run: Path, data: Path, repo_id: str, flags: list[str], steps: int) -> Path:
-    from actionnav import schema
-
-    episodes = json.loads((data / schema.SIDECAR_FILE).read_text())["splits"]["train"][:G1_EPISODES]
-    return train_to(study, run, steps, [f"--dataset.repo_id={repo_id}", f"--dataset.root={data}",
-                                        f"--dataset.episodes={json.dumps(episodes)}", *flags],
+def train_policy(study: Study, run: Path, data: Path, episodes: list[int], flags: list[str], steps: int) -> Path:
+    return train_to(study, run, steps, [f"--dataset.repo_id={g1_repo_id(data)}", f"--dataset.root={data}",
+                                        f"--dataset.episodes={json.dumps(episodes[:G1_EPISODES])}", *flags],
                     run.parent.parent / "logs" / f"train_{run.name}.log")
 
 
@@ -100,13 +83,12 @@ def main(argv: list[str] | None = None) -> int:
                                             "gap_fraction": a.gap_fraction}, "labels": {}, "policies": {}}
     for name in policies:
         if name == "identical":
-            data, run, repo = make_g1(recipe, a.workers)[0], recipe / "runs" / f"scratch_{G1_EPISODES}", "local/recipe_g1_sim"
+            (data, episodes), run = make_g1(recipe, a.workers), recipe / "runs" / f"scratch_{G1_EPISODES}"
             results["labels"][name] = "the pretrain recipe's scratch_162"
         else:
-            data, run = make_gapped_g1(out, a.workers, a.gap_fraction), out / "runs" / f"gapped_{G1_EPISODES}"
-            repo = "local/recipe_g1_sim_gap"
+            (data, episodes), run = make_g1(out, a.workers, a.gap_fraction), out / "runs" / f"gapped_{G1_EPISODES}"
             results["labels"][name] = f"--gap-fraction {a.gap_fraction}"
-        ckpt = train_policy(study, run, data, repo, flags, a.steps)
+        ckpt = train_policy(study, run, data, episodes, flags, a.steps)
         report = run_report(ckpt, out / f"gaps_{name}", tasks_per_category=ALL_TASKS, baselines=(), embodiments=(),
                             tables=("gaps",), gaps=split(a.gaps), gap_splits=split(a.splits), gap_modes=modes,
                             device=a.device, parallel=study.parallel)

@@ -86,17 +86,24 @@ def make_corpus(out: Path, episodes: int, workers: int) -> dict[str, Any]:
     return summary
 
 
-def make_g1(out: Path, workers: int) -> tuple[Path, list[int]]:
-    """The paper's G1 sim training episodes (recipe g1_sim) and their indices."""
+def make_g1(out: Path, workers: int, gap_fraction: float = 0.0) -> tuple[Path, list[int]]:
+    """The paper's G1 sim training episodes (recipe g1_sim) and their indices; with `gap_fraction`, the same
+    build with that share of its training references gapped (`g1_sim_gap`). Built once."""
     from actionnav import schema
 
-    data = out / "g1_sim"
+    data = out / ("g1_sim_gap" if gap_fraction else "g1_sim")
     if not (data / schema.SIDECAR_FILE).exists():
-        say(f"G1: build_sim --recipe g1_sim -> {data}")
+        gap = ["--gap-fraction", str(gap_fraction)] if gap_fraction else []
+        say(f"G1: build_sim --recipe g1_sim {' '.join(gap)} -> {data}")
         run_logged([sys.executable, "-m", "actionnav.datasets.build_sim", "--out", str(data), "--recipe", "g1_sim",
-                    "--perturb-fraction", "0.8", "--workers", str(workers), "--repo-id", "local/recipe_g1_sim"],
-                   out / "logs" / "build_sim.log")
+                    "--perturb-fraction", "0.8", *gap, "--workers", str(workers), "--repo-id", g1_repo_id(data)],
+                   out / "logs" / f"build_sim{'_gap' if gap_fraction else ''}.log")
     return data, json.loads((data / schema.SIDECAR_FILE).read_text())["splits"]["train"]
+
+
+def g1_repo_id(data: Path) -> str:
+    """The repo id a recipe G1 build is written and trained with."""
+    return f"local/recipe_{data.name}"
 
 
 def _table(policies: dict[str, dict]) -> str:
@@ -238,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     def g1_policy(kind: str, n: int) -> Path:
         start = [f"--policy.pretrained_path={pre}"] if kind == "finetune" else []
         return train_to(study, out / "runs" / f"{kind}_{n}", a.steps,
-                        ["--dataset.repo_id=local/recipe_g1_sim", f"--dataset.root={g1}",
+                        [f"--dataset.repo_id={g1_repo_id(g1)}", f"--dataset.root={g1}",
                          f"--dataset.episodes={json.dumps(train_episodes[:n])}", *flags, *start],
                         out / "logs" / f"train_{kind}_{n}.log")
 

@@ -14,14 +14,14 @@ def test_gap_study_reuses_the_recipe_scratch_model_and_trains_the_gapped_one(tmp
 
     monkeypatch.setattr(tiny, "save_tiny_backbones", lambda root: (str(root / "v"), str(root / "t")))
     built, trained, reported = [], [], []
-    monkeypatch.setattr(gap_study, "make_g1", lambda out, workers: (out / "g1_sim", list(range(203))))
+    def g1(out, workers, fraction=0.0):
+        if fraction:
+            built.append(fraction)
+        return out / ("g1_sim_gap" if fraction else "g1_sim"), list(range(203))
 
-    def gapped(out, workers, fraction):
-        built.append(fraction)
-        return out / "g1_sim_gap"
-
-    def train(study, run, data, repo, flags, steps):
-        trained.append((run, data, repo, steps))
+    def train(study, run, data, episodes, flags, steps):
+        trained.append((run, data, gap_study.g1_repo_id(data), steps))
+        assert len(episodes) == 203  # the build's training episodes; train_policy takes the first 162
         return run / "checkpoints" / f"{steps:06d}" / "pretrained_model"
 
     def report(ckpt, out, **kw):
@@ -30,7 +30,7 @@ def test_gap_study_reuses_the_recipe_scratch_model_and_trains_the_gapped_one(tmp
         return {"results": {"gaps": {f"{s}/{g}/{m}": {"SR": sr - 10 * (g != "none")} for s in kw["gap_splits"]
                                      for g in kw["gaps"] for m in kw["gap_modes"]}}}
 
-    monkeypatch.setattr(gap_study, "make_gapped_g1", gapped)
+    monkeypatch.setattr(gap_study, "make_g1", g1)
     monkeypatch.setattr(gap_study, "train_policy", train)
     monkeypatch.setattr(gap_study, "run_report", report)
     recipe, out = tmp_path / "recipe", tmp_path / "study"
