@@ -1,7 +1,7 @@
 """The paper's training recipe, measured: pretrain on a RECON-layout corpus, fine-tune on G1, against scratch.
 
     python benchmarks/pretrain_recipe.py --out outputs/recipe [--corpus-episodes 120] [--pretrain-steps 2400] \\
-        [--steps 1600] [--g1-episodes 162,81,41] [--modes closed] [--axis-splits val,test] [--parallel-evals 2]
+        [--steps 1600] [--g1-episodes 162,81,41] [--modes closed] [--axis-splits val,test] [--axis-modes closed] [--parallel-evals 2]
 
 Every step runs LeRobot's and this package's own entry points, as a user with the real release would:
 1. `sim_recon` simulates the corpus (the `wheeled` base, scene seeds no G1 split uses, exploration legs) as
@@ -188,6 +188,7 @@ def main(argv: list[str] | None = None) -> int:
                     "is the three-policy table's")
     ap.add_argument("--modes", default="closed", help="execution modes: closed, open or both")
     ap.add_argument("--axis-splits", default="val,test", help="splits the smaller fine-tunes are evaluated on")
+    ap.add_argument("--axis-modes", default="closed", help="execution modes of the smaller fine-tunes (of --modes)")
     ap.add_argument("--workers", type=int, default=2, help="processes for the corpus and the G1 build")
     ap.add_argument("--parallel-evals", type=int, default=2)
     ap.add_argument("--device", default="cpu")
@@ -197,12 +198,15 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     modes = tuple(m for m in a.modes.split(",") if m)
     axis_splits = tuple(s for s in a.axis_splits.split(",") if s)
+    axis_modes = tuple(m for m in a.axis_modes.split(",") if m)
     try:
         sizes = [int(n) for n in a.g1_episodes.split(",") if n]
     except ValueError:
         ap.error(f"--g1-episodes {a.g1_episodes!r}: give episode counts such as 162,81,41")
     if set(modes) - set(MODES) or set(axis_splits) - set(SPLITS) or not modes:
         ap.error(f"--modes {a.modes!r} / --axis-splits {a.axis_splits!r}: choose from {MODES} / {SPLITS}")
+    if set(axis_modes) - set(modes):
+        ap.error(f"--axis-modes {a.axis_modes!r}: choose from --modes {modes}")
     if not sizes or min(sizes) < 1:
         ap.error(f"--g1-episodes {a.g1_episodes!r}: give positive episode counts")
 
@@ -237,9 +241,9 @@ def main(argv: list[str] | None = None) -> int:
                    out / "logs" / "train_pretrain.log")
     policies = results["policies"] = {}
 
-    def run(name: str, label: str, n: int, ckpt: Path, splits: tuple[str, ...]) -> None:
+    def run(name: str, label: str, n: int, ckpt: Path, splits: tuple[str, ...], run_modes: tuple[str, ...]) -> None:
         policies[name] = {"label": label, "g1_episodes": n, "checkpoint": str(ckpt),
-                          "eval": eval_checkpoint(study, name, ckpt, modes, splits=splits)}
+                          "eval": eval_checkpoint(study, name, ckpt, run_modes, splits=splits) if run_modes else {}}
         save()
 
     def g1_policy(kind: str, n: int) -> Path:
@@ -255,9 +259,11 @@ def main(argv: list[str] | None = None) -> int:
              *(("scratch", n) for n in sizes[1:2]), *((k, n) for n in sizes[2:] for k in labels)]
     for kind, n in order:
         if kind == "zero-shot":
-            run("pretrain_only", "pretrained only (zero-shot on G1)", 0, pre, SPLITS)
+            run("pretrain_only", "pretrained only (zero-shot on G1)", 0, pre, SPLITS, modes)
         else:
-            run(f"{kind}_{n}", labels[kind], n, g1_policy(kind, n), SPLITS if n == sizes[0] else axis_splits)
+            full = n == sizes[0]
+            run(f"{kind}_{n}", labels[kind], n, g1_policy(kind, n), SPLITS if full else axis_splits,
+                modes if full else axis_modes)
     if a.stage1_references:  # instruction in, velocities out: Stage I imagines each task's reference from I_0
         refs, stats = stage1_references(study)
         results["end_to_end"] = {"stage1": stats, "policies": {}}

@@ -144,6 +144,7 @@ def test_recipe_report_prints_the_tables_of_a_finished_run(tmp_path, capsys):
 @pytest.mark.parametrize("flags, message", [(["--g1-episodes", "162,x"], "episode counts such as"),
                                             (["--modes", "sideways"], "choose from"),
                                             (["--axis-splits", "train"], "choose from"),
+                                            (["--axis-modes", "open"], "choose from --modes"),
                                             (["--g1-episodes", "0"], "positive episode counts")])
 def test_recipe_refuses_bad_flags_before_building_anything(flags, message, tmp_path, capsys):
     from benchmarks.pretrain_recipe import main
