@@ -102,31 +102,75 @@ def test_a_seen_gap_at_a_tighter_clearance_beats_a_detour_through_the_unseen(g1_
     through what was seen rather than go round through what was never seen (the full map detours)."""
     from dataclasses import replace
 
+    from actionnav.envs.expert import plan_task_route
+
+    emb = get_embodiment("g1")
+    x0, y0 = g1_task.start_pose[:2]
+    task = replace(g1_task, start_pose=(x0, y0, g1_task.start_pose[2], 0.0), goal=replace(g1_task.goal, position=(x0 + 4.0, y0)))
+    known = _wall_map(x0, y0, gap_cells=7)  # a 0.7 m gap at y0 (centre cells 0.35 m from the wall ends)
+    route, _ = plan_task_route(task, emb, ExpertParams(), known)
+    at_wall = route[np.argmin(np.abs(route[:, 0] - (x0 + 2.0)))]
+    assert abs(at_wall[1] - y0) < 0.1  # through the gap
+    full = replace(known(emb.radius), unknown=None)
+    detour, _ = plan_task_route(task, emb, ExpertParams(), lambda inflate: replace(full, inflate=inflate))
+    assert np.abs(detour[:, 1] - y0).max() > 1.0  # with nothing unseen the standard clearance goes round
+
+
+def _wall_map(x0: float, y0: float, gap_cells: int):
+    """inflate -> a grid with a wall across the way at x0 + 2 (y0 -/+ 3 m) with a gap of `gap_cells` 0.1 m cells
+    at y0, of which only a 2 m band along the way was seen."""
     import cv2
+
+    n, res = 81, 0.1
+    wall = np.zeros((n, n), np.uint8)
+    wall[10:71, 60] = 1
+    wall[40 - gap_cells // 2:40 - gap_cells // 2 + gap_cells, 60] = 0
+    clearance = (cv2.distanceTransform(np.where(wall > 0, 0, 255).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) - 0.5) * res
+    unknown = np.ones((n, n), bool)
+    unknown[30:51, :] = False
+    return lambda inflate: OccupancyGrid((x0 - 4.0, y0 - 4.0), res, np.maximum(clearance, 0.0), inflate, unknown)
+
+
+def test_a_gap_that_only_shallower_assumed_backs_open_beats_a_detour_through_the_unseen(g1_task):
+    """The deep guess of what hides behind seen faces closes the wall; the map's `squeeze` (objects assumed
+    less deep) leaves a 1 m gap. The planner takes it rather than go round through what was never seen,
+    and without a `squeeze` it goes round."""
+    from dataclasses import dataclass, replace
 
     from actionnav.envs.expert import plan_task_route
 
     emb = get_embodiment("g1")
     x0, y0 = g1_task.start_pose[:2]
     task = replace(g1_task, start_pose=(x0, y0, g1_task.start_pose[2], 0.0), goal=replace(g1_task.goal, position=(x0 + 4.0, y0)))
-    n, res = 81, 0.1
-    origin = (x0 - 4.0, y0 - 4.0)
-    wall = np.zeros((n, n), np.uint8)
-    wall[10:71, 60] = 1  # x = x0 + 2, from y0 - 3 m to y0 + 3 m
-    wall[37:44, 60] = 0  # a 0.7 m gap at y0 (centre cells 0.35 m from the wall ends)
-    clearance = (cv2.distanceTransform(np.where(wall > 0, 0, 255).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) - 0.5) * res
-    unknown = np.ones((n, n), bool)
-    unknown[30:51, :] = False  # the view saw a 2 m wide band along the way, nothing either side
+    closed, open_ = _wall_map(x0, y0, gap_cells=0), _wall_map(x0, y0, gap_cells=11)
 
-    def known(inflate: float) -> OccupancyGrid:
-        return OccupancyGrid(origin, res, np.maximum(clearance, 0.0).astype(np.float64), inflate, unknown)
+    @dataclass(frozen=True)
+    class Partial:
+        def __call__(self, inflate: float) -> OccupancyGrid:
+            return closed(inflate)
 
-    route, _ = plan_task_route(task, emb, ExpertParams(), known)
+        def squeeze(self, inflate: float) -> OccupancyGrid:
+            return open_(inflate)
+
+    route, grid = plan_task_route(task, emb, ExpertParams(), Partial())
     at_wall = route[np.argmin(np.abs(route[:, 0] - (x0 + 2.0)))]
-    assert abs(at_wall[1] - y0) < 0.1  # through the gap
-    full = OccupancyGrid(origin, res, np.maximum(clearance, 0.0).astype(np.float64), emb.radius + 0.12)
-    detour, _ = plan_task_route(task, emb, ExpertParams(), lambda inflate: replace(full, inflate=inflate))
-    assert np.abs(detour[:, 1] - y0).max() > 1.0  # with nothing unseen the standard clearance goes round
+    assert abs(at_wall[1] - y0) < 0.15 and grid.clearance_at(np.array([x0 + 2.0, y0])) > 0.4
+    detour, _ = plan_task_route(task, emb, ExpertParams(), closed)
+    assert np.abs(detour[:, 1] - y0).max() > 2.5  # round the wall's end
+
+
+def test_a_shallower_guess_of_the_hidden_backs_keeps_every_seen_face_and_casts_less(g1_task):
+    from actionnav.envs.first_view import SHALLOW_SHADOW_M
+
+    deep, shallow = first_view(g1_task), first_view(g1_task, shadow_m=SHALLOW_SHADOW_M)
+    assert shallow.faces == deep.faces > 0
+    np.testing.assert_array_equal(shallow.points[:shallow.faces], deep.points[:deep.faces])
+    assert 0 < len(shallow.points) - shallow.faces < len(deep.points) - deep.faces
+    # every assumed back point lies within the shallow depth of some seen face
+    faces = shallow.points[:shallow.faces]
+    behind = shallow.points[shallow.faces:][::25]
+    nearest = np.min(np.linalg.norm(behind[:, None] - faces[None], axis=-1), axis=1)
+    assert nearest.max() <= SHALLOW_SHADOW_M + 1e-6
 
 
 def test_a_doorway_is_not_closed_by_its_lintel_overhead():

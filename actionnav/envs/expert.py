@@ -32,7 +32,7 @@ from actionnav.envs.sim import NavSim
 from actionnav.envs.tasks import PLANNER_CLEARANCE, NavTask
 from actionnav.geometry import wrap_angle
 
-KnownMap = Callable[[float], OccupancyGrid]  # inflate (m) -> the grid a planner may use
+KnownMap = Callable[[float], OccupancyGrid]  # inflate (m) -> the grid a planner may use (may have a `squeeze`)
 CRUISE_FRACTION = 0.8  # expert cruises at this fraction of each limit (room for corrections)
 SQUEEZE_UNSEEN_M = 1.0  # a partial-map route crossing more unseen ground than this tries a tighter clearance ...
 SQUEEZE_CLEARANCE_M = 0.05  # ... of this (beyond the radius) ...
@@ -96,12 +96,18 @@ def plan_task_route(task: NavTask, emb: Embodiment, params: ExpertParams,
     if route is None:  # the robot cannot get there with this clearance: try the bare radius
         route = plan_path(known_map(emb.radius + 0.02), start, goal)
     elif grid.unknown is not None and grid.unknown_length(route) > SQUEEZE_UNSEEN_M:
-        # On a partial map a detour through what was never seen is a guess; a seen gap that only a
-        # tighter clearance passes is not.
-        tight = known_map(emb.radius + SQUEEZE_CLEARANCE_M)
-        squeezed = plan_path(tight, start, goal, cell_cost(tight))
-        if squeezed is not None and _weighted(tight, squeezed) + SQUEEZE_PENALTY_M < _weighted(grid, route):
-            route, grid = squeezed, tight
+        # On a partial map a detour through what was never seen is a guess; a seen gap that only a tighter
+        # clearance passes is not, nor one that the map's shallower guess of the unseen backs opens
+        # (`known_map.squeeze(inflate)` where the map has one, e.g. objects assumed less deep).
+        squeeze = getattr(known_map, "squeeze", None)
+        tights = [known_map(emb.radius + SQUEEZE_CLEARANCE_M)]
+        if squeeze is not None:
+            tights = [squeeze(grid.inflate), squeeze(emb.radius + SQUEEZE_CLEARANCE_M), *tights]
+        best = _weighted(grid, route) - SQUEEZE_PENALTY_M
+        for tight in tights:
+            squeezed = plan_path(tight, start, goal, cell_cost(tight))
+            if squeezed is not None and _weighted(tight, squeezed) < best:
+                route, grid, best = squeezed, tight, _weighted(tight, squeezed)
     if route is None:
         route = np.stack([start, goal])
     return route, grid

@@ -28,6 +28,7 @@ MAX_RANGE_M = 15.0  # depth beyond this (or the far plane) says nothing reliable
 FLOOR_M, CEILING_MARGIN_M = 0.08, 0.15  # points this close to the floor or the ceiling are not obstacles
 HALF_EXTENT_M = 14.0  # the grid covers this far around the start in x and y
 SHADOW_M = 1.6  # how deep an object is assumed to be behind its visible face (a pallet turned off the way: ~1.4 m)
+SHALLOW_SHADOW_M = 0.8  # ... where that closes the way: a pallet seen end on (a squeezing planner's second guess)
 TOP_NORMAL_Z = 0.9  # a surface whose normal is this close to vertical faces up: an object's top, seen from above
 RUN_BREAK_M = 0.3  # a range jump this large between neighbouring pixel rows ends one object's run in a column
 FACE_COS = 0.5  # a face seen within 60 deg of head-on casts its shadow straight into it, else along the ray
@@ -61,9 +62,10 @@ def _normals(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.nan_to_num(normal), smooth & np.isfinite(normal).all(axis=-1)
 
 
-def shadow_geometry(points: np.ndarray, obstacle: np.ndarray, origin_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def shadow_geometry(points: np.ndarray, obstacle: np.ndarray, origin_xy: np.ndarray,
+                    depth_m: float = SHADOW_M) -> tuple[np.ndarray, np.ndarray]:
     """How the object behind each obstacle pixel is taken to extend: (H, W) depth in metres and (H, W, 2)
-    ground direction. The depth is SHADOW_M or, where the same column's run of that object's pixels shows its
+    ground direction. The depth is `depth_m` or, where the same column's run of that object's pixels shows its
     top (an up-facing surface, seen from above: a pallet, a table), only as far as the top's far edge. The
     direction is straight into the face (against its normal), so a box's shadow does not fan out sideways
     past its corners and close the gap beside it; the viewing ray where the face is seen too obliquely, or
@@ -82,7 +84,7 @@ def shadow_geometry(points: np.ndarray, obstacle: np.ndarray, origin_xy: np.ndar
     into = np.where((np.sum(into * ray, axis=-1) < 0)[..., None], -into, into)  # away from the camera
     facing = smooth & (flat > 0.7) & (np.sum(into * ray, axis=-1) > FACE_COS)
     direction = np.where(facing[..., None], into, ray)
-    out = np.where(obstacle, SHADOW_M, 0.0)
+    out = np.where(obstacle, depth_m, 0.0)
     for j in np.flatnonzero(top.any(axis=0)):  # only columns that show a top can shorten a shadow
         col, r = obstacle[:, j], rng[:, j]
         i = h - 1
@@ -94,14 +96,14 @@ def shadow_geometry(points: np.ndarray, obstacle: np.ndarray, origin_xy: np.ndar
             while k > 0 and col[k - 1] and abs(r[k - 1] - r[k]) < RUN_BREAK_M:
                 k -= 1
             if top[k:i + 1, j].sum() >= 2:
-                out[k:i + 1, j] = np.clip(np.max(r[k:i + 1]) - r[k:i + 1] + 0.1, 0.0, SHADOW_M)
+                out[k:i + 1, j] = np.clip(np.max(r[k:i + 1]) - r[k:i + 1] + 0.1, 0.0, depth_m)
             i = k - 1
     return out, direction
 
 
 def shadow_points(faces: np.ndarray, lengths: np.ndarray, directions: np.ndarray, step_m: float = 0.1) -> np.ndarray:
     """(M, 2) points every `step_m` behind each face point (N, 2) along its direction (N, 2), up to its length."""
-    steps = np.arange(step_m, SHADOW_M + 1e-9, step_m)  # (S,)
+    steps = np.arange(step_m, max(float(lengths.max(initial=0.0)), step_m) + 1e-9, step_m)  # (S,)
     pts = faces[:, None] + directions[:, None] * steps[None, :, None]  # (N, S, 2)
     return pts[steps[None, :] <= lengths[:, None] + 1e-9]
 
@@ -111,8 +113,9 @@ def first_view_points(task: NavTask, size: int = DEPTH_SIZE) -> np.ndarray:
     return first_view(task, size).points
 
 
-def first_view(task: NavTask, size: int = DEPTH_SIZE) -> FirstView:
-    """Obstacle points and seen floor of the task's start view, from its depth alone."""
+def first_view(task: NavTask, size: int = DEPTH_SIZE, shadow_m: float = SHADOW_M) -> FirstView:
+    """Obstacle points and seen floor of the task's start view, from its depth alone; every seen object is
+    taken to be `shadow_m` deep unless its top shows less."""
     sim = NavSim(task.scene(), get_embodiment(task.embodiment), task.start_pose, image_size=size)
     try:
         depth, pos, axes, fovy = sim.render_depth()
@@ -127,7 +130,7 @@ def first_view(task: NavTask, size: int = DEPTH_SIZE) -> FirstView:
     d = depth.reshape(-1)
     top = min(max(get_embodiment(task.embodiment).body_height, float(pos[2])) + HEADROOM_M, WALL_HEIGHT - CEILING_MARGIN_M)
     keep = (d > 0) & (d < MAX_RANGE_M) & (world[:, 2] > FLOOR_M) & (world[:, 2] < top)
-    lengths, directions = shadow_geometry(world.reshape(h, w, 3), keep.reshape(h, w), pos[:2])
+    lengths, directions = shadow_geometry(world.reshape(h, w, 3), keep.reshape(h, w), pos[:2], shadow_m)
     faces = world[keep, :2]
     shadow = shadow_points(faces, lengths.reshape(-1)[keep], directions.reshape(-1, 2)[keep])
     # An object's assumed back never stands where a ray passed low enough that the object would have stopped it.

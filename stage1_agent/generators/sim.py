@@ -17,15 +17,15 @@ reached), which judges read only where their mode says (docs/stage1.md).
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from actionnav.envs.embodiments import get_embodiment
 from actionnav.envs.expert import KnownMap
-from actionnav.envs.first_view import FirstView, first_view, first_view_grid
-from actionnav.envs.planning import build_grid
+from actionnav.envs.first_view import SHALLOW_SHADOW_M, FirstView, first_view, first_view_grid
+from actionnav.envs.planning import OccupancyGrid, build_grid
 from actionnav.envs.rehearsal import plan_route, render_route
 from actionnav.envs.tasks import PLANNER_CLEARANCE, NavTask
 from actionnav.schema import FPS
@@ -35,6 +35,22 @@ WORLDS = ("first_view", "oracle")  # what the route is planned on: the first fra
 GOALS = ("plan", "oracle")  # where it ends: the plan's goal estimate, or the task's true goal
 UNGROUNDED = "ungrounded_plan"
 GOAL_SHIFT_M = 1.5  # how far a goal inside a known obstacle may move to the nearest free spot
+
+
+@dataclass(frozen=True)
+class FirstViewMap:
+    """inflate -> the grid of what I_0 shows; `squeeze` is the planner's second guess where the first closes the
+    way: every seen object only SHALLOW_SHADOW_M deep (a pallet seen end on), its seen faces the same."""
+
+    task: NavTask
+    view: FirstView
+    shallow: FirstView
+
+    def __call__(self, inflate: float) -> OccupancyGrid:
+        return first_view_grid(self.task, inflate, view=self.view)
+
+    def squeeze(self, inflate: float) -> OccupancyGrid:
+        return first_view_grid(self.task, inflate, view=self.shallow)
 
 
 class SimRehearsalGenerator:
@@ -48,7 +64,7 @@ class SimRehearsalGenerator:
         self.fps = fps or FPS
         self.hold_s = hold_s  # rest appended when the plan stops, so the clip shows the stop itself
         self.world, self.goal = world, goal
-        self._seen: dict[str, FirstView] = {}  # task id -> what its first view shows (the same every attempt)
+        self._seen: dict[str, tuple[FirstView, FirstView]] = {}  # task id -> its first view, deep and shallow backs
 
     @property
     def oracle(self) -> bool:
@@ -64,14 +80,17 @@ class SimRehearsalGenerator:
             return None
         key = str(nav_task.task_id)
         if key not in self._seen:
-            self._seen = {key: first_view(nav_task)}
-        view = self._seen[key]
-        if passage is not None:
-            view = _open_passage(view, np.asarray(_world(nav_task, passage[0])), np.asarray(_world(nav_task, passage[1])))
-        if blocked:
-            discs = np.concatenate([_disc(_world(nav_task, b)) for b in blocked])
-            view = replace(view, points=np.concatenate([view.points, discs]))
-        return lambda inflate: first_view_grid(nav_task, inflate, view=view)
+            self._seen = {key: (first_view(nav_task), first_view(nav_task, shadow_m=SHALLOW_SHADOW_M))}
+
+        def known(view: FirstView) -> FirstView:
+            if passage is not None:
+                view = _open_passage(view, np.asarray(_world(nav_task, passage[0])), np.asarray(_world(nav_task, passage[1])))
+            if blocked:
+                discs = np.concatenate([_disc(_world(nav_task, b)) for b in blocked])
+                view = replace(view, points=np.concatenate([view.points, discs]))
+            return view
+
+        return FirstViewMap(nav_task, *(known(v) for v in self._seen[key]))
 
     def planned_task(self, nav_task: NavTask, prompt: Prompt, known_map: KnownMap | None = None) -> NavTask:
         """The sim task with its goal replaced by the plan's estimate (start frame -> world)."""
