@@ -23,8 +23,12 @@ def entry_point(name: str) -> str:
 
 
 def cores_each(processes: int) -> str:
-    """The thread count that gives each of `processes` concurrent children an equal share of the cores."""
-    return str(max(1, (os.cpu_count() or 1) // max(1, processes)))
+    """The thread count that gives each of `processes` concurrent children an equal share of the cores, and
+    never more than an `OMP_NUM_THREADS` the caller set (a job beside others asks for fewer threads that way;
+    more threads than cores slow every torch process on the machine many times over)."""
+    share = max(1, (os.cpu_count() or 1) // max(1, processes))
+    asked = os.environ.get("OMP_NUM_THREADS", "")
+    return str(min(share, int(asked)) if asked.isdigit() and int(asked) >= 1 else share)
 
 
 @contextlib.contextmanager

@@ -76,3 +76,15 @@ def test_thread_limit_sets_the_children_threads_and_restores(monkeypatch):
                               "os.environ['MKL_NUM_THREADS'])"], capture_output=True, text=True, check=True)
         assert out.stdout.split() == ["1", "1"]
     assert os.environ["OMP_NUM_THREADS"] == "2" and "MKL_NUM_THREADS" not in os.environ
+
+
+def test_children_share_the_cores_but_never_take_more_threads_than_the_caller_allowed(monkeypatch):
+    monkeypatch.setattr(os, "cpu_count", lambda: 8)
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    assert [subprocs.cores_each(n) for n in (1, 2, 3, 16)] == ["8", "4", "2", "1"]
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")  # a job started beside others
+    assert subprocs.cores_each(1) == "1"
+    monkeypatch.setenv("OMP_NUM_THREADS", "6")
+    assert subprocs.cores_each(1) == "6" and subprocs.cores_each(2) == "4"
+    monkeypatch.setenv("OMP_NUM_THREADS", "lots")  # not a count: the share
+    assert subprocs.cores_each(2) == "4"
