@@ -14,7 +14,8 @@ training episodes of `build_sim --recipe g1_sim`, 80% with drift pushes):
   12 cm and 12 deg (never the eval looks, never a speed change: docs/simulation.md).
 Each is evaluated by `action-agent report --tables gaps` on all 50 G1 tasks of every split in `--splits`
 under every gap: FlowDiT closed and open loop, and the blind replay of the reference's commands. Resumable
-(finished builds, trainings and evaluations are reused); writes `gap_study.json` and `gap_study.md`.
+(finished builds, trainings and evaluations are reused); writes `gap_study.json` and `gap_study.md`, keeping
+the rows of policies an earlier run measured.
 """
 
 from __future__ import annotations
@@ -79,8 +80,10 @@ def main(argv: list[str] | None = None) -> int:
     (out / "logs").mkdir(parents=True, exist_ok=True)
     study = Study(out, a.batch_size, a.steps, (), a.device, max(1, a.parallel_evals))
     flags = policy_flags(*save_tiny_backbones(recipe / "backbones"))
+    earlier = json.loads((out / "gap_study.json").read_text()) if (out / "gap_study.json").is_file() else {}
     results: dict[str, Any] = {"settings": {"steps": a.steps, "batch_size": a.batch_size, "g1_episodes": G1_EPISODES,
-                                            "gap_fraction": a.gap_fraction}, "labels": {}, "policies": {}}
+                                            "gap_fraction": a.gap_fraction},  # a run of other --policies keeps its rows
+                               "labels": earlier.get("labels", {}), "policies": earlier.get("policies", {})}
     for name in policies:
         if name == "identical":
             (data, episodes), run = make_g1(recipe, a.workers), recipe / "runs" / f"scratch_{G1_EPISODES}"

@@ -49,6 +49,12 @@ def test_gap_study_reuses_the_recipe_scratch_model_and_trains_the_gapped_one(tmp
     assert "| val | FlowDiT closed loop | 60.0 | 50.0 |" in md and "| val | FlowDiT closed loop | 70.0 | 60.0 |" in md
     assert set(json.loads((out / "gap_study.json").read_text())["policies"]) == {"identical", "gapped"}
     assert "blind replay" in capsys.readouterr().out
+    # a later run of one policy (other modes) replaces that policy's rows and keeps the other's
+    assert gap_study.main(["--out", str(out), "--recipe-out", str(recipe), "--gaps", "none", "--splits", "val",
+                           "--modes", "open", "--policies", "identical"]) == 0
+    rows = json.loads((out / "gap_study.json").read_text())["policies"]
+    assert set(rows) == {"identical", "gapped"} and set(rows["identical"]) == {"val/none/open"}
+    assert "val/all/replay" in rows["gapped"]
 
 
 @pytest.mark.parametrize("flags, message", [(["--policies", "both"], "choose from"),
