@@ -31,6 +31,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere
 
+from actionnav.envs.report import load_records
 from lerobot_policy_flowdit.report import EvalRun, baseline_env, evaluate, train_baseline
 from lerobot_policy_flowdit.subprocs import cores_each, entry_point, run_logged, say, thread_limit, train_resumable
 
@@ -129,8 +130,8 @@ def split_by_reference(study: Study, name: str, stats: dict[str, Any],
     for split in SPLITS:
         reaching = set(stats[split]["reaching"])
         for mode in modes:
-            path = study.out / "evals" / f"{name}_{split}_{mode}" / "actionnav_episodes.jsonl"
-            episodes = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+            # each task's latest run only: an evaluation stopped and run again appends to the same file
+            episodes = load_records(study.out / "evals" / f"{name}_{split}_{mode}")
             out[f"{split}/{mode}"] = {
                 key: [sum(e["success"] > 0 for e in group), len(group)] for key, group in
                 (("reaching", [e for e in episodes if e["task_id"] in reaching]),

@@ -116,9 +116,11 @@ def test_stage1_references_are_imagined_per_split_and_reach_only_their_split(tmp
         eval_dir = out / "evals" / run.name
         eval_dir.mkdir(parents=True)
         (eval_dir / "actionnav_metrics.json").write_text(json.dumps({"per_suite": {"g1/all": _summary(50.0)}}))
-        # the policy reaches t0 (whose reference reaches the goal) and t2 (whose reference does not)
-        (eval_dir / "actionnav_episodes.jsonl").write_text(
-            "".join(json.dumps({"task_id": f"t{i}", "success": float(i != 1)}) + "\n" for i in range(3)))
+        # the policy reaches t0 (whose reference reaches the goal) and t2 (whose reference does not); a run
+        # stopped after two tasks had failed them both, and was run again into the same file
+        stopped = [{"task_id": f"t{i}", "success": 0.0, "run_id": "a"} for i in range(2)]
+        (eval_dir / "actionnav_episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in [
+            *stopped, *({"task_id": f"t{i}", "success": float(i != 1), "run_id": "b"} for i in range(3))]))
 
     monkeypatch.setattr(learning_curve, "evaluate", fake_evaluate)
     evals = learning_curve.eval_checkpoint(study, "p", tmp_path / "ckpt", ("open", "closed"), references=refs)
