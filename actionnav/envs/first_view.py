@@ -116,6 +116,11 @@ def first_view_points(task: NavTask, size: int = DEPTH_SIZE) -> np.ndarray:
 def first_view(task: NavTask, size: int = DEPTH_SIZE, shadow_m: float = SHADOW_M) -> FirstView:
     """Obstacle points and seen floor of the task's start view, from its depth alone; every seen object is
     taken to be `shadow_m` deep unless its top shows less."""
+    return first_views(task, (shadow_m,), size)[0]
+
+
+def first_views(task: NavTask, shadows_m: tuple[float, ...], size: int = DEPTH_SIZE) -> tuple[FirstView, ...]:
+    """`first_view` for each assumed object depth in `shadows_m`, from one render of the start view."""
     sim = NavSim(task.scene(), get_embodiment(task.embodiment), task.start_pose, image_size=size)
     try:
         depth, pos, axes, fovy = sim.render_depth()
@@ -130,12 +135,16 @@ def first_view(task: NavTask, size: int = DEPTH_SIZE, shadow_m: float = SHADOW_M
     d = depth.reshape(-1)
     top = min(max(get_embodiment(task.embodiment).body_height, float(pos[2])) + HEADROOM_M, WALL_HEIGHT - CEILING_MARGIN_M)
     keep = (d > 0) & (d < MAX_RANGE_M) & (world[:, 2] > FLOOR_M) & (world[:, 2] < top)
-    lengths, directions = shadow_geometry(world.reshape(h, w, 3), keep.reshape(h, w), pos[:2], shadow_m)
     faces = world[keep, :2]
-    shadow = shadow_points(faces, lengths.reshape(-1)[keep], directions.reshape(-1, 2)[keep])
-    # An object's assumed back never stands where a ray passed low enough that the object would have stopped it.
-    shadow = shadow[~_on_cells(shadow, seen_floor(world, d, pos, size, below_m=LOW_RAY_M))]
-    return FirstView(np.concatenate([faces, shadow]), seen_floor(world, d, pos, size), len(faces))
+    seen, low = seen_floor(world, d, pos, size), seen_floor(world, d, pos, size, below_m=LOW_RAY_M)
+    views = []
+    for shadow_m in shadows_m:
+        lengths, directions = shadow_geometry(world.reshape(h, w, 3), keep.reshape(h, w), pos[:2], shadow_m)
+        shadow = shadow_points(faces, lengths.reshape(-1)[keep], directions.reshape(-1, 2)[keep])
+        # An object's assumed back never stands where a ray passed low enough that the object would have stopped it.
+        shadow = shadow[~_on_cells(shadow, low)]
+        views.append(FirstView(np.concatenate([faces, shadow]), seen, len(faces)))
+    return tuple(views)
 
 
 def _on_cells(points: np.ndarray, marks: np.ndarray, cell_m: float = RAY_STEP_M) -> np.ndarray:

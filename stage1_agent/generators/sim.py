@@ -24,7 +24,7 @@ import numpy as np
 
 from actionnav.envs.embodiments import get_embodiment
 from actionnav.envs.expert import KnownMap
-from actionnav.envs.first_view import SHALLOW_SHADOW_M, FirstView, first_view, first_view_grid
+from actionnav.envs.first_view import SHADOW_M, SHALLOW_SHADOW_M, FirstView, first_view_grid, first_views
 from actionnav.envs.planning import OccupancyGrid, build_grid
 from actionnav.envs.rehearsal import plan_route, render_route
 from actionnav.envs.tasks import PLANNER_CLEARANCE, NavTask
@@ -80,7 +80,7 @@ class SimRehearsalGenerator:
             return None
         key = str(nav_task.task_id)
         if key not in self._seen:
-            self._seen = {key: (first_view(nav_task), first_view(nav_task, shadow_m=SHALLOW_SHADOW_M))}
+            self._seen = {key: first_views(nav_task, (SHADOW_M, SHALLOW_SHADOW_M))}
 
         def known(view: FirstView) -> FirstView:
             if passage is not None:
