@@ -45,14 +45,19 @@ def action_accuracy(policy: FlowDiTPolicy, pre, post, dataset: LeRobotDataset, b
             chunk = policy.model.sample(policy.model.condition_from_window(pre(batch)))
         predicted.append(post(chunk[:, 0]).numpy())
         expert.append(batch[schema.ACTION][:, 0].numpy())
-    p, e = np.concatenate(predicted), np.concatenate(expert)
+    p = np.concatenate(predicted)
+    return channel_stats(np.concatenate(expert), p), p
+
+
+def channel_stats(e: np.ndarray, p: np.ndarray) -> dict[str, dict[str, float]]:
+    """{channel: {corr, slope, mae}} of predicted actions `p` against the expert's `e`, both (N, 3)."""
     out = {}
     for i, name in enumerate(schema.ACTION_NAMES):
         x, y = e[:, i], p[:, i]
         slope = float(np.polyfit(x, y, 1)[0]) if x.std() > 1e-6 else float("nan")
         corr = float(np.corrcoef(x, y)[0, 1]) if x.std() > 1e-6 and y.std() > 1e-6 else float("nan")
         out[name] = {"corr": corr, "slope": slope, "mae": float(np.abs(y - x).mean())}
-    return out, p
+    return out
 
 
 def set_precision(policy: FlowDiTPolicy, precision: str) -> None:

@@ -41,6 +41,9 @@ LOOK_SHORT_M = 0.6  # ... stopping this far before what I_0's depth shows ahead 
 LOOK_TURN_DEG = 100.0  # ... and turns this far the instructed way (a little past square: round the corner)
 VIA_MIN_M = 0.5  # a look from closer to the start than this adds no point to pass
 GOAL_SIDE_MIN_DEG = 10.0  # a goal round the corner lies at least this far to the asked side of the start heading
+# A look's floor ranges come from flat-ground geometry and a camera path read from the flow: a face is taken
+# this share of its range nearer than it reads (one in sixteen: a rack's foot at 2.7 m read 0.15 m too far).
+LOOK_RANGE_MARGIN = 0.06
 
 
 def exploration(prompt: Prompt, intent: Intent, task: Task) -> Prompt | None:
@@ -88,9 +91,9 @@ def look_result(task: Task, video: Video, looking: Prompt) -> tuple[MotionPlan, 
         found = goal_from_look(task, video, m.distance_m)
         if found is None:
             return None
-        (fwd, left), via, how = found
+        (fwd, left), via, seen, how = found
         return MotionPlan(goal_forward_m=round(fwd, 3), goal_left_m=round(left, 3), distance_m=round(math.hypot(fwd, left), 3),
-                          via_m=via, grounding=how, grounding_method="path_explored"), how
+                          via_m=via, seen_m=seen, grounding=how, grounding_method="path_explored"), how
     found_turn = turn_to_target(task, video, 1.0 if m.turn_deg >= 0 else -1.0)
     if found_turn is None:
         return None
@@ -98,13 +101,18 @@ def look_result(task: Task, video: Video, looking: Prompt) -> tuple[MotionPlan, 
                       grounding_method="turn_explored"), found_turn[1]
 
 
+Point = tuple[float, float]
+
+
 def goal_from_look(task: Task, video: Video, walked_m: float
-                   ) -> tuple[tuple[float, float], tuple[float, float] | None, str] | None:
-    """(goal, via, how): the goal (forward, left in the start frame) at the instruction's target as a corner
-    look saw it, the closest ranged sighting of its paint (shape-checked, on the side the instructed turns
-    go), placed with the camera path the flow reads from the clip's pixels, less the target's standoff; and
-    where the look stood when it saw it (None near the start). The floor between the two was in view, so
-    the route that passes there reaches the goal over floor a camera has seen."""
+                   ) -> tuple[Point, Point | None, tuple[Point, ...], str] | None:
+    """(goal, via, seen, how): the goal (forward, left in the start frame) at the instruction's target as a
+    corner look saw it, the closest ranged sighting of its paint (shape-checked, on the side the instructed
+    turns go), placed with the camera path the flow reads from the clip's pixels, less the target's standoff;
+    where the look stood when it saw it (None near the start); and, for a solid target (a shelf, a pallet),
+    its face's floor contact as that sighting shows it, for the planner to keep clear of. The floor between
+    the look and the goal was in view, so the route that passes there reaches the goal over floor a camera
+    has seen."""
     target = instruction_target(task.instruction)
     if not target.look or len(video.frames) < 2:
         return None
@@ -125,17 +133,21 @@ def goal_from_look(task: Task, video: Video, walked_m: float
                 continue
             x, y, _, yaw = path[k]
             b = yaw + math.radians(s.bearing_deg)
-            rng = max(0.0, s.range_m - target.standoff_m)
+            near = 1.0 - LOOK_RANGE_MARGIN if target.standoff_m > 0 else 1.0
+            rng = max(0.0, near * s.range_m - target.standoff_m)
             goal = (x + rng * math.cos(b), y + rng * math.sin(b))
             if math.degrees(math.atan2(goal[1], goal[0])) * side >= GOAL_SIDE_MIN_DEG:
-                looks.append((s.range_m, -k, goal))
+                face = tuple((round(x + near * r * math.cos(yaw + math.radians(a)), 2),
+                              round(y + near * r * math.sin(yaw + math.radians(a)), 2))
+                             for a, r in s.contacts) if target.standoff_m > 0 else ()
+                looks.append((s.range_m, -k, goal, face))
     if not looks:
         return None
-    rng, k, goal = min(looks)
+    rng, k, goal, face = min(looks)
     x, y = (round(float(v), 2) for v in path[-k, :2])
     via = (x, y) if math.hypot(x, y) >= VIA_MIN_M else None
-    return goal, via, (f"{target.label} seen in the corner look's frame {-k} from {x:.1f}, {y:+.1f} m, {rng:.1f} m away; "
-                       f"goal at {goal[0]:.2f}, {goal[1]:+.2f} m")
+    return goal, via, face, (f"{target.label} seen in the corner look's frame {-k} from {x:.1f}, {y:+.1f} m, {rng:.1f} m "
+                             f"away; goal at {goal[0]:.2f}, {goal[1]:+.2f} m")
 
 
 def turn_to_target(task: Task, video: Video, sign: float) -> tuple[float, str] | None:
@@ -160,5 +172,6 @@ def plan_after_look(plan: MotionPlan, found: MotionPlan) -> MotionPlan:
     """The first plan with what the look found: its goal offset (and for a turn in place, its turn)."""
     turn = found.turn_deg if found.grounding_method == "turn_explored" else plan.turn_deg
     return plan.with_(turn_deg=turn, goal_forward_m=found.goal_forward_m, goal_left_m=found.goal_left_m, via_m=found.via_m,
+                      seen_m=found.seen_m,
                       distance_m=found.distance_m if found.grounding_method != "turn_explored" else plan.distance_m,
                       grounding=found.grounding, grounding_method=found.grounding_method)

@@ -62,6 +62,9 @@ class MotionPlan:
     # Points (forward, left; start frame) where an earlier clip of the task was stopped, read from its pixels:
     # the planner takes each for an obstacle, so the next route goes another way.
     blocked_m: tuple[tuple[float, float], ...] = ()
+    # Points (forward, left; start frame) on an obstacle's face that a clip's pixels showed (a solid target's
+    # floor contact, seen by a look round a corner): the planner's map takes them for seen faces.
+    seen_m: tuple[tuple[float, float], ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -69,8 +72,9 @@ class MotionPlan:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> MotionPlan:
         known = {k: data[k] for k in cls.__dataclass_fields__ if k in data}
-        if known.get("blocked_m"):
-            known["blocked_m"] = tuple((float(f), float(left)) for f, left in known["blocked_m"])
+        for key in ("blocked_m", "seen_m"):
+            if known.get(key):
+                known[key] = tuple((float(f), float(left)) for f, left in known[key])
         return cls(**known)
 
     def with_(self, **changes: Any) -> MotionPlan:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from lerobot_policy_flowdit import report
@@ -127,6 +128,12 @@ def test_baselines_train_with_lerobot_train_on_the_flowdit_data(kind, tiny_backb
     assert {f"observation.images.reference_plus{k}" for k in (2, 4, 6, 8)} <= set(config["input_features"])
     assert report.baseline_env(trained)["reference_window"] == "[2, 4, 6, 8]"  # what its evaluation must give it
     assert (trained / "model.safetensors").exists()
+    # the fit check replays its own training frames through its pre-processor and select_action
+    from benchmarks.fit_check import fit_row
+
+    row = fit_row(trained, kind, tmp_path / "fit", episodes=1, tasks_per_category=0, device="cpu")
+    assert row["episodes"] == [0] and row["type"] == kind and "train_scenes" not in row
+    assert all(np.isfinite(row["teacher_forced"][n]["mae"]) for n in ("x.vel", "y.vel", "theta.vel"))
 
 
 def test_gap_table_runs_flowdit_and_the_replay_under_each_gap(tmp_path, monkeypatch):

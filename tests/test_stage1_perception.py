@@ -152,6 +152,41 @@ def test_a_blob_above_the_horizon_is_no_floor_pad():
     assert len(tall) == 1 and tall[0].bearing_deg > 20.0
 
 
+def test_a_sighting_traces_its_faces_floor_contact_column_by_column():
+    cam = Camera(75.0, 1.2, -12.0)
+    row = int(horizon_row(cam, 224))
+    img = np.full((224, 224, 3), 128, np.uint8)
+    for col in range(60, 160):  # a panel seen at a slant: its foot comes nearer toward the right
+        img[row - 30:row + 10 + (col - 60) // 4, col] = (217, 31, 31)
+    (s,) = sight_all(img, "red", cam, kind="shelf")
+    bearings, ranges = np.array(s.contacts).T
+    assert len(s.contacts) == 100 and bearings[0] > bearings[-1]  # one per column, left to right
+    ahead = ranges * np.cos(np.radians(bearings))
+    assert np.all(np.diff(ahead) <= 1e-2) and ahead[0] > ahead[-1] + 1.0  # the right end stands nearer
+    assert min(ranges) == pytest.approx(s.range_m, rel=0.05)  # the lowest pixel is the blob's own floor range
+    img[200:, 100:110] = (217, 31, 31)  # a blob cut off by the bottom border shows no floor contact
+    cut = [x for x in sight_all(img, "red", cam) if x.bottom_row >= 222]
+    assert cut and cut[0].range_m is None and cut[0].contacts == ()
+
+
+def test_a_racks_middle_is_that_of_the_whole_row_of_structure_its_uprights_stand_in():
+    from stage1_agent.perception.instances import row_extent
+
+    along = np.array([1.0, -0.5]) / np.hypot(1.0, -0.5)  # a rack running ahead and to the right
+    start = np.array([1.5, 0.8])
+    line = lambda t: start[None] + np.asarray(t)[:, None] * along[None]  # noqa: E731
+    uprights = np.concatenate([line(np.full(20, a)) + np.random.default_rng(0).normal(0, 0.03, (20, 2)) for a in (0.0, 2.5)])
+    face = line(np.arange(-0.3, 9.0, 0.2))  # decks and goods to 9 m, then a 2 m gap, then the next rack
+    far = line(np.arange(11.0, 14.0, 0.2))
+    wall = np.stack([np.full(30, 6.0), np.linspace(-3, 3, 30)], axis=1)  # a wall across, not along, the row
+    lo, hi = row_extent(uprights, np.concatenate([face, far, wall]))
+    ends = sorted(((p - start) @ along) for p in (lo, hi))
+    assert ends[0] == pytest.approx(-0.3, abs=0.1) and ends[1] == pytest.approx(8.8, abs=0.1)
+    lo, hi = row_extent(uprights, uprights)  # nothing beyond the uprights: the row is what they span
+    assert sorted(((p - start) @ along) for p in (lo, hi)) == pytest.approx([0.0, 2.5], abs=0.1)
+    assert row_extent(uprights[:2], face) is None
+
+
 def test_obstacle_points_leave_out_what_is_overhead():
     pts = np.array([[[2.0, 0.0, 0.5], [2.0, 0.0, 2.5], [2.0, 0.0, 0.0], [np.nan, np.nan, np.nan]]])
     assert obstacle_points(pts, 1.5).tolist() == [[2.0, 0.0]]

@@ -72,3 +72,23 @@ def test_the_planner_keeps_clear_of_a_blocked_point():
     blocked, _ = plan_task_route(task, emb, ExpertParams(), gen.known_map(nav, blocked=(ahead,)))
     assert closest(free) < 0.2  # without the block the route runs straight through the point ...
     assert closest(blocked) > BLOCK_RADIUS_M + RADIUS  # ... with it, round it by at least the body's radius
+
+
+def test_a_face_a_clip_showed_joins_the_map_and_the_goal_keeps_clear_of_it():
+    from stage1_agent.generators.sim import _reachable
+
+    nav = make_task_suite("g1", "train", category="straight_line")[0]
+    gen, emb = SimRehearsalGenerator(), get_embodiment("g1")
+    face = tuple((2.0, round(left, 2)) for left in np.arange(-0.6, 0.61, 0.1))  # a wall across the way, 2 m ahead
+    inflate = emb.radius + 0.12
+    plain, shown = gen.known_map(nav)(inflate), gen.known_map(nav, seen=face)(inflate)
+    on_face = np.array(_world(nav, (2.0, 0.0)))
+    assert plain.clearance_at(on_face) > inflate and shown.clearance_at(on_face) < 0.1
+    # a goal planned just short of the face moves clear of it, and the route ends there, not in the wall
+    goal = np.array(_reachable(nav, nav.start_pose[:2], _world(nav, (1.8, 0.0)), gen.known_map(nav, seen=face)))
+    assert shown.clearance_at(goal) >= inflate
+    ahead = (goal - np.asarray(nav.start_pose[:2])) @ np.array([math.cos(nav.start_pose[3]), math.sin(nav.start_pose[3])])
+    assert ahead < 2.0 - inflate + 0.1 or abs(ahead - 2.0) > inflate  # in front of the face, or round its end
+    # the plan carries the face through a report's JSON
+    plan = MotionPlan(goal_forward_m=1.8, goal_left_m=0.0, seen_m=face)
+    assert MotionPlan.from_dict(plan.to_dict()) == plan

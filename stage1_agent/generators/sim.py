@@ -71,11 +71,13 @@ class SimRehearsalGenerator:
         return self.world == "oracle" or self.goal == "oracle"
 
     def known_map(self, nav_task: NavTask, blocked: tuple[tuple[float, float], ...] = (),
-                  passage: tuple[tuple[float, float], tuple[float, float]] | None = None) -> KnownMap | None:
+                  passage: tuple[tuple[float, float], tuple[float, float]] | None = None,
+                  seen: tuple[tuple[float, float], ...] = ()) -> KnownMap | None:
         """inflate -> the grid the route is planned on; None: the planner's own (the whole true scene).
         `blocked` (start frame) are points earlier clips were stopped at: each joins the map as a disc.
         `passage` (start frame, from, to) is a way the plan saw open (from where a look saw its goal, or into a
-        way off I_0 shows): the shadows assumed behind seen faces are lifted along it (the faces stay)."""
+        way off I_0 shows): the shadows assumed behind seen faces are lifted along it (the faces stay).
+        `seen` (start frame) are face points a clip's pixels showed: they join the map's seen faces."""
         if self.world == "oracle":
             return None
         key = str(nav_task.task_id)
@@ -83,6 +85,10 @@ class SimRehearsalGenerator:
             self._seen = {key: first_views(nav_task, (SHADOW_M, SHALLOW_SHADOW_M))}
 
         def known(view: FirstView) -> FirstView:
+            if seen:
+                faces = np.asarray([_world(nav_task, p) for p in seen], np.float64)
+                view = replace(view, points=np.concatenate([view.points[:view.faces], faces, view.points[view.faces:]]),
+                               faces=view.faces + len(faces))
             if passage is not None:
                 view = _open_passage(view, np.asarray(_world(nav_task, passage[0])), np.asarray(_world(nav_task, passage[1])))
             if blocked:
@@ -132,7 +138,7 @@ class SimRehearsalGenerator:
         plan = prompt.motion
         passage = None if plan.via_m is None or plan.goal_forward_m is None or plan.goal_left_m is None else \
             (tuple(plan.via_m), (plan.goal_forward_m, plan.goal_left_m))
-        known_map = self.known_map(task.sim_task, plan.blocked_m, passage)
+        known_map = self.known_map(task.sim_task, plan.blocked_m, passage, plan.seen_m)
         planned = self.planned_task(task.sim_task, prompt, known_map)
         via = None if self.goal == "oracle" or prompt.motion.via_m is None else _world(task.sim_task, prompt.motion.via_m)
         commands = np.asarray(plan_route(planned, known_map=known_map, via=via, **kwargs), dtype=np.float32).reshape(-1, 3)

@@ -64,8 +64,9 @@ def _classify(top: float, parts: int, spread: float) -> str:
     return "object"
 
 
-def _summarise(look: str, pts: np.ndarray, pixels: int, parts: int) -> Instance:
-    """(N, 3) points of one landmark -> its footprint summary."""
+def _summarise(look: str, pts: np.ndarray, pixels: int, parts: int, solid: np.ndarray | None = None) -> Instance:
+    """(N, 3) points of one landmark -> its footprint summary; given `solid` (every obstacle point in view), a
+    rack's middle is that of the whole row of structure its uprights stand in (`row_extent`)."""
     xy = pts[:, :2]
     lo, hi = np.percentile(xy, 2, axis=0), np.percentile(xy, 98, axis=0)
     centre = 0.5 * (lo + hi)  # the footprint's middle: the near face is sampled far denser than the far one
@@ -81,7 +82,12 @@ def _summarise(look: str, pts: np.ndarray, pixels: int, parts: int) -> Instance:
         h_lo, h_hi = np.percentile(high, 2, axis=0), np.percentile(high, 98, axis=0)
         u = 0.5 * (h_lo + h_hi)
         upper, span = (float(u[0]), float(u[1])), float(np.linalg.norm(h_hi - h_lo))
-    return Instance(look, _classify(top, parts, spread), (float(centre[0]), float(centre[1])),
+    kind = _classify(top, parts, spread)
+    if kind == "shelf" and solid is not None:
+        ends = row_extent(xy, solid)
+        if ends is not None:
+            centre = 0.5 * (ends[0] + ends[1])
+    return Instance(look, kind, (float(centre[0]), float(centre[1])),
                     float(np.min(np.linalg.norm(xy, axis=1))), width, top, pixels, parts, upper, span)
 
 
@@ -120,7 +126,8 @@ def find_instances(image: np.ndarray, points: np.ndarray, look: str) -> list[Ins
         # A row of tall blobs (one image blob can hold several uprights, even of two racks seen along an aisle)
         # is cut where its structure breaks; a piece of a row counts as a row of uprights.
         pieces = _split_at_gaps(pts, solid)
-        out += [_summarise(look, piece, len(piece), len(idx) if len(pieces) == 1 else max(2, len(idx))) for piece in pieces]
+        out += [_summarise(look, piece, len(piece), len(idx) if len(pieces) == 1 else max(2, len(idx)), solid)
+                for piece in pieces]
     return sorted(out, key=lambda inst: inst.near_m)
 
 
@@ -134,14 +141,10 @@ def _split_at_gaps(pts: np.ndarray, solid: np.ndarray) -> list[np.ndarray]:
     """One paint's tall blobs (a row of racks) cut where no structure at all runs along the row for
     RACK_GAP_M or more: the floor between two racks of one row shows there, and each side is its own rack."""
     xy = pts[:, :2]
-    c = xy.mean(axis=0)
     if len(xy) < 3:
         return [pts]
-    u = np.linalg.svd(xy - c, full_matrices=False)[2][0]  # the row's direction
-    t = (xy - c) @ u
-    off = np.abs((solid - c) @ np.array([-u[1], u[0]]))
-    st = (solid - c) @ u
-    along = np.sort(st[(off < 0.7) & (st >= t.min() - 0.1) & (st <= t.max() + 0.1)])
+    _, _, t, along = _row_frame(xy, solid)
+    along = along[(along >= t.min() - 0.1) & (along <= t.max() + 0.1)]
     if len(along) < 2:
         return [pts]
     gaps = np.flatnonzero(np.diff(along) > RACK_GAP_M)
@@ -149,6 +152,37 @@ def _split_at_gaps(pts: np.ndarray, solid: np.ndarray) -> list[np.ndarray]:
     edges = [-np.inf, *cuts, np.inf]
     pieces = [pts[(t > lo) & (t <= hi)] for lo, hi in zip(edges[:-1], edges[1:], strict=True)]
     return [p for p in pieces if len(p) >= MIN_PIXELS] or [pts]
+
+
+ROW_BAND_M = 0.7  # structure this close to a row's line (a rack is 1 m deep) belongs to the row
+
+
+def _row_frame(xy: np.ndarray, solid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(centre, direction, the points' positions along the row, the sorted positions of the structure in its band)."""
+    c = xy.mean(axis=0)
+    u = np.linalg.svd(xy - c, full_matrices=False)[2][0]  # the row's direction
+    off = np.abs((solid - c) @ np.array([-u[1], u[0]]))
+    return c, u, (xy - c) @ u, np.sort((solid - c)[off < ROW_BAND_M] @ u)
+
+
+def row_extent(xy: np.ndarray, solid: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The two ends (start frame) of the row of structure a rack's painted uprights `xy` stand in: from the
+    uprights outward along the row for as long as depth shows structure (decks, goods, back panel) without a
+    RACK_GAP_M break. The uprights nearest the robot hide the far ones of a rack seen along its length, but
+    its face shows to its end; None for too few points."""
+    if len(xy) < 3:
+        return None
+    c, u, t, along = _row_frame(xy, solid)
+    lo, hi = float(t.min()), float(t.max())
+    for v in along[along > hi]:
+        if v - hi > RACK_GAP_M:
+            break
+        hi = float(v)
+    for v in along[along < lo][::-1]:
+        if lo - v > RACK_GAP_M:
+            break
+        lo = float(v)
+    return c + lo * u, c + hi * u
 
 
 def obstacle_points(points: np.ndarray, top_m: float) -> np.ndarray:

@@ -27,6 +27,9 @@ class Sighting:
     area_fraction: float  # share of the image the blob covers
     bottom_row: int
     top_row: int = 0
+    # (bearing_deg, range_m) of the blob's lowest pixel in each of its columns that shows a floor contact:
+    # the footprint of the face it paints, for a planner to keep clear of
+    contacts: tuple[tuple[float, float], ...] = ()
 
 
 # What a blob's rows say about its kind without depth: a floor pad lies wholly below the horizon (it is lower
@@ -68,16 +71,29 @@ def sight_all(image: np.ndarray, look: str, camera: Camera, limit: int = 4, kind
         rows, cols = np.nonzero(labels == k)
         bearing = math.degrees(math.atan2((w - 1) / 2.0 - float(cols.mean()), f))
         bottom = int(rows.max())
-        rng: float | None = None
-        if bottom < h - 2:  # a blob cut off by the bottom border has no visible floor contact
-            below = math.radians(-camera.pitch_deg) + math.atan2(bottom + 0.5 - h / 2.0, f)
-            if below > math.radians(1.0):
-                rng = camera.height_m / math.tan(below) / max(math.cos(math.radians(bearing)), 0.2)
+        rng = None if bottom >= h - 2 else _floor_range(bottom, bearing, camera, f, h)  # cut off: no floor contact
+        lowest = np.full(w, -1)
+        np.maximum.at(lowest, cols, rows)
+        contacts = []
+        for col in np.nonzero((lowest >= 0) & (lowest < h - 2))[0]:
+            b = math.degrees(math.atan2((w - 1) / 2.0 - float(col), f))
+            r = _floor_range(int(lowest[col]), b, camera, f, h)
+            if r is not None:
+                contacts.append((round(b, 2), round(r, 3)))
         found = Sighting(bearing_deg=bearing, range_m=rng, area_fraction=float(len(rows)) / (h * w), bottom_row=bottom,
-                         top_row=int(rows.min()))
+                         top_row=int(rows.min()), contacts=tuple(contacts))
         if shape_fits(found, kind, camera, h):
             out.append(found)
     return out
+
+
+def _floor_range(row: int, bearing_deg: float, camera: Camera, f: float, h: int) -> float | None:
+    """Ground range to where a pixel row meets the floor (flat ground, known camera height and pitch), None at
+    or above the horizon."""
+    below = math.radians(-camera.pitch_deg) + math.atan2(row + 0.5 - h / 2.0, f)
+    if below <= math.radians(1.0):
+        return None
+    return camera.height_m / math.tan(below) / max(math.cos(math.radians(bearing_deg)), 0.2)
 
 
 def sight(image: np.ndarray, look: str, camera: Camera, kind: str | None = None) -> Sighting | None:
