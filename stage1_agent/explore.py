@@ -44,6 +44,8 @@ GOAL_SIDE_MIN_DEG = 10.0  # a goal round the corner lies at least this far to th
 # A look's floor ranges come from flat-ground geometry and a camera path read from the flow: a face is taken
 # this share of its range nearer than it reads (one in sixteen: a rack's foot at 2.7 m read 0.15 m too far).
 LOOK_RANGE_MARGIN = 0.06
+FACE_SPAN_M = 3.0  # a solid target's face is kept this far beyond its nearest floor contact (paint high on a far
+# upright reads as floor far away)
 
 
 def exploration(prompt: Prompt, intent: Intent, task: Task) -> Prompt | None:
@@ -139,7 +141,7 @@ def goal_from_look(task: Task, video: Video, walked_m: float
             if math.degrees(math.atan2(goal[1], goal[0])) * side >= GOAL_SIDE_MIN_DEG:
                 face = tuple((round(x + near * r * math.cos(yaw + math.radians(a)), 2),
                               round(y + near * r * math.sin(yaw + math.radians(a)), 2))
-                             for a, r in s.contacts) if target.standoff_m > 0 else ()
+                             for a, r in s.contacts if r <= s.range_m + FACE_SPAN_M) if target.standoff_m > 0 else ()
                 looks.append((s.range_m, -k, goal, face))
     if not looks:
         return None
