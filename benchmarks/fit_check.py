@@ -59,17 +59,17 @@ def policy_type(checkpoint: Path) -> str:
     return str(json.loads((checkpoint / "config.json").read_text())["type"])
 
 
-def lerobot_teacher_forced(checkpoint: Path, dataset) -> dict[str, dict[str, float]]:
-    """Per-channel stats of a LeRobot policy's `select_action` on every frame of `dataset`, in episode order."""
+def lerobot_teacher_forced(checkpoint: Path, kind: str, dataset) -> dict[str, dict[str, float]]:
+    """Per-channel stats of a LeRobot policy (`kind`)'s `select_action` on every frame of `dataset`, in episode order."""
     from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
-    policy = get_policy_class(policy_type(checkpoint)).from_pretrained(checkpoint)
+    policy = get_policy_class(kind).from_pretrained(checkpoint)
     policy.eval()
     pre, post = make_pre_post_processors(policy.config, pretrained_path=str(checkpoint))
     wanted = set(policy.config.input_features)
     predicted, expert, episode = [], [], None
     torch.manual_seed(0)
-    for i in tqdm(range(len(dataset)), desc=f"teacher-forced {policy_type(checkpoint)}", unit="frame"):
+    for i in tqdm(range(len(dataset)), desc=f"teacher-forced {kind}", unit="frame"):
         item = dataset[i]
         if int(item["episode_index"]) != episode:
             episode = int(item["episode_index"])
@@ -98,11 +98,11 @@ def flowdit_teacher_forced(checkpoint: Path, repo_id: str, root: Path, episodes:
     return action_accuracy(policy, pre, post, dataset)[0]
 
 
-def train_scene_sr(checkpoint: Path, name: str, out: Path, tasks_per_category: int, device: str) -> dict[str, float]:
+def train_scene_sr(checkpoint: Path, kind: str, name: str, out: Path, tasks_per_category: int, device: str) -> dict[str, float]:
     """lerobot-eval on the G1 train split: FlowDiT in closed loop, a baseline with the env flags it trained with."""
     from lerobot_policy_flowdit.report import EvalRun, baseline_env, evaluate
 
-    if policy_type(checkpoint) == "flowdit":
+    if kind == "flowdit":
         run = EvalRun(f"fit_{name}_train_closed", checkpoint, split="train", policy_args={"closed_loop": True})
     else:
         run = EvalRun(f"fit_{name}_train", checkpoint, split="train", env_args=baseline_env(checkpoint))
@@ -113,15 +113,14 @@ def fit_row(checkpoint: Path, name: str, out: Path, episodes: int, tasks_per_cat
     from lerobot.datasets import LeRobotDataset
 
     repo_id, root, trained = training_data(checkpoint)
-    chosen = trained[:episodes]
-    if policy_type(checkpoint) == "flowdit":
+    chosen, kind = trained[:episodes], policy_type(checkpoint)
+    if kind == "flowdit":
         stats = flowdit_teacher_forced(checkpoint, repo_id, root, chosen)
     else:
-        stats = lerobot_teacher_forced(checkpoint, LeRobotDataset(repo_id, root=root, episodes=chosen))
-    row = {"policy": name, "type": policy_type(checkpoint), "checkpoint": str(checkpoint), "episodes": chosen,
-           "teacher_forced": stats}
+        stats = lerobot_teacher_forced(checkpoint, kind, LeRobotDataset(repo_id, root=root, episodes=chosen))
+    row = {"policy": name, "type": kind, "checkpoint": str(checkpoint), "episodes": chosen, "teacher_forced": stats}
     if tasks_per_category > 0:
-        row["train_scenes"] = train_scene_sr(checkpoint, name, out, tasks_per_category, device)
+        row["train_scenes"] = train_scene_sr(checkpoint, kind, name, out, tasks_per_category, device)
     return row
 
 

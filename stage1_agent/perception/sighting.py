@@ -72,19 +72,24 @@ def sight_all(image: np.ndarray, look: str, camera: Camera, limit: int = 4, kind
         bearing = math.degrees(math.atan2((w - 1) / 2.0 - float(cols.mean()), f))
         bottom = int(rows.max())
         rng = None if bottom >= h - 2 else _floor_range(bottom, bearing, camera, f, h)  # cut off: no floor contact
-        lowest = np.full(w, -1)
-        np.maximum.at(lowest, cols, rows)
-        contacts = []
-        for col in np.nonzero((lowest >= 0) & (lowest < h - 2))[0]:
-            b = math.degrees(math.atan2((w - 1) / 2.0 - float(col), f))
-            r = _floor_range(int(lowest[col]), b, camera, f, h)
-            if r is not None:
-                contacts.append((round(b, 2), round(r, 3)))
         found = Sighting(bearing_deg=bearing, range_m=rng, area_fraction=float(len(rows)) / (h * w), bottom_row=bottom,
-                         top_row=int(rows.min()), contacts=tuple(contacts))
+                         top_row=int(rows.min()), contacts=_contacts(rows, cols, camera, f, h, w))
         if shape_fits(found, kind, camera, h):
             out.append(found)
     return out
+
+
+def _contacts(rows: np.ndarray, cols: np.ndarray, camera: Camera, f: float, h: int, w: int) -> tuple[tuple[float, float], ...]:
+    """(bearing_deg, range_m) of a blob's lowest pixel in each of its columns, where that pixel is not on the
+    bottom border and lies below the horizon (the same flat-ground geometry as `_floor_range`, one column each)."""
+    lowest = np.full(w, -1)
+    np.maximum.at(lowest, cols, rows)
+    col = np.nonzero((lowest >= 0) & (lowest < h - 2))[0]
+    bearing = np.degrees(np.arctan2((w - 1) / 2.0 - col, f))
+    below = math.radians(-camera.pitch_deg) + np.arctan2(lowest[col] + 0.5 - h / 2.0, f)
+    ok = below > math.radians(1.0)
+    rng = camera.height_m / np.tan(below[ok]) / np.maximum(np.cos(np.radians(bearing[ok])), 0.2)
+    return tuple((round(float(b), 2), round(float(r), 3)) for b, r in zip(bearing[ok], rng, strict=True))
 
 
 def _floor_range(row: int, bearing_deg: float, camera: Camera, f: float, h: int) -> float | None:
