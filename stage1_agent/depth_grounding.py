@@ -62,9 +62,9 @@ def _plan(plan: MotionPlan, target: Target, goal: np.ndarray, how: str, method: 
 
 
 def _past_obstacle(view: ViewMap, target: Target, image: np.ndarray, points: np.ndarray,
-                   ) -> tuple[np.ndarray, str, str] | None:
+                   ) -> tuple[np.ndarray, str, str, np.ndarray] | None:
     """The goal of a route around an obstacle: past its far face by the usual stretch, or at the marker
-    named after it, taken onto the way past the obstacle."""
+    named after it, taken onto the way past the obstacle; with the obstacle's middle (start frame)."""
     kind = target.kind if target.beyond else target.passing
     seen = beyond(view, kind or "")
     if seen is None:
@@ -73,12 +73,13 @@ def _past_obstacle(view: ViewMap, target: Target, image: np.ndarray, points: np.
     ahead = np.array([1.0, 0.0])  # the route runs past the obstacle in the start heading's direction
     lo, hi = near + depth + BEYOND_M[0], near + depth + BEYOND_M[1]
     marks = [i for i in find_instances(image, points, target.look) if i.kind == "marker"] if target.look and not target.beyond else []
+    middle = ahead * (near + 0.5 * depth)
     if marks:
         m = np.asarray(min(marks, key=lambda i: abs(i.bearing_deg)).centre)
         rng = float(np.clip(m @ ahead, lo, hi))
-        return ahead * rng, f"{target.label} at {m[0]:.1f}, {m[1]:+.1f} m, beyond the {kind} {near:.2f} m ahead", "depth_around:marker"
+        return ahead * rng, f"{target.label} at {m[0]:.1f}, {m[1]:+.1f} m, beyond the {kind} {near:.2f} m ahead", "depth_around:marker", middle
     rng = 0.5 * (lo + hi)
-    return ahead * rng, f"{kind} {near:.2f} m ahead, {depth:.1f} m deep; goal {rng - near - depth:.1f} m past it", f"depth_beyond:{kind}"
+    return ahead * rng, f"{kind} {near:.2f} m ahead, {depth:.1f} m deep; goal {rng - near - depth:.1f} m past it", f"depth_beyond:{kind}", middle
 
 
 def ground_in_depth(plan: MotionPlan, intent: Intent, task: Task, target: Target, image: np.ndarray,
@@ -98,8 +99,13 @@ def ground_in_depth(plan: MotionPlan, intent: Intent, task: Task, target: Target
     if intent.avoid and (target.beyond or target.passing):
         found = _past_obstacle(view, target, image, points)
         if found is not None:
-            goal, how, method = found
-            return _plan(plan, target, goal, how, method)
+            goal, how, method, middle = found
+            planned = _plan(plan, target, goal, how, method)
+            side = intent.pass_side
+            if not side:
+                return planned
+            return planned.with_(pass_side=side, passing_m=(round(float(middle[0]), 3), round(float(middle[1]), 3)),
+                                 grounding=f"{planned.grounding}; passing it on the {'left' if side > 0 else 'right'}")
     noun = target.kind or target.noun
     centre = how = None
     if noun in OBSTACLES and straight:  # furniture: what depth shows standing free, whatever its material

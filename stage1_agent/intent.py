@@ -16,6 +16,28 @@ _NUMBER_WORDS = {"one": 1, "two": 2, "three": 3, "four": 4, "five": 5, "six": 6,
                  "nine": 9, "ten": 10, "half": 0.5, "a": 1}
 
 
+# Which side of an obstacle a route passes on. The robot's own side: "around the pallet on the left", "steer
+# left around", "pass to the left of", "go left of", "take the left side of" ...
+_SIDE_OF_ROUTE = (
+    r"\b(?:around|past|round|by|bypass\w*|avoid\w*)\s+(?:the\s+)?(?:stack of\s+)?[a-z]+\s+(?:on|to|by|along)\s+(?:the|its)\s+(left|right)\b",
+    r"\b(?:steer|go|walk|head|move|swing|veer|keep|pass|stay|bear|detour|cut)\w*\s+(left|right)\s+(?:around|past|of|round)\b",
+    r"\b(?:to|on)\s+the\s+(left|right)\s+(?:side\s+)?of\s+the\b",
+    r"\b(?:take|use)\s+the\s+(left|right)\s+(?:side|way|gap)\b",
+)
+# ... or the obstacle's side as the robot sees it: "keep the cart on your right", "pass it on your left".
+_SIDE_OF_OBSTACLE = r"\b(?:keep\w*|keeping|with|pass\w*|leav\w*|having)\s+(?:the\s+|it\s+|them\s+)?(?:stack of\s+)?(?:[a-z]+\s+)?on\s+your\s+(left|right)\b"
+
+
+def pass_side(instruction: str) -> int:
+    """+1 / -1 when the words say the route passes its obstacle on the left / right (the robot's side of it),
+    0 when they name no side or both."""
+    text = instruction.lower()
+    sides = {1 if m == "left" else -1 for pattern in _SIDE_OF_ROUTE for m in re.findall(pattern, text)}
+    sides |= {-1 if m == "left" else 1 for m in re.findall(_SIDE_OF_OBSTACLE, text)}
+    return sides.pop() if len(sides) == 1 else 0
+
+
+
 @dataclass(frozen=True)
 class Intent:
     forward: int = 1  # +1 forward, -1 backward, 0 no translation along the view axis
@@ -24,6 +46,7 @@ class Intent:
     turn_deg: float = 0.0  # unsigned magnitude
     stop: bool = True  # the instruction ends at rest (goal, "stop", "halt")
     avoid: bool = False  # obstacle to pass around
+    pass_side: int = 0  # +1 / -1: the words say the route passes its obstacle on the left / right (`pass_side`)
     follow_path: bool = False  # corridor / path / aisle following
     climb: int = 0  # +1 up, -1 down (drone)
     distance_m: float | None = None
@@ -150,7 +173,8 @@ def parse_instruction(text: str) -> Intent:
     if re.search(r"\b(behind you|turn back|face back|face the opposite)\b", s) and not turn_sign:
         turn_sign, turn_deg, turn_any, forward = 1, 180.0, True, 0
     # "around the pallet on the right" / "steer right around": a passing side, not a net heading change.
-    if turn_sign and re.search(r"\b(around|past)\b[^.,;]*\bon the (left|right)\b|\b(steer|veer|keep|pass)\w*\s+(left|right)\s+(around|of|past)\b", s):
+    side = pass_side(s)
+    if turn_sign and side:
         turn_sign, turn_deg = 0, 0.0
     climb = 0
     if re.search(r"\b(ascend|climb|rise|up to|fly up|go up|gain altitude|higher)\b", s):
@@ -185,5 +209,6 @@ def parse_instruction(text: str) -> Intent:
         target = t.group(1).strip()
     return Intent(
         forward=forward, lateral=lateral, turn_sign=turn_sign, turn_deg=turn_deg, stop=stop, avoid=avoid,
+        pass_side=side if avoid else 0,
         follow_path=follow, climb=climb, distance_m=distance, target=target, turn_phase=phase, turn_explicit=explicit and bool(turn_sign), turn_any=turn_any,
     )

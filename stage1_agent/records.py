@@ -65,6 +65,10 @@ class MotionPlan:
     # Points (forward, left; start frame) on an obstacle's face that a clip's pixels showed (a solid target's
     # floor contact, seen by a look round a corner): the planner's map takes them for seen faces.
     seen_m: tuple[tuple[float, float], ...] = ()
+    # The side (+1 left, -1 right) the words say the route passes its obstacle on, and where that obstacle stands
+    # (forward, left; start frame; its middle as I_0's depth shows it): the planner keeps off its other side.
+    pass_side: int = 0
+    passing_m: tuple[float, float] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -151,6 +151,19 @@ def _shift_goal(side: float) -> Callable[[Prompt, Intent], Prompt]:
     return apply
 
 
+def _keep_side(p: Prompt, it: Intent) -> Prompt:
+    """Close the side the words rule out: the obstacle is taken to stand half way to the goal (when the
+    grounding did not place it), and the planner keeps off its other side (`generators.sim.side_fence`)."""
+    m = p.motion
+    middle = m.passing_m or (round(0.5 * float(m.goal_forward_m), 3), round(0.5 * float(m.goal_left_m), 3))
+    return replace(p, motion=m.with_(pass_side=it.pass_side, passing_m=middle),
+                   descriptors=_with_descriptor(p, f"it passes the obstacle on its {'left' if it.pass_side > 0 else 'right'}"))
+
+
+def _side_unkept(p: Prompt, task: Task, it: Intent) -> bool:
+    return bool(it.pass_side) and _has_goal(p, task, it) and (p.motion.pass_side != it.pass_side or p.motion.passing_m is None)
+
+
 def _emphasise_motion(p: Prompt, it: Intent) -> Prompt:
     return replace(p, descriptors=_with_descriptor(p, "true camera translation through the space with strong parallax"),
                    negative=_with_negative(p, "static camera, zoom only"))
@@ -293,6 +306,7 @@ CATALOGUE: tuple[Refinement, ...] = (
                applicable=_has_goal),
     Refinement("shift_goal_right", ("PA",), ("route_stalled",), _shift_goal(-1.0), primable=False,
                applicable=_has_goal),
+    Refinement("keep_side", ("PA",), ("wrong_side",), _keep_side, applicable=_side_unkept),
     Refinement("emphasise_motion", ("PA", "PP"), ("static_video", "zoom_no_parallax"), _emphasise_motion),
     Refinement("clearance_up", ("PP",), ("collision", "near_collision", "obstacle_fixation"), _clearance_up,
                repeatable=True),

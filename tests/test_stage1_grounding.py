@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from stage1_agent.grounding import NOMINAL_RANGE_M, ground_plan
 from stage1_agent.targets import instruction_target, route_side
@@ -232,3 +233,55 @@ def test_a_sighting_against_every_instructed_turn_is_another_landmark() -> None:
     u_task = Task("u", "Walk ahead, turn right and then turn right, and stop at the orange door.", "g1")
     u = ground_plan(MotionPlan(), parse_instruction(u_task.instruction), u_task, np.full((224, 224, 3), 128, np.uint8))
     assert u.grounding_method == "u_turn_guess" and u.goal_left_m < -4.0 and u.goal_forward_m < 2.0
+
+
+def test_the_side_a_route_passes_its_obstacle_on_is_read_from_the_words() -> None:
+    from stage1_agent.intent import pass_side
+
+    left = ["Go around the pallet on the left to the red marker.", "Walk forward, steer left around the cart.",
+            "Pass to the left of the chair and stop beyond it.", "Keep the stack of boxes on your right and walk past it.",
+            "Go left around the table, then stop."]
+    right = ["Go around the pallet on the right and stop on the other side.", "Take the right side of the pallet.",
+             "Walk around the boxes, keeping them on your left."]
+    assert [pass_side(s) for s in left] == [1] * len(left)
+    assert [pass_side(s) for s in right] == [-1] * len(right)
+    assert [pass_side(s) for s in ("Head past the table and stop on the other side.", "Turn left and go to the red marker.",
+                                   "Go around the pallet on the left, keeping it on your left.")] == [0, 0, 0]
+    steer = parse_instruction("Walk forward, steer right around the pallet and stop on the other side.")
+    assert (steer.pass_side, steer.turn_sign, steer.avoid) == (-1, 0, True)  # a passing side, not a turn
+    assert parse_instruction("Turn left and walk to the door.").pass_side == 0
+
+
+def test_a_route_kept_to_one_side_fences_off_the_other() -> None:
+    from stage1_agent.generators.sim import BLOCK_RADIUS_M, FENCE_M, side_fence
+    from stage1_agent.refinements import BY_KEY
+
+    plan = MotionPlan(goal_forward_m=5.0, goal_left_m=0.0, pass_side=1, passing_m=(2.5, 0.1))
+    fence = np.array(side_fence(plan))
+    assert np.allclose(fence[:, 0], 2.5)  # across the way, at the obstacle
+    assert fence[:, 1].max() <= 0.1 - BLOCK_RADIUS_M + 1e-9 and fence[:, 1].min() <= 0.1 - FENCE_M + 0.2  # its right side
+    assert side_fence(plan.with_(pass_side=0)) == () and side_fence(plan.with_(passing_m=None)) == ()
+    # A plan the grounding left without a side gets one from the refinement the judge's wrong_side asks for.
+    intent = parse_instruction("Go around the cart on the right and stop on the other side.")
+    keep = BY_KEY["keep_side"]
+    bare = Prompt("x", motion=MotionPlan(goal_forward_m=4.0, goal_left_m=0.0))
+    task = Task("t", "Go around the cart on the right and stop on the other side.", "g1")
+    assert keep.applicable(bare, task, intent)
+    kept = apply_refinement(bare, "keep_side", intent)
+    assert (kept.motion.pass_side, kept.motion.passing_m) == (-1, (2.0, 0.0))
+    assert not keep.applicable(kept, task, intent)
+    assert not keep.applicable(bare, task, parse_instruction("Go past the cart and stop on the other side."))
+
+
+def test_the_judge_fails_a_route_round_the_side_the_words_rule_out() -> None:
+    from stage1_agent.evaluators.arrival import passing_side
+
+    xs = np.linspace(0.0, 5.0, 30)
+    swing = 0.8 * np.sin(np.pi * xs / 5.0)  # out to the left and back onto the line past the obstacle
+    path = np.column_stack([xs, swing, np.zeros_like(xs), np.zeros_like(xs)])
+    assert passing_side(path, 1)[0] == {}
+    modes, m = passing_side(path, -1)
+    assert "wrong_side" in modes and m["side_swing_m"] == pytest.approx([0.0, 0.8], abs=0.01)
+    assert passing_side(path, 0) == ({}, {})
+    wobble = np.column_stack([xs, 0.2 * np.sin(3 * xs), np.zeros_like(xs), np.zeros_like(xs)])
+    assert passing_side(wobble, -1)[0] == {}  # a path that never swings out says nothing of the side

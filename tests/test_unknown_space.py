@@ -168,7 +168,7 @@ def test_a_shallower_guess_of_the_hidden_backs_keeps_every_seen_face_and_casts_l
     assert 0 < len(shallow.points) - shallow.faces < len(deep.points) - deep.faces
     # every assumed back point lies within the shallow depth of some seen face
     faces = shallow.points[:shallow.faces]
-    behind = shallow.points[shallow.faces:][::25]
+    behind = shallow.points[shallow.faces + shallow.edges:][::25]
     nearest = np.min(np.linalg.norm(behind[:, None] - faces[None], axis=-1), axis=1)
     assert nearest.max() <= SHALLOW_SHADOW_M + 1e-6
 
@@ -195,3 +195,32 @@ def test_a_passage_the_plan_saw_open_lifts_the_assumed_backs_along_it_but_keeps_
     assert opened.points[2:].tolist() == [[1.0, 1.4]]  # only the assumed back off the passage stays
     assert len(opened.seen) >= 20 and np.abs(opened.seen[:, 1]).max() == 0.0  # the passage itself is seen floor
     assert PASSAGE_M >= get_embodiment("g1").radius
+
+
+def _face_image(ground: np.ndarray, rows: int = 12) -> np.ndarray:
+    """(rows, W, 3) world points of upright faces: one ground point (x, y) per column, 0.1-1.2 m high."""
+    z = np.linspace(1.2, 0.1, rows)
+    return np.concatenate([np.repeat(ground[None, :, :], rows, axis=0), np.repeat(z[:, None, None], len(ground), axis=1)], axis=2)
+
+
+def test_a_face_the_image_edge_cuts_off_goes_on_along_its_own_line_out_of_view():
+    """A rack 1.4 m to the left, seen from 1.5 m ahead on (the view's left edge), is taken to go on back to
+    beside the robot; a wall across the way that the edge cuts goes on sideways, not toward the robot."""
+    from actionnav.envs.first_view import EDGE_RUN_M, edge_runs
+
+    rack = np.stack([1.5 + 0.2 * np.arange(8), np.full(8, 1.4)], axis=1)  # left image edge first
+    points = _face_image(rack)
+    seen = np.zeros(points.shape[:2], bool)
+    seen[:, :4] = True  # the rack fills the left of the view; the rest is floor
+    runs = edge_runs(points, seen, np.zeros(2))
+    assert len(runs) and np.allclose(runs[:, 1], 1.4, atol=0.05)
+    # From the outermost column with a surface normal (1.7 m ahead) back along the rack, never forward.
+    assert runs[:, 0].max() < 1.7 and runs[:, 0].min() == pytest.approx(1.7 - EDGE_RUN_M, abs=0.05)
+    wall = np.stack([np.full(8, 5.0), np.linspace(1.0, -1.0, 8)], axis=1)
+    points = _face_image(wall)
+    runs = edge_runs(points, np.ones(points.shape[:2], bool), np.zeros(2))
+    assert np.allclose(runs[:, 0], 5.0, atol=0.05)
+    step = 2.0 / 7
+    assert runs[:, 1].max() == pytest.approx(1.0 - step + EDGE_RUN_M, abs=0.05)
+    assert runs[:, 1].min() == pytest.approx(-1.0 + step - EDGE_RUN_M, abs=0.05)
+    assert not len(edge_runs(points, np.zeros(points.shape[:2], bool), np.zeros(2)))  # no face: nothing goes on

@@ -38,6 +38,12 @@ RAY_STRIDE = 4  # ... from every 4th pixel row and column (neighbouring rays cro
 BODY_SEEN_M = 0.6  # the floor the robot stands on counts as seen
 LOW_RAY_M = 1.0  # a ray this low over a cell would have hit the wall-high back a seen face is assumed to have
 HEADROOM_M = 0.2  # structure higher than the body (or the camera) by more than this is overhead: a lintel, a beam
+# A wall or rack face cut off by the image's side edge goes on out of view: along its own line, this far ...
+EDGE_COLUMNS = 2  # ... for faces in the outermost pixel columns ...
+EDGE_RUN_M = 2.0
+EDGE_RANGE_M = 6.0  # ... seen this close (farther ones are not where a route starts) ...
+EDGE_VERTICAL = 0.3  # ... whose normal is this close to horizontal (an upright face, not a top) ...
+EDGE_SLANT = 0.3  # ... and not seen edge-on (the face's line leaves the view at least this steeply)
 
 
 @dataclass(frozen=True)
@@ -46,7 +52,8 @@ class FirstView:
 
     points: np.ndarray  # (N, 2) world x, y
     seen: np.ndarray  # (M, 2) world x, y of free floor the view's rays cross
-    faces: int = 0  # how many of `points` are visible surfaces (the rest are their shadows)
+    faces: int = 0  # how many of `points` are visible surfaces (the rest are guesses of what lies behind and beside)
+    edges: int = 0  # how many of `points` after the faces are where faces the image edge cuts off go on (`edge_runs`)
 
 
 def _normals(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -108,6 +115,30 @@ def shadow_points(faces: np.ndarray, lengths: np.ndarray, directions: np.ndarray
     return pts[steps[None, :] <= lengths[:, None] + 1e-9]
 
 
+def edge_runs(points: np.ndarray, obstacle: np.ndarray, origin_xy: np.ndarray, step_m: float = RAY_STEP_M) -> np.ndarray:
+    """(M, 2) points where the upright faces that the image's left and right edges cut off are taken to go on:
+    from each face pixel in the outermost EDGE_COLUMNS, along the face's own line, the way that leaves the
+    view, up to EDGE_RUN_M. A rack beside the robot that the view shows from 1.5 m ahead on is still there
+    at 1 m. `points` (H, W, 3) has z up."""
+    normal, smooth = _normals(points)
+    h, w, _ = points.shape
+    runs = []
+    steps = np.arange(step_m, EDGE_RUN_M + 1e-9, step_m)
+    for cols, side in ((slice(0, EDGE_COLUMNS), 1.0), (slice(w - EDGE_COLUMNS, w), -1.0)):  # left edge: + bearing
+        ok = obstacle[:, cols] & smooth[:, cols] & (np.abs(normal[:, cols, 2]) < EDGE_VERTICAL)
+        p = points[:, cols, :2][ok] - np.asarray(origin_xy)[None, :2]
+        n = normal[:, cols, :2][ok]
+        near = np.linalg.norm(p, axis=1)
+        t = np.stack([-n[:, 1], n[:, 0]], axis=1)
+        t = t / np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-9)
+        turn = (p[:, 0] * t[:, 1] - p[:, 1] * t[:, 0]) / np.maximum(near, 1e-9)  # bearing gained per metre along t
+        t = np.where((side * turn < 0)[:, None], -t, t)
+        keep = (near < EDGE_RANGE_M) & (np.abs(turn) > EDGE_SLANT)
+        if keep.any():
+            runs.append((p[keep, None] + t[keep, None] * steps[None, :, None]).reshape(-1, 2) + np.asarray(origin_xy)[None, :2])
+    return np.concatenate(runs) if runs else np.zeros((0, 2))
+
+
 def first_view_points(task: NavTask, size: int = DEPTH_SIZE) -> np.ndarray:
     """(N, 2) world x, y of the obstacle surfaces visible in the task's start view, with their shadows."""
     return first_view(task, size).points
@@ -137,13 +168,15 @@ def first_views(task: NavTask, shadows_m: tuple[float, ...], size: int = DEPTH_S
     keep = (d > 0) & (d < MAX_RANGE_M) & (world[:, 2] > FLOOR_M) & (world[:, 2] < top)
     faces = world[keep, :2]
     seen, low = seen_floor(world, d, pos, size), seen_floor(world, d, pos, size, below_m=LOW_RAY_M)
+    edges = edge_runs(world.reshape(h, w, 3), keep.reshape(h, w), pos[:2])
+    edges = edges[~_on_cells(edges, seen)]  # floor the view shows is free whatever a face's line says
     views = []
     for shadow_m in shadows_m:
         lengths, directions = shadow_geometry(world.reshape(h, w, 3), keep.reshape(h, w), pos[:2], shadow_m)
         shadow = shadow_points(faces, lengths.reshape(-1)[keep], directions.reshape(-1, 2)[keep])
         # An object's assumed back never stands where a ray passed low enough that the object would have stopped it.
         shadow = shadow[~_on_cells(shadow, low)]
-        views.append(FirstView(np.concatenate([faces, shadow]), seen, len(faces)))
+        views.append(FirstView(np.concatenate([faces, edges, shadow]), seen, len(faces), len(edges)))
     return tuple(views)
 
 

@@ -383,6 +383,23 @@ def stall_block(video: Video, radius_m: float, shortfall: float | None,
     return round(float(point[0]), 3), round(float(point[1]), 3)
 
 
+SIDE_MIN_M = 0.35  # a path this far out to one side of the line while passing went round on that side
+
+
+def passing_side(path: np.ndarray, side: int) -> tuple[dict[str, float], dict[str, Any]]:
+    """`wrong_side` when a route the words send round its obstacle on `side` (+1 left, -1 right) went round
+    on the other: its camera path (N, 4; world or start frame) swings out at least SIDE_MIN_M that way and
+    less than half as far the asked way. With the swings it measured (m, asked side first)."""
+    if not side or path is None or len(path) < 2:
+        return {}, {}
+    lateral = _start_frame(np.asarray(path, dtype=np.float64))[:, 1] * np.sign(side)
+    asked, other = float(max(lateral.max(), 0.0)), float(max(-lateral.min(), 0.0))
+    m = {"side_swing_m": [round(asked, 3), round(other, 3)]}
+    if other >= SIDE_MIN_M and asked < 0.5 * other:
+        return {"wrong_side": PENALTY["wrong_side"]}, m
+    return {}, m
+
+
 def name_stall(modes: dict[str, float], shortfall: float | None) -> None:
     """Rename a miss of the landmark to `route_stalled` when the clip also stopped well short of its own
     plan (`plan_shortfall` > STALL_M): it did not fail on scale, its route was blocked on the way, so the

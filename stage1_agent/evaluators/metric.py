@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 
 from actionnav.envs.embodiments import get_embodiment
-from stage1_agent.evaluators.arrival import FirstView, judge_arrival, name_stall, pixel_path, plan_shortfall, stall_block
+from stage1_agent.evaluators.arrival import (FirstView, judge_arrival, name_stall, passing_side, pixel_path, plan_shortfall,
+                                             stall_block)
 from stage1_agent.failure_modes import BLOCKING, BY_NAME, PENALTY, Graded
 from stage1_agent.flow import YAW_SCALE, ClipMotion, measure_clip
 from stage1_agent.intent import Intent, parse_instruction
@@ -318,6 +319,10 @@ def _arrival(c: _Clip, modes: dict[str, float]) -> dict[str, Any]:
         m["arrival"] = arrival.note
     shortfall = plan_shortfall(c.video, c.prompt, c.intent, path=path)
     m["plan_shortfall_m"] = None if shortfall is None else round(shortfall, 3)
+    side_modes, side_m = passing_side(path if path is not None else c.video.info.get("poses"), c.intent.pass_side)
+    for mode, pen in side_modes.items():
+        _charge_max(modes, mode, pen)
+    m.update(side_m)
     block = stall_block(c.video, get_embodiment(c.task.embodiment).radius, shortfall, path=path)
     if block is not None:
         m["blocked_at"] = list(block)

@@ -138,7 +138,7 @@ class SimRehearsalGenerator:
         plan = prompt.motion
         passage = None if plan.via_m is None or plan.goal_forward_m is None or plan.goal_left_m is None else \
             (tuple(plan.via_m), (plan.goal_forward_m, plan.goal_left_m))
-        known_map = self.known_map(task.sim_task, plan.blocked_m, passage, plan.seen_m)
+        known_map = self.known_map(task.sim_task, (*plan.blocked_m, *side_fence(plan)), passage, plan.seen_m)
         planned = self.planned_task(task.sim_task, prompt, known_map)
         via = None if self.goal == "oracle" or prompt.motion.via_m is None else _world(task.sim_task, prompt.motion.via_m)
         commands = np.asarray(plan_route(planned, known_map=known_map, via=via, **kwargs), dtype=np.float32).reshape(-1, 3)
@@ -189,8 +189,22 @@ def _open_passage(view: FirstView, a: np.ndarray, b: np.ndarray) -> FirstView:
     t = np.clip(((shadows - a) @ ab) / max(float(ab @ ab), 1e-9), 0.0, 1.0)
     keep = np.linalg.norm(shadows - (a + t[:, None] * ab), axis=1) > PASSAGE_M
     line = a + np.linspace(0.0, 1.0, max(2, int(np.linalg.norm(ab) / 0.1) + 1))[:, None] * ab
-    return replace(view, points=np.concatenate([view.points[:view.faces], shadows[keep]]),
+    return replace(view, points=np.concatenate([view.points[:view.faces], shadows[keep]]), edges=int(keep[:view.edges].sum()),
                    seen=np.concatenate([view.seen, line]))
+
+
+FENCE_M = 3.0  # how far out the side a route must not pass its obstacle on is closed
+
+
+def side_fence(plan) -> tuple[tuple[float, float], ...]:
+    """Points (start frame) that close the side of the obstacle the words say the route does not pass on: a
+    row of blocked discs from the obstacle's middle out to FENCE_M that way, the first one clear of the
+    passing side. Empty when the plan names no side."""
+    if not plan.pass_side or plan.passing_m is None:
+        return ()
+    f, left = plan.passing_m
+    away = -float(np.sign(plan.pass_side))
+    return tuple((f, round(left + away * d, 3)) for d in np.arange(BLOCK_RADIUS_M, FENCE_M + 1e-9, 0.2))
 
 
 BLOCK_RADIUS_M = 0.3  # a blocked point stands for an obstacle this wide (a pallet's, a rack end's half width)
