@@ -224,3 +224,39 @@ def test_a_face_the_image_edge_cuts_off_goes_on_along_its_own_line_out_of_view()
     assert runs[:, 1].max() == pytest.approx(1.0 - step + EDGE_RUN_M, abs=0.05)
     assert runs[:, 1].min() == pytest.approx(-1.0 + step - EDGE_RUN_M, abs=0.05)
     assert not len(edge_runs(points, np.zeros(points.shape[:2], bool), np.zeros(2)))  # no face: nothing goes on
+
+
+def test_a_grazing_top_whose_rows_jump_in_range_is_still_one_object():
+    """The far edge of a pallet's top, seen at a grazing angle, lies further on than the row below it by more than
+    a run break; at the same height it is still the top, so it casts no full shadow past the pallet."""
+    from actionnav.envs.first_view import RUN_BREAK_M, shadow_geometry
+
+    face = [(2.0, 0.0, z) for z in np.linspace(0.1, 0.5, 10)]
+    top = [(x, 0.0, 0.5) for x in np.linspace(2.0, 2.6, 8)] + [(2.6 + RUN_BREAK_M + 0.1, 0.0, 0.5)]
+    col = np.array((face + top)[::-1], dtype=np.float64)
+    points = np.repeat(col[:, None, :], 3, axis=1)
+    points[:, 0, 1] -= 0.05
+    points[:, 2, 1] += 0.05
+    lengths = shadow_geometry(points, np.ones(points.shape[:2], bool), np.zeros(2))[0][:, 1][::-1]
+    assert lengths[-1] <= 0.15 and lengths.max() <= 1.15
+
+
+def test_an_outline_pixel_casts_its_shadow_the_way_its_face_does_not_along_its_ray():
+    """Pixels on an object's outline have no normal to trust; they take the into-the-face direction of the face
+    pixels beside them at the same range, so the object's back does not fan out into the gap beside it."""
+    from actionnav.envs.first_view import shadow_geometry
+
+    rows, cols = 10, 9
+    ys = np.linspace(0.4, -0.4, cols)  # a face 2 m ahead, head on, seen from 0.5 m to its right
+    points = np.zeros((rows, cols, 3))
+    points[..., 0] = 2.0
+    points[..., 1] = ys[None, :] + 0.5
+    points[..., 2] = np.linspace(1.0, 0.1, rows)[:, None]
+    points[:, 0, 0] = 9.0  # the outline: the left column borders a wall far behind (no normal across the jump)
+    points[:, 1, 0] = 2.0
+    obstacle = np.ones((rows, cols), bool)
+    obstacle[:, 0] = False
+    _, direction = shadow_geometry(points, obstacle, np.zeros(2))
+    straight_in = np.broadcast_to([1.0, 0.0], (rows - 4, 2))
+    np.testing.assert_allclose(direction[2:-2, 1], straight_in, atol=1e-6)  # the outline column: straight in
+    np.testing.assert_allclose(direction[2:-2, 4], straight_in, atol=1e-6)

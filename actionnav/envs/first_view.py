@@ -30,7 +30,8 @@ HALF_EXTENT_M = 14.0  # the grid covers this far around the start in x and y
 SHADOW_M = 1.6  # how deep an object is assumed to be behind its visible face (a pallet turned off the way: ~1.4 m)
 SHALLOW_SHADOW_M = 0.8  # ... where that closes the way: a pallet seen end on (a squeezing planner's second guess)
 TOP_NORMAL_Z = 0.9  # a surface whose normal is this close to vertical faces up: an object's top, seen from above
-RUN_BREAK_M = 0.3  # a range jump this large between neighbouring pixel rows ends one object's run in a column
+RUN_BREAK_M = 0.3  # a range jump this large between neighbouring pixel rows ends one object's run in a column ...
+FLAT_DZ_M = 0.03  # ... unless both are at this same height: a top seen at a grazing angle, each row further on
 FACE_COS = 0.5  # a face seen within 60 deg of head-on casts its shadow straight into it, else along the ray
 DEPTH_SIZE = 160  # depth image side (px): finer than a 0.1 m cell at the useful ranges
 RAY_STEP_M = 0.1  # seen floor is sampled along each ray at this spacing (one grid cell)
@@ -69,6 +70,32 @@ def _normals(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.nan_to_num(normal), smooth & np.isfinite(normal).all(axis=-1)
 
 
+BORROW_PX = 3  # a pixel whose own normal is not to be trusted (an object's outline) takes its neighbours' within this
+
+
+def _borrowed(into: np.ndarray, facing: np.ndarray, rng: np.ndarray, want: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(H, W, 2) the mean into-the-face direction of the facing pixels within BORROW_PX that lie at about the same
+    range (the same object, not the wall behind its outline), and (H, W) where there are any; for `want` pixels.
+    Without it an outline pixel casts its shadow along its viewing ray, and an object's back fans out sideways
+    into the gap beside it."""
+    h, w = facing.shape
+    total, count = np.zeros((h, w, 2)), np.zeros((h, w))
+    pad = BORROW_PX
+    f = np.pad(facing, pad)
+    d = np.pad(into, ((pad, pad), (pad, pad), (0, 0)))
+    r = np.pad(np.nan_to_num(rng, nan=np.inf), pad, constant_values=np.inf)
+    for di in range(-pad, pad + 1):
+        for dj in range(-pad, pad + 1):
+            sl = (slice(pad + di, pad + di + h), slice(pad + dj, pad + dj + w))
+            ok = want & f[sl] & (np.abs(r[sl] - rng) < RUN_BREAK_M)
+            total += np.where(ok[..., None], d[sl], 0.0)
+            count += ok
+    has = count > 0
+    mean = total / np.maximum(count, 1)[..., None]
+    norm = np.linalg.norm(mean, axis=-1, keepdims=True)
+    return np.where(norm > 1e-6, mean / np.maximum(norm, 1e-9), 0.0), has & (norm[..., 0] > 0.5)
+
+
 def shadow_geometry(points: np.ndarray, obstacle: np.ndarray, origin_xy: np.ndarray,
                     depth_m: float = SHADOW_M) -> tuple[np.ndarray, np.ndarray]:
     """How the object behind each obstacle pixel is taken to extend: (H, W) depth in metres and (H, W, 2)
@@ -90,17 +117,18 @@ def shadow_geometry(points: np.ndarray, obstacle: np.ndarray, origin_xy: np.ndar
         into = np.nan_to_num(into / flat[..., None])
     into = np.where((np.sum(into * ray, axis=-1) < 0)[..., None], -into, into)  # away from the camera
     facing = smooth & (flat > 0.7) & (np.sum(into * ray, axis=-1) > FACE_COS)
-    direction = np.where(facing[..., None], into, ray)
+    borrowed, has = _borrowed(into, facing, rng, obstacle & ~facing)
+    direction = np.where(facing[..., None], into, np.where((has & (np.sum(borrowed * ray, axis=-1) > FACE_COS))[..., None], borrowed, ray))
     out = np.where(obstacle, depth_m, 0.0)
     for j in np.flatnonzero(top.any(axis=0)):  # only columns that show a top can shorten a shadow
-        col, r = obstacle[:, j], rng[:, j]
+        col, r, z = obstacle[:, j], rng[:, j], points[:, j, 2]
         i = h - 1
         while i >= 0:  # bottom row up: near the floor first
             if not col[i]:
                 i -= 1
                 continue
             k = i
-            while k > 0 and col[k - 1] and abs(r[k - 1] - r[k]) < RUN_BREAK_M:
+            while k > 0 and col[k - 1] and (abs(r[k - 1] - r[k]) < RUN_BREAK_M or abs(z[k - 1] - z[k]) < FLAT_DZ_M):
                 k -= 1
             if top[k:i + 1, j].sum() >= 2:
                 out[k:i + 1, j] = np.clip(np.max(r[k:i + 1]) - r[k:i + 1] + 0.1, 0.0, depth_m)
