@@ -28,7 +28,7 @@ MIN_TRACK_SPREAD = 0.05  # minor-axis std of the tracks / image width: below it 
 MIN_DENSE_FRACTION = 0.05  # consistent, textured fraction of the image needed to trust the dense flow
 # Dense flow under-reads the fast near-floor motion; this gain makes the floor's travel match the true path length
 # of sim rehearsals on training-split scenes (`benchmarks/floor_travel.py` prints the fit).
-FLOOR_GAIN = 1.23
+FLOOR_GAIN = 1.15
 
 
 @dataclass

@@ -102,3 +102,15 @@ def test_without_depth_or_round_a_corner_the_target_stays_unverified(aisle_end):
     corner = "Walk ahead, turn left, and stop at the end of the aisle."
     verdict = judge_arrival(Task("t", corner, "g1"), _bare(clip), prompt, parse_instruction(corner), path=path, first_view=view)
     assert set(verdict.modes) == {"target_unverified"}  # I_0 does not show what lies round a corner
+
+
+def test_cardboard_furniture_on_a_straight_route_is_placed_from_i0_depth_not_its_nearest_cardboard():
+    """'Head toward the nearest pallet' ends beside the pallet's middle; the floor contact of its nearest cardboard
+    (its goods, seen from wherever the clip ends) does not place that, so the judge reads the spot from I_0."""
+    nav = next(t for t in make_task_suite("g1", "train", "straight_line") if "pallet" in t.instruction)
+    task = task_from_nav(nav)
+    prompt = _first_prompt(task)
+    clip = SimRehearsalGenerator().generate(task, prompt, seed=0)
+    critique = MetricEvaluator().evaluate(task, _bare(clip), prompt).critique
+    assert critique.measurements["placed_from"] == "first_view_depth"
+    assert critique.measurements["goal_correction"] == pytest.approx([prompt.motion.goal_forward_m, prompt.motion.goal_left_m], abs=0.3)

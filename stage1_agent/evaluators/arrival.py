@@ -25,7 +25,7 @@ from actionnav.envs.embodiments import get_embodiment
 from stage1_agent.depth_grounding import ground_in_depth
 from stage1_agent.failure_modes import PENALTY, Graded
 from stage1_agent.perception.aim import BEYOND_M, ViewMap, beyond, obstacle_depth
-from stage1_agent.targets import instruction_target, named_turns, on_route_side, resolve_target, route_side
+from stage1_agent.targets import UNPAINTED, instruction_target, named_turns, on_route_side, resolve_target, route_side
 from stage1_agent.intent import Intent
 from stage1_agent.evaluators.registration import FirstViewRegistrar, anchored_path
 from stage1_agent.perception import Camera, Sighting, camera_for, lift, sight, sight_all
@@ -76,7 +76,10 @@ def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stri
     target = resolve_target(named, first, camera_for(task.embodiment, _start_z(poses_raw, task)))
     has_path = poses_raw is not None and len(poses_raw) == len(video.frames)
     moves = intent.moves
-    if has_path and moves and (not target.look or target.kind in UNPLACEABLE) and first_view is not None:
+    # Cardboard furniture on a straight route ("head toward the nearest pallet") ends beside its middle, which the
+    # floor contact of its nearest cardboard does not place (goods on a rack, a stack turned off the way).
+    cardboard = not intent.avoid and target.colour is None and target.kind in UNPAINTED
+    if has_path and moves and (not target.look or target.kind in UNPLACEABLE or cardboard) and first_view is not None:
         placed = _judge_from_first_view(task, intent, target, first_view, np.asarray(poses_raw, dtype=np.float64),
                                         video.frames)
         if placed is not None:
