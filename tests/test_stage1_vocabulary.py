@@ -69,7 +69,7 @@ def test_every_mode_the_judges_emit_parses_from_a_vlm_reply() -> None:
 
 
 CONDITIONAL = ("fix_turn_direction", "fix_translation", "turn_more", "turn_less", "add_stop", "longer_path",
-               "shorter_path", "route_around", "shift_goal_left", "shift_goal_right", "spread_turn", "no_lateral")
+               "shorter_path", "route_around", "shift_goal_left", "shift_goal_right", "keep_side", "spread_turn", "no_lateral")
 
 
 @pytest.mark.parametrize(("instruction", "embodiment", "motion", "expected"), [
@@ -84,6 +84,8 @@ CONDITIONAL = ("fix_turn_direction", "fix_translation", "turn_more", "turn_less"
      ["fix_turn_direction", "fix_translation", "turn_more", "turn_less", "add_stop", "longer_path",
       "shorter_path", "spread_turn", "no_lateral"]),
     ("Stay where you are", "drone", MotionPlan(forward=0.0, distance_m=0.0), ["add_stop"]),
+    ("Go around the pallet on the left and stop", "g1", MotionPlan(goal_forward_m=5.0, goal_left_m=0.0),
+     ["add_stop", "longer_path", "shorter_path", "route_around", "shift_goal_left", "shift_goal_right", "keep_side"]),
 ])
 def test_each_edit_says_when_it_applies(instruction: str, embodiment: str, motion: MotionPlan,
                                         expected: list[str]) -> None:
