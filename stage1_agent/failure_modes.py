@@ -73,8 +73,8 @@ TABLE: tuple[FailureMode, ...] = (
     FailureMode("artifacts", "VQ"),
     FailureMode("low_sharpness", "VQ", None, (METRIC,)),
     # where the clip ends against the instruction's landmark (adherence)
-    FailureMode("route_stalled", "PA", None, (ARRIVAL,)),
-    FailureMode("wrong_side", "PA", 65.0, (ARRIVAL,)),  # passed the obstacle on the side the words rule out  # a miss renamed: blocked on the way, not mis-sized
+    FailureMode("route_stalled", "PA", None, (ARRIVAL,)),  # a miss renamed: blocked on the way, not mis-sized
+    FailureMode("wrong_side", "PA", 65.0, (ARRIVAL,)),  # passed the obstacle on the side the words rule out
     FailureMode("target_not_seen", "PA", 65.0, (ARRIVAL,)),
     # the target is one the pixels cannot find (no paint or material names it): arrival is not verified, and
     # an unverified clip is never accepted (it blocks, like a collision), nor refined (nothing says how)

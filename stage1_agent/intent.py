@@ -37,7 +37,6 @@ def pass_side(instruction: str) -> int:
     return sides.pop() if len(sides) == 1 else 0
 
 
-
 @dataclass(frozen=True)
 class Intent:
     forward: int = 1  # +1 forward, -1 backward, 0 no translation along the view axis

@@ -79,6 +79,8 @@ class MotionPlan:
         for key in ("blocked_m", "seen_m"):
             if known.get(key):
                 known[key] = tuple((float(f), float(left)) for f, left in known[key])
+        if known.get("passing_m") is not None:
+            known["passing_m"] = tuple(float(v) for v in known["passing_m"])
         return cls(**known)
 
     def with_(self, **changes: Any) -> MotionPlan:

@@ -29,7 +29,7 @@ from actionnav.envs.planning import OccupancyGrid, build_grid
 from actionnav.envs.rehearsal import plan_route, render_route
 from actionnav.envs.tasks import PLANNER_CLEARANCE, NavTask
 from actionnav.schema import FPS
-from stage1_agent.records import GenerationFailed, Prompt, Task, Video
+from stage1_agent.records import GenerationFailed, MotionPlan, Prompt, Task, Video
 
 WORLDS = ("first_view", "oracle")  # what the route is planned on: the first frame's obstacles, or the true map
 GOALS = ("plan", "oracle")  # where it ends: the plan's goal estimate, or the task's true goal
@@ -196,7 +196,7 @@ def _open_passage(view: FirstView, a: np.ndarray, b: np.ndarray) -> FirstView:
 FENCE_M = 3.0  # how far out the side a route must not pass its obstacle on is closed
 
 
-def side_fence(plan) -> tuple[tuple[float, float], ...]:
+def side_fence(plan: MotionPlan) -> tuple[tuple[float, float], ...]:
     """Points (start frame) that close the side of the obstacle the words say the route does not pass on: a
     row of blocked discs from the obstacle's middle out to FENCE_M that way, the first one clear of the
     passing side. Empty when the plan names no side."""
