@@ -27,6 +27,10 @@ log = logging.getLogger(__name__)
 FACT_KEYS = ("collided", "reached_goal", "success", "min_clearance", "conditioned_on")
 NOT_UNDERSTOOD = "instruction_not_understood"  # the failure mode of a task whose instruction no rule reads
 DROP_MEMORY = "drop_memory"  # the step back from memory's first attempt to the plain one
+# When no clip of a route passes, a refinement's clip is returned over the first plan's only when the judge scores
+# it this much higher: the judge reads a route's length from the floor's flow, which is off by a tenth of a
+# walk either way, and refinements chasing that reading moved right first routes off their goal.
+REPLACE_FIRST_MARGIN = 15.0
 
 
 @dataclass(frozen=True)
@@ -53,6 +57,17 @@ class _Best:
     evaluation: Evaluation
 
 
+def _returned(search: "_Search") -> tuple[_Best | None, Video | None]:
+    """The clip the loop returns: the best, except that a route with no clip passing keeps its first plan's clip
+    unless a later one is as safe and scores REPLACE_FIRST_MARGIN higher."""
+    best, first = search.best, search.first
+    if search.passed or best is None or first is None or not search.intent.moves:
+        return best, search.best_video
+    if first.rank[0] >= best.rank[0] and best.rank[1] < first.rank[1] + REPLACE_FIRST_MARGIN:
+        return first, search.first_video
+    return best, search.best_video
+
+
 @dataclass
 class _Search:
     """One task's way through the loop, kept apart from the loop so that one loop can serve many tasks."""
@@ -68,6 +83,8 @@ class _Search:
     records: list[IterationRecord] = field(default_factory=list)
     best: _Best | None = None
     best_video: Video | None = None
+    first: _Best | None = None  # the first clip judged (exploring clips are not judged)
+    first_video: Video | None = None
     passed: bool = False
     states: list[str] = field(default_factory=list)  # where the task stood after each rejected refinement
     stopped: str = ""
@@ -145,12 +162,13 @@ class ImaginationLoop:
         self._remember(search, best.prompt if best is not None else prompt)
         if flush:
             search.long_term.flush()
+        returned, video = _returned(search)
         return LoopResult(
             task_id=task.task_id,
             passed=search.passed,
-            best_video=search.best_video,
-            best_scores=None if best is None else best.evaluation.scores,
-            best_iteration=None if best is None else best.iteration,
+            best_video=video,
+            best_scores=None if returned is None else returned.evaluation.scores,
+            best_iteration=None if returned is None else returned.iteration,
             iterations=search.records,
             stopped=search.stopped,
         )
@@ -232,6 +250,8 @@ class ImaginationLoop:
         rank = (not ev.critique.blocking, ev.scores.mean)
         if search.best is None or rank > search.best.rank:
             search.best, search.best_video = _Best(rank, iteration, prompt, ev), video
+        if search.first is None:
+            search.first, search.first_video = _Best(rank, iteration, prompt, ev), video
         if accepts(ev, cfg.tau):
             record.accepted = search.passed = True
         return ev

@@ -486,3 +486,23 @@ def test_a_goal_round_a_corner_is_looked_for_first(monkeypatch):
     assert (first.goal_forward_m, first.goal_left_m, first.via_m) == (4.5, -2.0, (2.2, 0.0))
     assert first.grounding_method == "path_explored" and first.end_heading_deg is None
     assert result.iterations[0].scores is None and result.best_iteration == 2
+
+
+def test_a_route_with_no_clip_passing_keeps_its_first_plan_unless_a_refinement_scores_much_higher():
+    from stage1_agent.loop import REPLACE_FIRST_MARGIN
+
+    # PP is the bottleneck; each edit lifts it a little, never to tau: the first plan's clip is returned...
+    judge = ScriptedJudge({"PA": 95.0, "PP": 20.0, "VQ": 95.0}, {"clearance_up": ("PP", 9.0), "negative_physics": ("PP", 9.0)},
+                          {"PP": ["collision"]})
+    result = _loop(judge, k_max=3).run(_task())
+    assert not result.passed and result.best_iteration == 1
+    assert max(r.scores.mean for r in result.iterations) < result.iterations[0].scores.mean + REPLACE_FIRST_MARGIN
+    # ... but a refinement that the judge scores REPLACE_FIRST_MARGIN higher replaces it.
+    judge = ScriptedJudge({"PA": 60.0, "PP": 10.0, "VQ": 95.0}, {"clearance_up": ("PP", 48.0)}, {"PP": ["collision"]})
+    result = _loop(judge, k_max=2).run(_task())
+    assert not result.passed and result.best_iteration == 2
+    # A turn in place is judged by the flow's yaw, not a read route length: its best clip is returned.
+    judge = ScriptedJudge({"PA": 95.0, "PP": 20.0, "VQ": 95.0}, {"clearance_up": ("PP", 9.0)}, {"PP": ["collision"]})
+    turn = Task("t1", "Turn left 90 degrees", "g1", image=np.zeros((8, 8, 3), np.uint8), category="turning")
+    result = _loop(judge, k_max=2).run(turn)
+    assert not result.passed and result.best_iteration == 2
