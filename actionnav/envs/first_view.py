@@ -199,9 +199,11 @@ def first_views(task: NavTask, shadows_m: tuple[float, ...], size: int = DEPTH_S
     edges = edge_runs(world.reshape(h, w, 3), keep.reshape(h, w), pos[:2])
     edges = edges[~_on_cells(edges, seen)]  # floor the view shows is free whatever a face's line says
     views = []
+    # The directions do not depend on the assumed depth, and a shallower depth only cuts every length to it.
+    deepest, directions = shadow_geometry(world.reshape(h, w, 3), keep.reshape(h, w), pos[:2], max(shadows_m))
+    deepest, directions = deepest.reshape(-1)[keep], directions.reshape(-1, 2)[keep]
     for shadow_m in shadows_m:
-        lengths, directions = shadow_geometry(world.reshape(h, w, 3), keep.reshape(h, w), pos[:2], shadow_m)
-        shadow = shadow_points(faces, lengths.reshape(-1)[keep], directions.reshape(-1, 2)[keep])
+        shadow = shadow_points(faces, np.minimum(deepest, shadow_m), directions)
         # An object's assumed back never stands where a ray passed low enough that the object would have stopped it.
         shadow = shadow[~_on_cells(shadow, low)]
         views.append(FirstView(np.concatenate([faces, edges, shadow]), seen, len(faces), len(edges)))
