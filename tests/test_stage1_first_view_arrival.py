@@ -114,3 +114,22 @@ def test_cardboard_furniture_on_a_straight_route_is_placed_from_i0_depth_not_its
     critique = MetricEvaluator().evaluate(task, _bare(clip), prompt).critique
     assert critique.measurements["placed_from"] == "first_view_depth"
     assert critique.measurements["goal_correction"] == pytest.approx([prompt.motion.goal_forward_m, prompt.motion.goal_left_m], abs=0.3)
+
+
+def test_a_marker_named_after_an_obstacle_is_judged_where_the_plan_puts_it_on_the_way() -> None:
+    from types import SimpleNamespace
+
+    from stage1_agent.evaluators.arrival import _judge_approach
+    from stage1_agent.targets import instruction_target
+
+    target = instruction_target("Head around the chair to the blue marker.")
+    assert target.passing == "chair" and target.kind == "marker"
+    # The marker is seen from the start 4.8 m ahead and 1 m to the left; the clip stops on the way, 4.8 m ahead.
+    rng = float(np.hypot(4.8, 1.0)) + target.standoff_m
+    seen = [(0, SimpleNamespace(range_m=rng, bearing_deg=float(np.degrees(np.arctan2(1.0, 4.8)))))]
+    poses = np.zeros((10, 4))
+    poses[:, 0] = np.linspace(0.0, 4.8, 10)
+    on_way = _judge_approach(poses, seen, 9, target, onto_way=True)
+    assert not on_way.modes and on_way.measurements["arrival_miss_m"] < 0.05
+    at_marker = _judge_approach(poses, seen, 9, target)  # judged at the marker itself, the same stop is 1 m off
+    assert at_marker.modes and at_marker.measurements["arrival_miss_m"] > 0.9

@@ -121,6 +121,19 @@ def test_stalled_route_is_named_and_only_rerouting_edits_address_it() -> None:
     assert "route_stalled" not in reached.critique.failure_modes
 
 
+def test_a_stall_toward_a_target_the_pixels_cannot_check_is_still_a_stall() -> None:
+    from stage1_agent.evaluators.metric import OracleMetricEvaluator
+
+    task = Task("t", "Walk ahead, turn left, and stop at the nearest bed.", "g1")  # a bed: no paint to check
+    prompt = Prompt("x", generator="sim", motion=MotionPlan(goal_forward_m=5.0, goal_left_m=0.0))
+    stalled = OracleMetricEvaluator().evaluate(task, _walk(2.0), prompt).critique
+    assert {"route_stalled", "target_unverified"} <= set(stalled.failure_modes)
+    assert "blocked_at" in stalled.measurements  # ... so route_around has a place to go round
+    # Up to its plan's goal, the route is only unverified: nothing the pixels see is wrong with it.
+    reached = OracleMetricEvaluator().evaluate(task, _walk(5.0), prompt).critique
+    assert "route_stalled" not in reached.failure_modes and "target_unverified" in reached.failure_modes
+
+
 def test_a_second_sideways_shift_lands_on_the_other_side_of_the_original_goal() -> None:
     intent = parse_instruction("Walk around the pallet and stop on the other side.")
     prompt = Prompt("x", motion=MotionPlan(goal_forward_m=5.0, goal_left_m=0.0))

@@ -109,7 +109,7 @@ def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stri
     side = route_side(task.instruction)
     # The prompter's rule, seen from each frame: a landmark against every instructed turn is not the goal.
     sightings = [(k, s) for k, s in sightings if on_route_side(_start_bearing(poses, k, s), side)]
-    return _judge_approach(poses, sightings, last, target)
+    return _judge_approach(poses, sightings, last, target, onto_way=intent.avoid and target.passing is not None)
 
 
 @dataclass(frozen=True)
@@ -202,7 +202,10 @@ def _start_z(poses_raw, task: Task) -> float | None:
     return float(poses_raw[0][2]) if task.embodiment == "drone" and poses_raw is not None and len(poses_raw) else None
 
 
-def _judge_approach(poses: np.ndarray, sightings: list, last: int, target) -> ArrivalVerdict:
+def _judge_approach(poses: np.ndarray, sightings: list, last: int, target, onto_way: bool = False) -> ArrivalVerdict:
+    """A miss of the re-located landmark; `onto_way` (a marker named after an obstacle gone round: "around the
+    cart to the blue marker") judges the stop at the marker taken onto the way past the obstacle, where the
+    prompter's plan puts it (`depth_grounding._past_obstacle`), not at the marker off to the side."""
     v = ArrivalVerdict()
     ranged = [(k, s) for k, s in sightings if s.range_m is not None and s.range_m >= MIN_RANGE_M]
     if not sightings:
@@ -217,7 +220,7 @@ def _judge_approach(poses: np.ndarray, sightings: list, last: int, target) -> Ar
     rng = s.range_m - target.standoff_m
     x, y, _, yaw = poses[k]
     b = yaw + math.radians(s.bearing_deg)
-    goal = np.array([x + rng * math.cos(b), y + rng * math.sin(b)])
+    goal = np.array([x + rng * math.cos(b), 0.0 if onto_way else y + rng * math.sin(b)])
     yawf = poses[last, 3]
     forward = np.array([math.cos(yawf), math.sin(yawf)])  # + ahead = goal still ahead of the final pose
     return _charge_miss(v, goal, poses[last, :2], forward, k, f"the re-located {target.label}")
@@ -404,10 +407,15 @@ def passing_side(path: np.ndarray, side: int) -> tuple[dict[str, float], dict[st
 
 
 def name_stall(modes: dict[str, float], shortfall: float | None) -> None:
-    """Rename a miss of the landmark to `route_stalled` when the clip also stopped well short of its own
-    plan (`plan_shortfall` > STALL_M): it did not fail on scale, its route was blocked on the way, so the
-    fix is the route, not the distance. Renames a miss already charged (its penalty kept); adds none."""
-    if shortfall is not None and shortfall > STALL_M:
-        missed = [k for k in ("scale_mismatch_short", "target_not_seen") if k in modes]
-        if missed:
-            modes["route_stalled"] = max(modes.pop(k) for k in missed)
+    """Name a clip that stopped well short of its own plan (`plan_shortfall` > STALL_M) `route_stalled`:
+    it did not fail on scale, its route was blocked on the way, so the fix is the route, not the distance.
+    A miss already charged is renamed (its penalty kept). Where the pixels cannot check the target
+    (`target_unverified`) the stall is the only evidence about the route, and is charged as a miss of that
+    length would be: otherwise nothing could be refined and the loop would stop on a blocked route."""
+    if shortfall is None or shortfall <= STALL_M:
+        return
+    missed = [k for k in ("scale_mismatch_short", "target_not_seen") if k in modes]
+    if missed:
+        modes["route_stalled"] = max(modes.pop(k) for k in missed)
+    elif "target_unverified" in modes:
+        modes["route_stalled"] = MISSED_GOAL(shortfall - STALL_M)
