@@ -28,6 +28,24 @@ _SIDE_OF_ROUTE = (
 _SIDE_OF_OBSTACLE = r"\b(?:keep\w*|keeping|with|pass\w*|leav\w*|having)\s+(?:the\s+|it\s+|them\s+)?(?:stack of\s+)?(?:[a-z]+\s+)?on\s+your\s+(left|right)\b"
 
 
+# Other ways of naming a turn, rewritten to "turn left" / "turn right" before any rule reads the words, so the
+# prompter, the grounding and the judge all read "take a left", "hang a right", "turn to your left" and "a left
+# turn" as the turn they are.
+_TURN_PHRASES = (
+    (re.compile(r"\b(?:take|make|hang|do|swing)\s+a\s+(left|right)(?:\s+turn)?\b"), r"turn \1"),
+    (re.compile(r"\ba\s+(left|right)\s+turn\b"), r"turn \1"),
+    (re.compile(r"\b(turn|rotat|spin|pivot|bank)(\w*)\s+to\s+(?:the|your)\s+(left|right)\b"), r"\1\2 \3"),
+)
+
+
+def normalise_turns(text: str) -> str:
+    """Lower-case `text` with every way of naming a turn the rules know written as "turn left" / "turn right"."""
+    text = text.lower().replace("\u2019", "'")
+    for pattern, repl in _TURN_PHRASES:
+        text = pattern.sub(repl, text)
+    return text
+
+
 def pass_side(instruction: str) -> int:
     """+1 / -1 when the words say the route passes its obstacle on the left / right (the robot's side of it),
     0 when they name no side or both."""
@@ -85,7 +103,7 @@ _MOTION = (r"forward|forwards|ahead|straight|walk\w*|go|goes|going|head\w*|move\
            r"follow|take|enter|cross|turn\w*|rotat\w*|yaw|bank|veer|curve|bear|pivot|spin|left|right|back|backward|backwards|"
            r"reverse|strafe|sideways|sidestep|step|shift|slide|ascend|climb|descend|rise|land|approach|reach|navigate|"
            r"avoid|pass|around|through|along|down|up|face|advance|travel|run|steer|circle|return|exit|leave|come|stay|"
-           r"remain|wait|halt|stand|hold|stop|freeze")
+           r"remain|wait|halt|stand|hold|stop|freeze|look")
 _NEGATED_TARGET = (r"move\w*|go|walk\w*|head\w*|drive|fly|proceed|continue|turn\w*|rotat\w*|yaw|spin|pivot|veer|step|"
                    r"strafe|back|reverse|climb|ascend|descend|advance|travel|run|leave|enter|cross|pass|left|right|forward|"
                    r"forwards|ahead|backward|backwards|anywhere")
@@ -114,7 +132,7 @@ def parse_instruction(text: str) -> Intent:
     but a negated one or a "stay" word asks the robot to stay; one with no motion vocabulary at all comes back
     with `understood=False` (and no motion), so that no caller mistakes it for "walk forward".
     """
-    s = " " + text.lower().replace("\u2019", "'").replace("-", " ") + " "
+    s = " " + normalise_turns(text).replace("-", " ") + " "
     if not re.search(r"\b(?:" + _MOTION + r")\b", s):
         return Intent(forward=0, stop=True, understood=False)
     keeps_moving = bool(re.search(_KEEP_MOVING, s))
@@ -183,7 +201,8 @@ def parse_instruction(text: str) -> Intent:
     if climb and not turn_sign and not re.search(r"\b(forward|ahead|straight|toward|towards|to the|along|through)\b", s):
         forward = 0
     explicit = bool(re.search(r"(\d+(?:\.\d+)?)\s*(?:degrees|degree|deg|°)|\bturn around\b|\b(half a turn|quarter turn|180)\b", s))
-    avoid = bool(re.search(r"\b(avoid\w*|around|past|bypass\w*|obstacles?|without hitting|dodg\w*|circumvent\w*|weav\w*)\b", s)) and not (
+    avoid = bool(re.search(r"\b(avoid\w*|around|past|bypass\w*|obstacles?|without hitting|dodg\w*|circumvent\w*|weav\w*|"
+                           r"(?:steer|keep|stay)\w* clear|detour\w*)\b", s)) and not (
         turn_deg == 180.0 and "obstacle" not in s and "avoid" not in s and "around the" not in s and "past" not in s
     )
     follow = bool(re.search(r"\b(follow|along|corridor|aisle|hallway|path|route|down the)\b", s))

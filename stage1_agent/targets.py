@@ -8,6 +8,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from stage1_agent.intent import normalise_turns
 from stage1_agent.perception import PAINT, Camera, door_colour_ahead
 
 # Where the robot should stop relative to the landmark's visible floor contact: beyond the near edge
@@ -55,13 +56,16 @@ class Target:
 # Landmark nouns an instruction may end at, singular -> kind; kinds outside STANDOFF_M carry no paint or
 # material this module can find (tables, beds, chairs, carts, corridor and aisle ends).
 _NOUNS = {"marker": "marker", "markers": "marker", "door": "door", "doors": "door", "shelf": "shelf",
-          "shelves": "shelf", "pallet": "pallet", "pallets": "pallet", "boxes": "box", "crates": "box",
+          "shelves": "shelf", "pallet": "pallet", "pallets": "pallet", "box": "box", "boxes": "box", "crate": "box",
+          "crates": "box",
           "table": "table", "bed": "bed", "chair": "chair", "cart": "cart", "corridor": "corridor_end",
           "aisle": "corridor_end", "hallway": "corridor_end", "desk": "table", "sofa": "sofa"}
 
 
 _ORDINALS = {"first": 0, "nearest": 0, "closest": 0, "second": 1, "third": 2}
-_AROUND = re.compile(r"\b(?:around|past|avoid)\s+the\s+(?:stack of\s+)?([a-z]+)")
+_AROUND = re.compile(r"\b(?:around|past|avoid|bypass|clear of)\s+the\s+(?:stack of\s+)?([a-z]+)")
+# "... and stop on the other side", "halt past it", "stop once you are behind it": the route ends beyond the obstacle
+_BEYOND = re.compile(r"\b(?:other side|far side|beyond)\b|\b(?:stop|halt|end|wait)\w*\s+(?:\w+\s+){0,3}?(?:past|behind)\s+(?:it|them)\b")
 
 
 def instruction_target(instruction: str) -> Target:
@@ -80,11 +84,13 @@ def instruction_target(instruction: str) -> Target:
         before = words[max(0, i - 4):i]
         colour = next((w for w in reversed(before) if w in PAINT), None)
         ordinal = next((_ORDINALS[w] for w in reversed(before) if w in _ORDINALS), None)
+        if ordinal is None:  # "the pallet that is closest", "the shelf nearest to you"
+            ordinal = next((_ORDINALS[w] for w in words[i + 1:i + 4] if w in ("nearest", "closest")), None)
         common = {"noun": kind, "ordinal": ordinal, "passing": passing if passing != kind else None}
         if colour is not None:
             return Target(colour, kind if kind in _KINDS else None, **common)
         if kind in OBSTACLES:
-            return Target(None, kind, bool(re.search(r"\b(other side|beyond)\b", text)), **common)
+            return Target(None, kind, bool(_BEYOND.search(text)), **common)
         return Target(None, kind, **common)  # a door may still be resolved from I_0 (`resolve_target`)
     colour = next((w for w in reversed(words) if w in PAINT), None)  # "... to the red one": a colour alone
     return Target(colour, None, passing=passing)
@@ -92,7 +98,7 @@ def instruction_target(instruction: str) -> Target:
 
 def named_turns(instruction: str) -> list[int]:
     """The turns an instruction names, in order: +1 left, -1 right."""
-    return [1 if w == "left" else -1 for w in re.findall(r"\b(?:turn|bank)\w*\s+(left|right)\b", instruction.lower())]
+    return [1 if w == "left" else -1 for w in re.findall(r"\b(?:turn|bank)\w*\s+(left|right)\b", normalise_turns(instruction))]
 
 
 def route_side(instruction: str) -> int:

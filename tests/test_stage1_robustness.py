@@ -165,3 +165,30 @@ def test_an_instruction_without_a_landmark_is_not_charged_an_unverifiable_target
     for words in ("Walk forward three meters and stop.", "Do not move.", "Turn left and walk forward."):
         verdict = judge_arrival(Task("t", words, "g1"), _walk(3.0), Prompt("x"), parse_instruction(words))
         assert verdict.modes == {} and "no landmark named" in verdict.note, words
+
+
+@pytest.mark.parametrize(("instruction", "turns", "moves", "kind", "beyond", "ordinal"), [
+    ("Make your way to the yellow shelf; you'll have to take a left.", [1], True, "shelf", False, None),
+    ("Go forward, then hang a left and stop at the green marker.", [1], True, "marker", False, None),
+    ("Take a right, then walk to the nearest bed.", [-1], True, "bed", False, 0),
+    ("Walk ahead, make a right turn and stop at the blue door.", [-1], True, "door", False, None),
+    ("Turn to the right and look at the orange door.", [-1], False, "door", False, None),
+    ("Look behind you at the red marker.", [], False, "marker", False, None),
+    ("Go around the crate and stop behind it.", [], True, "box", True, None),
+    ("Circle around the cart on its left side and halt past it.", [], True, "cart", True, None),
+    ("Steer clear of the boxes and continue beyond them, then stop.", [], True, "box", True, None),
+    ("Go to the pallet that is closest.", [], True, "pallet", False, 0),
+    ("Walk past the pallet to the red marker.", [], True, "marker", False, None),
+])
+def test_other_wordings_read_the_same_route(instruction: str, turns: list[int], moves: bool, kind: str,
+                                            beyond: bool, ordinal: int | None) -> None:
+    from stage1_agent.targets import named_turns
+
+    intent, target = parse_instruction(instruction), instruction_target(instruction)
+    assert named_turns(instruction) == turns
+    assert intent.understood and intent.moves == moves
+    assert (target.kind, target.beyond, target.ordinal) == (kind, beyond, ordinal)
+    if not moves:  # a turn in place: the side, or turning round for what is behind
+        assert intent.turn_sign and (intent.turn_deg == 180.0 or intent.turn_sign == turns[0])
+    if "crate" in instruction or "clear of" in instruction or "past it" in instruction:
+        assert intent.avoid
