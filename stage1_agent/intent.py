@@ -28,18 +28,21 @@ _SIDE_OF_ROUTE = (
 _SIDE_OF_OBSTACLE = r"\b(?:keep\w*|keeping|with|pass\w*|leav\w*|having)\s+(?:the\s+|it\s+|them\s+)?(?:stack of\s+)?(?:[a-z]+\s+)?on\s+your\s+(left|right)\b"
 
 
-# Other ways of naming a turn, rewritten to "turn left" / "turn right" before any rule reads the words, so the
-# prompter, the grounding and the judge all read "take a left", "hang a right", "turn to your left" and "a left
-# turn" as the turn they are.
+# Other ways of saying a turn or a walk, rewritten before any rule reads the words, so that the prompter, the
+# grounding and the judge all read "take a left", "hang a right", "then another left", "turn to your left", "a
+# left turn" as "turn left" / "turn right", and "make your way to" as "go to".
 _TURN_PHRASES = (
-    (re.compile(r"\b(?:take|make|hang|do|swing)\s+a\s+(left|right)(?:\s+turn)?\b"), r"turn \1"),
+    (re.compile(r"\b(?:tak|mak|hang|do|doing|swing)\w*\s+a\s+(left|right)(?:\s+turn)?\b"), r"turn \1"),
     (re.compile(r"\ba\s+(left|right)\s+turn\b"), r"turn \1"),
+    (re.compile(r"\banother\s+(left|right)\b"), r"turn \1"),
     (re.compile(r"\b(turn|rotat|spin|pivot|bank)(\w*)\s+to\s+(?:the|your)\s+(left|right)\b"), r"\1\2 \3"),
+    (re.compile(r"\bmak\w*\s+(?:your|its|the|one's)\s+way\b"), "go"),
+    (re.compile(r"\b(turn|spin|swing)(\w*)\s+round\b"), r"\1\2 around"),
 )
 
 
 def normalise_turns(text: str) -> str:
-    """Lower-case `text` with every way of naming a turn the rules know written as "turn left" / "turn right"."""
+    """Lower-case `text` with every way of naming a turn (or a walk) the rules know written the one way they read."""
     text = text.lower().replace("\u2019", "'")
     for pattern, repl in _TURN_PHRASES:
         text = pattern.sub(repl, text)

@@ -98,7 +98,8 @@ def instruction_target(instruction: str) -> Target:
 
 def named_turns(instruction: str) -> list[int]:
     """The turns an instruction names, in order: +1 left, -1 right."""
-    return [1 if w == "left" else -1 for w in re.findall(r"\b(?:turn|bank)\w*\s+(left|right)\b", normalise_turns(instruction))]
+    return [1 if w == "left" else -1 for w in re.findall(r"\b(?:turn|bank|rotat|pivot|spin)\w*\s+(left|right)\b",
+                                                              normalise_turns(instruction))]
 
 
 def route_side(instruction: str) -> int:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 import json
 from pathlib import Path
 
@@ -137,7 +138,8 @@ def unique_ids(tasks: list[Task]) -> list[Task]:
 
 def load_task_file(path: str | Path) -> list[Task]:
     """JSONL or YAML list of {task_id, instruction, embodiment, image, [goal_image], [category]};
-    image paths are relative to the file."""
+    image paths are relative to the file. A {sim_task: id} row is that sim task; with an `instruction`, the
+    same scene, start and goal asked in other words."""
     path = Path(path)
     if not path.is_file():
         raise InputError(f"task file {path}: no such file")
@@ -159,7 +161,11 @@ def load_task_file(path: str | Path) -> list[Task]:
             raise InputError(f"task file {path}, task {i}: give a non-empty 'instruction' (and 'image'), "
                              "or a 'sim_task' id")
         if "sim_task" in row:
-            tasks.append(sim_task_by_id(str(row["sim_task"])))
+            task = sim_task_by_id(str(row["sim_task"]))
+            words = str(row.get("instruction", "")).strip()
+            if words and task.sim_task is not None:
+                task = replace(task, instruction=words, sim_task=replace(task.sim_task, instruction=words))
+            tasks.append(task)
             continue
         embodiment = str(row.get("embodiment", "g1"))
         if embodiment not in EMBODIMENTS:

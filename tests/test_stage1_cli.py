@@ -241,3 +241,30 @@ def test_a_failing_backend_fails_its_task_only_and_resume_retries_it(tmp_path, p
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["skipped_finished"] == 3 and summary["backend_failed"] == []
     assert (out / "tasks" / "left" / "report.json").exists() and not (out / "tasks" / "left" / "error.json").exists()
+
+
+def test_a_task_file_asks_a_sim_task_in_other_words(tmp_path):
+    import subprocess
+    import sys
+
+    from stage1_agent.tasks import load_task_file
+
+    out = tmp_path / "words.jsonl"
+    proc = subprocess.run([sys.executable, "benchmarks/stage1_wordings.py", "--split", "val", "--seed", "3", "--out", str(out)],
+                          capture_output=True, text=True, check=True)
+    assert "50 tasks" in proc.stdout
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    changed = [r for r in rows if r["instruction"] != r["was"]]
+    assert len(changed) >= 40  # nearly every suite instruction has a phrase the rules reword
+    first = changed[0]
+    (task,) = load_task_file(_one_row(tmp_path, {"sim_task": first["sim_task"], "instruction": first["instruction"]}))
+    assert task.instruction == first["instruction"] == task.sim_task.instruction
+    assert task.task_id == first["sim_task"] and task.sim_task.goal is not None  # same scene, start and goal
+    (plain,) = load_task_file(_one_row(tmp_path, {"sim_task": first["sim_task"]}))
+    assert plain.instruction == first["was"] and plain.sim_task.start_pose == task.sim_task.start_pose
+
+
+def _one_row(tmp_path, row: dict) -> os.PathLike:
+    path = tmp_path / f"one_{len(list(tmp_path.iterdir()))}.jsonl"
+    path.write_text(json.dumps(row) + "\n")
+    return path

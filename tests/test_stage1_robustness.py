@@ -179,6 +179,10 @@ def test_an_instruction_without_a_landmark_is_not_charged_an_unverifiable_target
     ("Steer clear of the boxes and continue beyond them, then stop.", [], True, "box", True, None),
     ("Go to the pallet that is closest.", [], True, "pallet", False, 0),
     ("Walk past the pallet to the red marker.", [], True, "marker", False, None),
+    ("Proceed ahead, take a left, then another left, and stop at the nearest bed.", [1, 1], True, "bed", False, 0),
+    ("Make your way directly to the blue door.", [], True, "door", False, None),
+    ("Turn round and look at the green door.", [], False, "door", False, None),
+    ("Without moving, rotate to your left until the blue shelf is in view.", [1], False, "shelf", False, None),
 ])
 def test_other_wordings_read_the_same_route(instruction: str, turns: list[int], moves: bool, kind: str,
                                             beyond: bool, ordinal: int | None) -> None:
