@@ -41,7 +41,7 @@ _TURN_PHRASES = (
 )
 
 
-def normalise_turns(text: str) -> str:
+def normalise_words(text: str) -> str:
     """Lower-case `text` with every way of naming a turn (or a walk) the rules know written the one way they read."""
     text = text.lower().replace("\u2019", "'")
     for pattern, repl in _TURN_PHRASES:
@@ -135,7 +135,7 @@ def parse_instruction(text: str) -> Intent:
     but a negated one or a "stay" word asks the robot to stay; one with no motion vocabulary at all comes back
     with `understood=False` (and no motion), so that no caller mistakes it for "walk forward".
     """
-    s = " " + normalise_turns(text).replace("-", " ") + " "
+    s = " " + normalise_words(text).replace("-", " ") + " "
     if not re.search(r"\b(?:" + _MOTION + r")\b", s):
         return Intent(forward=0, stop=True, understood=False)
     keeps_moving = bool(re.search(_KEEP_MOVING, s))

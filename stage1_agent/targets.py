@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from stage1_agent.intent import normalise_turns
+from stage1_agent.intent import normalise_words
 from stage1_agent.perception import PAINT, Camera, door_colour_ahead
 
 # Where the robot should stop relative to the landmark's visible floor contact: beyond the near edge
@@ -99,7 +99,7 @@ def instruction_target(instruction: str) -> Target:
 def named_turns(instruction: str) -> list[int]:
     """The turns an instruction names, in order: +1 left, -1 right."""
     return [1 if w == "left" else -1 for w in re.findall(r"\b(?:turn|bank|rotat|pivot|spin)\w*\s+(left|right)\b",
-                                                              normalise_turns(instruction))]
+                                                              normalise_words(instruction))]
 
 
 def route_side(instruction: str) -> int:
