@@ -35,7 +35,7 @@ _TURN_PHRASES = (
     (re.compile(r"\b(?:tak|mak|hang|do|doing|swing)\w*\s+a\s+(left|right)(?:\s+turn)?\b"), r"turn \1"),
     (re.compile(r"\ba\s+(left|right)\s+turn\b"), r"turn \1"),
     (re.compile(r"\banother\s+(left|right)\b"), r"turn \1"),
-    (re.compile(r"\b(turn|rotat|spin|pivot|bank)(\w*)\s+to\s+(?:the|your)\s+(left|right)\b"), r"\1\2 \3"),
+    (re.compile(r"\b(turn|rotat|spin|pivot|bank|look)(\w*)\s+to\s+(?:the|your)\s+(left|right)\b"), r"\1\2 \3"),
     (re.compile(r"\bmak\w*\s+(?:your|its|the|one's)\s+way\b"), "go"),
     (re.compile(r"\b(turn|spin|swing)(\w*)\s+round\b"), r"\1\2 around"),
 )
@@ -146,6 +146,8 @@ def parse_instruction(text: str) -> Intent:
     turn_sign = 0
     turn_deg = 0.0
     m = re.search(r"\b(turn|rotate|yaw|bank|veer|curve|bear|pivot|spin)\w*\b[^.,;]*?\b(left|right|around)\b", s)
+    if m is None:  # "look left at the red marker": a turn to look, not a walk
+        m = re.search(r"\b(look)\w*\s+(left|right)\b", s)
     if m is None:
         m = re.search(r"\b(left|right)\s+(turn|rotation)\b", s)
         if m is not None:
