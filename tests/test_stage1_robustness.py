@@ -195,5 +195,6 @@ def test_other_wordings_read_the_same_route(instruction: str, turns: list[int], 
     assert (target.kind, target.beyond, target.ordinal) == (kind, beyond, ordinal)
     if not moves:  # a turn in place: the side, or turning round for what is behind
         assert intent.turn_sign and (intent.turn_deg == 180.0 or not turns or intent.turn_sign == turns[0])
+        assert intent.turn_sign == (-1 if "right" in instruction else 1)
     if "crate" in instruction or "clear of" in instruction or "past it" in instruction:
         assert intent.avoid
