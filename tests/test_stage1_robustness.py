@@ -129,9 +129,11 @@ def test_a_stall_toward_a_target_the_pixels_cannot_check_is_still_a_stall() -> N
     stalled = OracleMetricEvaluator().evaluate(task, _walk(2.0), prompt).critique
     assert {"route_stalled", "target_unverified"} <= set(stalled.failure_modes)
     assert "blocked_at" in stalled.measurements  # ... so route_around has a place to go round
-    # Up to its plan's goal, the route is only unverified: nothing the pixels see is wrong with it.
-    reached = OracleMetricEvaluator().evaluate(task, _walk(5.0), prompt).critique
-    assert "route_stalled" not in reached.failure_modes and "target_unverified" in reached.failure_modes
+    # Up to its plan's goal, or short of it by no more than the floor's flow misreads a true walk, the route is
+    # only unverified: nothing the pixels see is wrong with it.
+    for end in (5.0, 3.5):
+        reached = OracleMetricEvaluator().evaluate(task, _walk(end), prompt).critique
+        assert "route_stalled" not in reached.failure_modes and "target_unverified" in reached.failure_modes
 
 
 def test_a_second_sideways_shift_lands_on_the_other_side_of_the_original_goal() -> None:

@@ -346,6 +346,9 @@ def _judge_turn(poses: np.ndarray, looks: list[tuple[int, float, list[Sighting]]
 
 
 STALL_M = 1.0  # a clip ending this much short of its own plan's goal (past any asked stop distance) stalled
+# ... and where nothing else checks the route (a target the pixels cannot verify), this much: the floor's flow
+# reads a true walk up to 1.43 m short (train and val candidates), so a shorter shortfall alone proves no stall
+UNVERIFIED_STALL_M = 2.0
 
 
 def plan_shortfall(video: Video, prompt: Prompt, intent: Intent, path: np.ndarray | None = None) -> float | None:
@@ -410,12 +413,12 @@ def name_stall(modes: dict[str, float], shortfall: float | None) -> None:
     """Name a clip that stopped well short of its own plan (`plan_shortfall` > STALL_M) `route_stalled`:
     it did not fail on scale, its route was blocked on the way, so the fix is the route, not the distance.
     A miss already charged is renamed (its penalty kept). Where the pixels cannot check the target
-    (`target_unverified`) the stall is the only evidence about the route, and is charged as a miss of that
-    length would be: otherwise nothing could be refined and the loop would stop on a blocked route."""
+    (`target_unverified`) a shortfall past UNVERIFIED_STALL_M is the only evidence about the route, and is
+    charged as a miss would be: otherwise nothing could be refined and the loop would stop on a blocked route."""
     if shortfall is None or shortfall <= STALL_M:
         return
     missed = [k for k in ("scale_mismatch_short", "target_not_seen") if k in modes]
     if missed:
         modes["route_stalled"] = max(modes.pop(k) for k in missed)
-    elif "target_unverified" in modes:
-        modes["route_stalled"] = MISSED_GOAL(shortfall - STALL_M)
+    elif "target_unverified" in modes and shortfall > UNVERIFIED_STALL_M:
+        modes["route_stalled"] = MISSED_GOAL(shortfall - UNVERIFIED_STALL_M)
