@@ -184,7 +184,10 @@ def parse_instruction(text: str) -> Intent:
         forward = -1
     elif (turn_sign or lateral) and not re.search(
         r"\b(forward|ahead|straight|walk|go|head|move|drive|fly|proceed|continue|toward|towards|to the|down|through|along|into|then|follow|take|enter|cross)\b",
-        re.sub(r"\b(turn|rotate)\w*\s+(left|right)\s+(toward|towards|to face|to look)", " ", s).replace("turn", ""),
+        # ... read without "turn left toward" and without the turn's "until ..." clause ("until you see the door
+        # straight ahead" says when the turn ends, not that the robot walks)
+        re.sub(r"\buntil\b[^.,;]*", " ", re.sub(r"\b(turn|rotate)\w*\s+(left|right)\s+(toward|towards|to face|to look)", " ", s)
+               ).replace("turn", ""),
     ):
         forward = 0
     if re.search(r"\b(turn in place|rotate in place|on the spot|in place|hold still|stay still)\b", s) and not re.search(

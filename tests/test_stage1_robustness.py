@@ -186,6 +186,7 @@ def test_an_instruction_without_a_landmark_is_not_charged_an_unverifiable_target
     ("Turn round and look at the green door.", [], False, "door", False, None),
     ("Without moving, rotate to your left until the blue shelf is in view.", [1], False, "shelf", False, None),
     ("Look to your right at the blue door.", [], False, "door", False, None),
+    ("Turn round until you see the nearest green door straight ahead.", [], False, "door", False, 0),
 ])
 def test_other_wordings_read_the_same_route(instruction: str, turns: list[int], moves: bool, kind: str,
                                             beyond: bool, ordinal: int | None) -> None:
