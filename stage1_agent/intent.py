@@ -31,7 +31,7 @@ _SIDE_OF_OBSTACLE = r"\b(?:keep\w*|keeping|with|pass\w*|leav\w*|having)\s+(?:the
 # Other ways of saying a turn or a walk, rewritten before any rule reads the words, so that the prompter, the
 # grounding and the judge all read "take a left", "hang a right", "then another left", "turn to your left", "a
 # left turn" as "turn left" / "turn right", and "make your way to" as "go to".
-_TURN_PHRASES = (
+_PHRASES = (
     (re.compile(r"\b(?:tak|mak|hang|do|doing|swing)\w*\s+a\s+(left|right)(?:\s+turn)?\b"), r"turn \1"),
     (re.compile(r"\ba\s+(left|right)\s+turn\b"), r"turn \1"),
     (re.compile(r"\banother\s+(left|right)\b"), r"turn \1"),
@@ -44,7 +44,7 @@ _TURN_PHRASES = (
 def normalise_words(text: str) -> str:
     """Lower-case `text` with every way of naming a turn (or a walk) the rules know written the one way they read."""
     text = text.lower().replace("\u2019", "'")
-    for pattern, repl in _TURN_PHRASES:
+    for pattern, repl in _PHRASES:
         text = pattern.sub(repl, text)
     return text
 
