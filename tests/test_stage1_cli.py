@@ -250,8 +250,9 @@ def test_a_task_file_asks_a_sim_task_in_other_words(tmp_path):
     from stage1_agent.tasks import load_task_file
 
     out = tmp_path / "words.jsonl"
-    proc = subprocess.run([sys.executable, "benchmarks/stage1_wordings.py", "--split", "val", "--seed", "3", "--out", str(out)],
-                          capture_output=True, text=True, check=True)
+    script = os.path.join(os.path.dirname(__file__), os.pardir, "benchmarks", "stage1_wordings.py")
+    proc = subprocess.run([sys.executable, script, "--split", "val", "--seed", "3", "--out", str(out)],
+                          capture_output=True, text=True, check=True, cwd=tmp_path)
     assert "50 tasks" in proc.stdout
     rows = [json.loads(line) for line in out.read_text().splitlines()]
     changed = [r for r in rows if r["instruction"] != r["was"]]
