@@ -47,40 +47,74 @@ def _pct(num: int, den: int) -> str:
     return f"{100.0 * num / den:.0f}%" if den else "n/a"
 
 
-def category_rows(split: str, run: Path, first: int | None = None) -> list[str]:
-    """Per-category lines of one run's agentic condition, from its task reports, plus an "all" line; with
-    `first`, only each category's first tasks (the demo evaluates the first four of each)."""
-    results = json.loads((run / "results.json").read_text())
-    tau = float(results.get("config", {}).get("tau", 80.0))
-    world = "oracle" if any("oracle" in g for g in results["config"]["generators"]) else "I_0 only"
-    judge = "oracle" if "oracle" in results["config"]["evaluator"] else "pixels"
-    cats: dict[str, dict[str, int]] = {}
+KEYS = ("n", "true", "acc", "acc_true", "iters", "tp", "fp", "fn", "tn", "collides", "acc_out", "ref_out", "cand_coll")
+
+
+def _counts(run: Path, tau: float, first: int | None) -> dict[str, dict[str, float]]:
+    """Per-category counts of one run's agentic condition, from its task reports, plus "all"; with `first`, only
+    each category's first tasks (the demo evaluates the first four of each)."""
+    cats: dict[str, dict[str, float]] = {}
     for report in sorted((run / "agentic" / "tasks").glob("*/report.json")):
         r = json.loads(report.read_text())
         if first is not None and int(r["task_id"].rsplit("_", 1)[-1]) >= first:
             continue
         cat = str(r.get("category") or r["task_id"].split("_", 2)[-1].rsplit("_", 1)[0])
-        c = cats.setdefault(cat, dict.fromkeys(("n", "true", "acc", "acc_true", "iters", "tp", "fp", "fn", "tn"), 0))
-        truth = bool(r.get("facts", {}).get("success"))
+        c = cats.setdefault(cat, {**dict.fromkeys(KEYS, 0), "true_shortfall": 0.0})
+        facts = r.get("facts", {})
+        truth, accepted = bool(facts.get("success")), bool(r["passed"])
         c["n"] += 1
         c["true"] += truth
-        c["acc"] += bool(r["passed"])
-        c["acc_true"] += bool(r["passed"]) and truth
+        c["acc"] += accepted
+        c["acc_true"] += accepted and truth
         c["iters"] += int(r["iterations"])
+        if not truth:  # the returned clip's miss: it collides, or it ends outside the goal, accepted or not
+            c["collides" if facts.get("collided") else "acc_out" if accepted else "ref_out"] += 1
         for h in r.get("history", []):
             if "success" not in h.get("facts", {}):
                 continue  # an exploring clip, or a clip with no rehearsal: no candidate to check
             j = h["mean"] is not None and h["mean"] >= tau and not h.get("critique", {}).get("blocking")
             t = bool(h["facts"]["success"])
             c["tp" if j and t else "fp" if j else "fn" if t else "tn"] += 1
+            c["cand_coll"] += bool(h["facts"].get("collided"))
+            short = h.get("critique", {}).get("measurements", {}).get("plan_shortfall_m")
+            if t and short is not None:
+                c["true_shortfall"] = max(c["true_shortfall"], float(short))
     if cats:
-        cats["all"] = {k: sum(c[k] for c in cats.values()) for k in next(iter(cats.values()))}
+        cats["all"] = {**{k: sum(c[k] for c in cats.values()) for k in KEYS},
+                       "true_shortfall": max(c["true_shortfall"] for c in cats.values())}
+    return cats
+
+
+def _run_labels(run: Path) -> tuple[float, str, str]:
+    results = json.loads((run / "results.json").read_text())
+    tau = float(results.get("config", {}).get("tau", 80.0))
+    world = "oracle" if any("oracle" in g for g in results["config"]["generators"]) else "I_0 only"
+    judge = "oracle" if "oracle" in results["config"]["evaluator"] else "pixels"
+    return tau, world, judge
+
+
+def category_rows(split: str, run: Path, first: int | None = None) -> list[str]:
+    """Per-category lines of one run's agentic condition: returned clips true, accepted, precision, recall,
+    agreement over every candidate."""
+    tau, world, judge = _run_labels(run)
     lines = []
-    for cat, c in cats.items():
+    for cat, c in _counts(run, tau, first).items():
         cand = c["tp"] + c["fp"] + c["fn"] + c["tn"]
         lines.append(f"| {split} | {world} | {judge} | {cat} | {c['n']} | {_pct(c['true'], c['n'])} | {_pct(c['acc'], c['n'])} | "
                      f"{_pct(c['acc_true'], c['acc'])} | {c['iters'] / c['n']:.2f} | {_pct(c['tp'], c['tp'] + c['fp'])} | "
                      f"{_pct(c['tp'], c['tp'] + c['fn'])} | {_pct(c['tp'] + c['tn'], cand)} (n={cand}) |")
+    return lines
+
+
+def failure_rows(split: str, run: Path, first: int | None = None) -> list[str]:
+    """Per-category lines of how the returned clips miss (they collide, or end outside the goal accepted or
+    refused), candidates that collide, and the largest shortfall of its own plan the judge read on a true one."""
+    tau, world, judge = _run_labels(run)
+    lines = []
+    for cat, c in _counts(run, tau, first).items():
+        cand = c["tp"] + c["fp"] + c["fn"] + c["tn"]
+        lines.append(f"| {split} | {world} | {judge} | {cat} | {c['n'] - c['true']} | {c['collides']} | {c['acc_out']} | "
+                     f"{c['ref_out']} | {c['cand_coll']} of {cand} | {c['true_shortfall']:.2f} |")
     return lines
 
 
@@ -105,6 +139,12 @@ def main(argv: list[str] | None = None) -> int:
     for item in args.runs:
         split, _, folder = item.partition("=")
         print("\n".join(category_rows(split, Path(folder), args.first)))
+    print("\n| split | world | judge | category | returned clips that miss | collide | accepted, end outside the goal | "
+          "refused, end outside the goal | candidates that collide | largest plan shortfall read on a true candidate (m) |")
+    print("|---|---|---|---|---:|---:|---:|---:|---:|---:|")
+    for item in args.runs:
+        split, _, folder = item.partition("=")
+        print("\n".join(failure_rows(split, Path(folder), args.first)))
     return 0
 
 

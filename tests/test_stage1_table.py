@@ -57,3 +57,29 @@ def test_the_category_table_counts_truth_acceptance_and_every_candidate(tmp_path
     assert stage1_table.main(["--first", "1", f"val={run}"]) == 0  # only each category's task 000
     first = {line.split(" | ")[3]: line for line in capsys.readouterr().out.strip().split("\n\n")[1].splitlines()[2:]}
     assert "| turning | 1 | 100% |" in first["turning"] and "| all | 2 |" in first["all"]
+
+
+def test_the_failure_table_says_how_returned_clips_miss(tmp_path, capsys):
+    run = _run(tmp_path, "honest", ["sim"], "metric")
+    tasks = run / "agentic" / "tasks"
+
+    def report(name, passed, facts, history):
+        (tasks / name).mkdir(parents=True)
+        (tasks / name / "report.json").write_text(json.dumps({
+            "task_id": f"g1_val_{name}", "category": name.rsplit("_", 1)[0], "passed": passed, "iterations": len(history),
+            "facts": facts, "history": history}))
+
+    def cand(mean, ok, collided=False, short=None):
+        return {"mean": mean, "facts": {"success": ok, "collided": collided},
+                "critique": {"blocking": [], "measurements": {"plan_shortfall_m": short}}}
+
+    report("obstacle_avoidance_000", True, {"success": False}, [cand(90, False, short=0.2)])  # accepted, ends outside
+    report("obstacle_avoidance_001", False, {"success": False, "collided": True}, [cand(40, False, True, 2.5)] * 2)
+    report("obstacle_avoidance_002", True, {"success": True}, [cand(70, True, short=1.3), cand(90, True, short=0.1)])
+    report("turning_000", False, {"success": False}, [cand(60, False)])  # refused, ends outside
+    assert stage1_table.main([f"val={run}"]) == 0
+    lines = capsys.readouterr().out.strip().split("\n\n")[2].splitlines()
+    rows = {line.split(" | ")[3]: line for line in lines[2:]}
+    assert rows["obstacle_avoidance"].endswith("| 2 | 1 | 1 | 0 | 2 of 5 | 1.30 |")  # the largest on a true clip
+    assert rows["turning"].endswith("| 1 | 0 | 0 | 1 | 0 of 1 | 0.00 |")
+    assert rows["all"].endswith("| 3 | 1 | 1 | 1 | 2 of 6 | 1.30 |")
