@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from functools import cache
 from pathlib import Path
 
 
@@ -50,8 +51,9 @@ def _pct(num: int, den: int) -> str:
 KEYS = ("n", "true", "acc", "acc_true", "iters", "tp", "fp", "fn", "tn", "collides", "acc_out", "ref_out", "cand_coll")
 
 
+@cache
 def _counts(run: Path, tau: float, first: int | None) -> dict[str, dict[str, float]]:
-    """Per-category counts of one run's agentic condition, from its task reports, plus "all"; with `first`, only
+    """Per-category counts (read once per run: both tables use them) of one run's agentic condition, from its task reports, plus "all"; with `first`, only
     each category's first tasks (the demo evaluates the first four of each)."""
     cats: dict[str, dict[str, float]] = {}
     for report in sorted((run / "agentic" / "tasks").glob("*/report.json")):
