@@ -38,6 +38,9 @@ _PHRASES = (
     (re.compile(r"\b(turn|rotat|spin|pivot|bank|look)(\w*)\s+to\s+(?:the|your)\s+(left|right)\b"), r"\1\2 \3"),
     (re.compile(r"\bmak\w*\s+(?:your|its|the|one's)\s+way\b"), "go"),
     (re.compile(r"\b(turn|spin|swing)(\w*)\s+round\b"), r"\1\2 around"),
+    # "swing left", "swing left around the corner": a turn; "swing left around the cart": a passing side
+    (re.compile(r"\bswing\w*\s+(left|right)\b(?=\s+(?:a?round)\s+the\s+corner\b|(?!\s+(?:around|past|of|round)\b))"),
+     r"turn \1"),
 )
 
 

@@ -187,6 +187,8 @@ def test_an_instruction_without_a_landmark_is_not_charged_an_unverifiable_target
     ("Without moving, rotate to your left until the blue shelf is in view.", [1], False, "shelf", False, None),
     ("Look to your right at the blue door.", [], False, "door", False, None),
     ("Turn round until you see the nearest green door straight ahead.", [], False, "door", False, 0),
+    ("Fly ahead, swing right and stop at the blue door.", [-1], True, "door", False, None),
+    ("Swing left around the corner and fly to the red marker.", [1], True, "marker", False, None),
 ])
 def test_other_wordings_read_the_same_route(instruction: str, turns: list[int], moves: bool, kind: str,
                                             beyond: bool, ordinal: int | None) -> None:
@@ -201,3 +203,8 @@ def test_other_wordings_read_the_same_route(instruction: str, turns: list[int], 
         assert intent.turn_sign == (-1 if "right" in instruction else 1)
     if "crate" in instruction or "clear of" in instruction or "past it" in instruction:
         assert intent.avoid
+
+
+def test_swinging_round_an_obstacle_is_still_a_passing_side() -> None:
+    intent = parse_instruction("Swing left around the cart and stop on the other side.")
+    assert intent.pass_side == 1 and intent.turn_sign == 0 and intent.avoid
