@@ -135,18 +135,18 @@ def main(argv: list[str] | None = None) -> int:
         if not (Path(folder) / "results.json").is_file():
             parser.error(f"{folder} has no results.json: run `action-agent experiment --out {folder}` first")
         print(row(split, Path(folder)))
-    print("\n| split | world | judge | category | tasks | returned clip true (sim) | judge accepted | accepted that are true | "
-          "iters | judge precision, every candidate | recall | agreement |")
-    print("|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
-    for item in args.runs:
-        split, _, folder = item.partition("=")
-        print("\n".join(category_rows(split, Path(folder), args.first)))
-    print("\n| split | world | judge | category | returned clips that miss | collide | accepted, end outside the goal | "
-          "refused, end outside the goal | candidates that collide | largest plan shortfall read on a true candidate (m) |")
-    print("|---|---|---|---|---:|---:|---:|---:|---:|---:|")
-    for item in args.runs:
-        split, _, folder = item.partition("=")
-        print("\n".join(failure_rows(split, Path(folder), args.first)))
+    tables = (
+        ("tasks | returned clip true (sim) | judge accepted | accepted that are true | iters | judge precision, every "
+         "candidate | recall | agreement", 8, category_rows),
+        ("returned clips that miss | collide | accepted, end outside the goal | refused, end outside the goal | "
+         "candidates that collide | largest plan shortfall read on a true candidate (m)", 6, failure_rows),
+    )
+    for columns, numeric, rows in tables:
+        print(f"\n| split | world | judge | category | {columns} |")
+        print("|---|---|---|---|" + "---:|" * numeric)
+        for item in args.runs:
+            split, _, folder = item.partition("=")
+            print("\n".join(rows(split, Path(folder), args.first)))
     return 0
 
 

@@ -21,6 +21,13 @@ def _run(tmp_path: Path, name: str, generators: list[str], evaluator: str) -> Pa
     return run
 
 
+def _report(tasks: Path, name: str, passed: bool, facts: dict, history: list) -> None:
+    (tasks / name).mkdir(parents=True)
+    (tasks / name / "report.json").write_text(json.dumps({
+        "task_id": f"g1_val_{name}", "category": name.rsplit("_", 1)[0], "passed": passed, "iterations": len(history),
+        "facts": facts, "history": history}))
+
+
 def test_rows_name_an_oracle_world_or_judge_and_the_honest_default(tmp_path, capsys):
     honest = _run(tmp_path, "honest", ["sim", "egomotion"], "metric")
     oracle = _run(tmp_path, "oracle", ["sim-oracle", "egomotion"], "metric-oracle")
@@ -36,10 +43,7 @@ def test_the_category_table_counts_truth_acceptance_and_every_candidate(tmp_path
     tasks = run / "agentic" / "tasks"
 
     def report(name, passed, truth, history):
-        (tasks / name).mkdir(parents=True)
-        (tasks / name / "report.json").write_text(json.dumps({
-            "task_id": f"g1_val_{name}", "category": name.rsplit("_", 1)[0], "passed": passed, "iterations": len(history),
-            "facts": {"success": truth}, "history": history}))
+        _report(tasks, name, passed, {"success": truth}, history)
 
     def cand(mean, ok, blocking=()):
         return {"mean": mean, "facts": {"success": ok}, "critique": {"blocking": list(blocking)}}
@@ -64,10 +68,7 @@ def test_the_failure_table_says_how_returned_clips_miss(tmp_path, capsys):
     tasks = run / "agentic" / "tasks"
 
     def report(name, passed, facts, history):
-        (tasks / name).mkdir(parents=True)
-        (tasks / name / "report.json").write_text(json.dumps({
-            "task_id": f"g1_val_{name}", "category": name.rsplit("_", 1)[0], "passed": passed, "iterations": len(history),
-            "facts": facts, "history": history}))
+        _report(tasks, name, passed, facts, history)
 
     def cand(mean, ok, collided=False, short=None):
         return {"mean": mean, "facts": {"success": ok, "collided": collided},
