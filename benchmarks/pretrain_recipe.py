@@ -1,7 +1,8 @@
 """The paper's training recipe, measured: pretrain on a RECON-layout corpus, fine-tune on G1, against scratch.
 
     python benchmarks/pretrain_recipe.py --out outputs/recipe [--corpus-episodes 120] [--pretrain-steps 2400] \\
-        [--steps 1600] [--g1-episodes 162,81,41] [--modes closed] [--axis-splits val,test] [--axis-modes closed] [--parallel-evals 2]
+        [--steps 1600] [--g1-episodes 162,81,41] [--modes closed] [--axis-splits val,test] [--axis-modes closed] [--parallel-evals 2] \\
+        [--stage1-references] [--scratch-only]
 
 Every step runs LeRobot's and this package's own entry points, as a user with the real release would:
 1. `sim_recon` simulates the corpus (the `wheeled` base, scene seeds no G1 split uses, exploration legs) as
@@ -151,11 +152,11 @@ def _loss_table(out: Path, names: list[str]) -> str:
 
 def tables(results: dict[str, Any], sizes: list[int], out: Path) -> str:
     """The corpus figures, the three-policy table, the data axis and the training losses, as markdown."""
-    c = results["corpus"]
+    c = results.get("corpus")
     corpus = (f"Corpus: {c['runs']} runs, {c['samples']} samples at {c['rate_hz']:g} Hz ({c['hdf5_mb']} MB of HDF5), "
               f"{c['episodes']} episodes and {c['frames']} frames at {c['fps']} fps after conversion; "
               f"{c['build_s_per_run']} s per run to simulate, {c['convert_s']:.0f} s to convert, "
-              f"peak RSS {c['peak_rss_mb_build_or_convert']:.0f} MB.")
+              f"peak RSS {c['peak_rss_mb_build_or_convert']:.0f} MB.") if c else "No corpus (`--scratch-only`)."
     runs = ["pretrain", *(name for name in results["policies"] if name != "pretrain_only")]
     e2e = _e2e_table(results["end_to_end"]) if "end_to_end" in results else ""
     return (f"{corpus}\n\n{_table(results['policies'])}\n\nData axis, SR (%):\n\n"
@@ -194,6 +195,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--stage1-references", action="store_true",
                     help="also run the full-data pair end to end: on Stage I's imagined references of every val and test task")
+    ap.add_argument("--scratch-only", action="store_true", help="only the scratch policies: no corpus, no pretraining "
+                    "(the G1 side of the study, and with --stage1-references its end-to-end row, in a fraction of the time)")
     ap.add_argument("--report", action="store_true", help="only print the tables of an earlier run's recipe.json")
     a = ap.parse_args(argv)
     modes = tuple(m for m in a.modes.split(",") if m)
@@ -227,7 +230,8 @@ def main(argv: list[str] | None = None) -> int:
     flags = policy_flags(vision, text)
     results: dict[str, Any] = {"settings": {**POLICY, "steps": a.steps, "pretrain_steps": a.pretrain_steps,
                                             "batch_size": a.batch_size}}
-    results["corpus"] = make_corpus(out, a.corpus_episodes, a.workers)
+    if not a.scratch_only:
+        results["corpus"] = make_corpus(out, a.corpus_episodes, a.workers)
     g1, train_episodes = make_g1(out, a.workers)
     if max(sizes) > len(train_episodes):
         ap.error(f"--g1-episodes {a.g1_episodes!r}: the G1 recipe has {len(train_episodes)} training episodes")
@@ -236,9 +240,9 @@ def main(argv: list[str] | None = None) -> int:
         (out / "recipe.json").write_text(json.dumps(results, indent=1))
         (out / "recipe.md").write_text(tables(results, sizes, out))
 
-    pre = train_to(study, out / "runs" / "pretrain", a.pretrain_steps,
-                   ["--dataset.repo_id=local/recon", f"--dataset.root={out / 'recon'}", *flags],
-                   out / "logs" / "train_pretrain.log")
+    pre = None if a.scratch_only else train_to(
+        study, out / "runs" / "pretrain", a.pretrain_steps,
+        ["--dataset.repo_id=local/recon", f"--dataset.root={out / 'recon'}", *flags], out / "logs" / "train_pretrain.log")
     policies = results["policies"] = {}
 
     def run(name: str, label: str, n: int, ckpt: Path, splits: tuple[str, ...], run_modes: tuple[str, ...]) -> None:
@@ -253,11 +257,13 @@ def main(argv: list[str] | None = None) -> int:
                          f"--dataset.episodes={json.dumps(train_episodes[:n])}", *flags, *start],
                         out / "logs" / f"train_{kind}_{n}.log")
 
-    labels = {"scratch": "scratch on G1", "finetune": "pretrained, then fine-tuned on G1"}
+    labels = {"scratch": "scratch on G1", **({} if a.scratch_only else {"finetune": "pretrained, then fine-tuned on G1"})}
     # most telling first: the full-data pair, then the fine-tune on half the data, then the rest
     order = [("scratch", sizes[0]), ("finetune", sizes[0]), *(("finetune", n) for n in sizes[1:2]), ("zero-shot", 0),
              *(("scratch", n) for n in sizes[1:2]), *((k, n) for n in sizes[2:] for k in labels)]
     for kind, n in order:
+        if a.scratch_only and kind != "scratch":
+            continue
         if kind == "zero-shot":
             run("pretrain_only", "pretrained only (zero-shot on G1)", 0, pre, SPLITS, modes)
         else:

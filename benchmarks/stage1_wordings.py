@@ -5,7 +5,7 @@
     .venv/bin/python benchmarks/stage1_table.py val=outputs/s1_val_words
 
 Each suite instruction is rewritten by phrase rules that the task generator never uses (other verbs; "take a
-left", "hang a right", "make a left turn"; "halt once you are past it"; "without moving, rotate to your right
+left", "hang a right", "make a left turn"; "halt once you are roughly two metres past it"; "without moving, rotate to your right
 until ..."), one alternative per rule drawn with `--seed`. Scene, start and goal stay the task's, so the run's
 sim truth is comparable with the suite's own run task for task. Instructions no rule matches keep their words
 and are written anyway (the table counts every task); `--changed-only` leaves them out.
@@ -42,12 +42,16 @@ MOVING = (
     (r"; you will need to turn (left|right)\.$", [", taking a {1} on the way.", "; you'll have to hang a {1}."]),
     (r", turn (left|right), and stop at\b", [", hang a {1} and stop at", ", take a {1}, then halt at"]),
     (r"\bbank (left|right)\b", ["swing {1}"]),
-    (r"\band stop on the other side\.$", ["and halt once you are past it.", "and stop on its far side."]),
-    (r"\bon beyond it, then stop\.$", ["on until you are beyond it, then halt."]),
+    (r"\band stop about ([\d.]+) m beyond it\.$",
+     ["and halt once you are roughly {spoken} metres past it.", "and stop some {1} metres on its far side.",
+      "and stop {1}m behind it."]),
+    (r"\bon about ([\d.]+) m beyond it, then stop\.$", ["on until you are {spoken} metres past it, then halt."]),
     (r"^avoid (.+?) and ", ["Keep clear of {1} and "]),
     (r"\bin a straight line and stop there\.$", ["without turning and stop there."]),
     (r"\bstraight ahead until you reach\b", ["forward until you get to"]),
 )
+
+_SPOKEN = {"1": "one", "1.5": "one and a half", "2": "two", "2.5": "two and a half", "3": "three"}
 
 
 def reword(instruction: str, moving: bool, rng: np.random.Generator) -> str:
@@ -58,7 +62,8 @@ def reword(instruction: str, moving: bool, rng: np.random.Generator) -> str:
         if m is None:
             continue
         choice = options[int(rng.integers(len(options)))]
-        text = text[:m.start()] + choice.format(m.group(0), *m.groups()) + text[m.end():]
+        spoken = _SPOKEN.get(m.group(1), m.group(1)) if m.groups() else ""
+        text = text[:m.start()] + choice.format(m.group(0), *m.groups(), spoken=spoken) + text[m.end():]
     return text[0].upper() + text[1:]
 
 

@@ -81,7 +81,7 @@ def ground_plan(plan: MotionPlan, intent: Intent, task: Task, image: np.ndarray 
                           grounding="; ".join(notes) or "turn from instruction", grounding_method=method)
     if seen is not None and seen.range_m is not None and target.beyond:
         # Past the obstacle: its near face, its depth, then the stretch beyond it, on the same bearing.
-        past = 0.5 * (BEYOND_M[0] + BEYOND_M[1])
+        past = target.past_m if target.past_m is not None else 0.5 * (BEYOND_M[0] + BEYOND_M[1])
         rng = seen.range_m + obstacle_depth(target.kind or "") + past
         fwd, left = _offset(rng, seen.bearing_deg)
         how = f"{target.label} seen at {seen.bearing_deg:+.0f} deg, {seen.range_m:.2f} m; goal {past:.1f} m past it"

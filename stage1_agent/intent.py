@@ -52,6 +52,30 @@ def normalise_words(text: str) -> str:
     return text
 
 
+# "... and stop about 2 m beyond it", "halt one and a half metres past the pallet", "six feet behind it"
+_AMOUNT = {"half a": 0.5, "a": 1.0, "one": 1.0, "a couple of": 2.0, "a couple": 2.0, "two": 2.0, "three": 3.0,
+           "four": 4.0, "five": 5.0, "six": 6.0, "seven": 7.0, "eight": 8.0, "ten": 10.0}
+_UNIT_M = {"m": 1.0, "metre": 1.0, "metres": 1.0, "meter": 1.0, "meters": 1.0, "foot": 0.3048, "feet": 0.3048,
+           "ft": 0.3048}
+_NUMBER = r"\d+(?:[.,]\d+)?|" + "|".join(sorted((re.escape(k) for k in _AMOUNT), key=len, reverse=True))
+_PAST_DISTANCE = re.compile(
+    rf"\b(?P<n>{_NUMBER})(?P<half1>\s+and\s+a\s+half)?\s*(?P<unit>{'|'.join(sorted(_UNIT_M, key=len, reverse=True))})"
+    r"(?P<half2>\s+and\s+a\s+half)?\s+(?:(?:further\s+|farther\s+|more\s+)?(?:past|beyond|behind|after)\b"
+    r"|on\s+(?:its|their|the)\s+(?:far|other)\s+side)")
+
+
+def stated_past_m(instruction: str) -> float | None:
+    """How far (m) past an obstacle the words say the route ends ("stop about 2 m beyond it"), or None."""
+    m = _PAST_DISTANCE.search(normalise_words(instruction))
+    if m is None:
+        return None
+    n = m.group("n")
+    value = float(n.replace(",", ".")) if n[0].isdigit() else _AMOUNT[n]
+    if m.group("half1") or m.group("half2"):
+        value += 0.5
+    return value * _UNIT_M[m.group("unit")]
+
+
 def pass_side(instruction: str) -> int:
     """+1 / -1 when the words say the route passes its obstacle on the left / right (the robot's side of it),
     0 when they name no side or both."""
@@ -219,7 +243,8 @@ def parse_instruction(text: str) -> Intent:
     follow = bool(re.search(r"\b(follow|along|corridor|aisle|hallway|path|route|down the)\b", s))
     stop = not keeps_moving
     distance = None
-    d = re.search(r"\b(\d+(?:\.\d+)?|one|two|three|four|five|six|seven|eight|nine|ten|half|a)\s*(?:m|meter|meters|metre|metres)\b", s)
+    d = re.search(r"\b(\d+(?:\.\d+)?|one|two|three|four|five|six|seven|eight|nine|ten|half|a)\s*(?:m|meter|meters|metre|metres)\b",
+                  _PAST_DISTANCE.sub(" ", s))  # "stop 2 m beyond it" says where the walk ends past an obstacle, not its length
     if d:
         distance = min(_number(d.group(1)) or 0.0, MAX_DISTANCE_M)
     phase = "middle"

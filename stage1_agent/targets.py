@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from stage1_agent.intent import normalise_words
+from stage1_agent.intent import normalise_words, stated_past_m
 from stage1_agent.perception import PAINT, Camera, door_colour_ahead
 
 # Where the robot should stop relative to the landmark's visible floor contact: beyond the near edge
@@ -32,6 +32,7 @@ class Target:
     noun: str | None = None  # the landmark's kind as the words name it, painted or not ("chair", "corridor_end")
     ordinal: int | None = None  # 0: first / nearest, 1: second, ... of the instances that match
     passing: str | None = None  # the obstacle a route goes around on its way ("around the cart to the X")
+    past_m: float | None = None  # how far past the obstacle's far face the words say the route ends
 
     @property
     def standoff_m(self) -> float:
@@ -90,7 +91,8 @@ def instruction_target(instruction: str) -> Target:
         if colour is not None:
             return Target(colour, kind if kind in _KINDS else None, **common)
         if kind in OBSTACLES:
-            return Target(None, kind, bool(_BEYOND.search(text)), **common)
+            past = stated_past_m(text)
+            return Target(None, kind, past is not None or bool(_BEYOND.search(text)), past_m=past, **common)
         return Target(None, kind, **common)  # a door may still be resolved from I_0 (`resolve_target`)
     colour = next((w for w in reversed(words) if w in PAINT), None)  # "... to the red one": a colour alone
     return Target(colour, None, passing=passing)

@@ -46,6 +46,25 @@ def test_task_round_trips_json(suites):
     assert NavTask.from_dict(t.to_dict()) == t
 
 
+def test_a_route_past_an_obstacle_says_where_it_ends(suites):
+    """Ending past an obstacle, the words name a marker or say how far past its far face (to the half metre)."""
+    from actionnav.envs.scenes import generate_scene
+    from stage1_agent.targets import stated_past_m
+
+    checked = 0
+    for task in suites["g1"] + suites["wheeled"]:
+        if task.category != "obstacle_avoidance" or "marker" in task.instruction:
+            continue
+        ob = next(b for b in generate_scene(task.scene_kind, task.scene_seed).solid_boxes if b.name == task.landmark)
+        s, g = np.array(task.start_pose[:2]), np.array(task.goal.position)
+        u = (g - s) / np.linalg.norm(g - s)
+        past = float((g - np.array(ob.center[:2])) @ u) - (abs(ob.half[0] * u[0]) + abs(ob.half[1] * u[1]))
+        said = stated_past_m(task.instruction)
+        assert said is not None and said % 0.5 == 0 and abs(past - said) < 0.3, (task.instruction, past)
+        checked += 1
+    assert checked >= 5
+
+
 @pytest.mark.parametrize("emb", sorted(SUITES))
 def test_expert_solves_every_category(suites, emb):
     results = {}

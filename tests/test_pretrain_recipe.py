@@ -139,6 +139,11 @@ def test_recipe_report_prints_the_tables_of_a_finished_run(tmp_path, capsys):
     assert "| scratch_162 | 1.000 | 0.500 | 0.250 | - | - |" in out and "| finetune_81 |" not in out  # no log: no row
     assert "End to end, on Stage I's references" in out
     assert "| scratch | 162 | val | closed | 31 / 50 | 30 / 50 | 36.0 | 17 / 30 | 1 / 20 |" in out
+    # a --scratch-only run has no corpus: its report says so instead of failing
+    (tmp_path / "recipe.json").write_text(json.dumps({"policies": policies, "end_to_end": e2e}))
+    assert main(["--out", str(tmp_path), "--report"]) == 0
+    out = capsys.readouterr().out
+    assert "No corpus (`--scratch-only`)." in out and "| scratch | 162 | test | closed | 30.0 |" in out
 
 
 @pytest.mark.parametrize("flags, message", [(["--g1-episodes", "162,x"], "episode counts such as"),

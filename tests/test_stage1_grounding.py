@@ -210,6 +210,45 @@ def test_arrival_judge_checks_stopping_beyond_an_unpainted_obstacle() -> None:
     assert aside.modes and 1.0 < aside.measurements["arrival_miss_m"] < 1.4
 
 
+def test_a_stated_distance_past_the_obstacle_is_read_in_many_wordings() -> None:
+    from stage1_agent.targets import stated_past_m
+
+    said = {
+        "Go past the pallet and stop about 2 m beyond it.": 2.0,
+        "Avoid the chair and walk on about 1.5 m beyond it, then stop.": 1.5,
+        "Walk around the cart and halt once you are roughly two and a half metres past it.": 2.5,
+        "Steer clear of the crate and stop some 2.5 metres on its far side.": 2.5,
+        "Go around the table and stop 2m behind it.": 2.0,
+        "Pass the bed and stop a metre and a half after it.": 1.5,
+        "Go round the pallet, then stop half a metre beyond it.": 0.5,
+        "Walk past the boxes and stop a couple of meters past them.": 2.0,
+        "Head past the chair and stop six feet beyond it.": 6 * 0.3048,
+        "Walk 3 m forward, go around the pallet and stop on the other side.": None,  # not a distance past it
+        "Go past the pallet and stop on the other side.": None,
+    }
+    assert {k: stated_past_m(k) for k in said} == pytest.approx(said)
+    t = instruction_target("Avoid the stack of boxes and move on about 1.5 m beyond it, then stop.")
+    assert (t.kind, t.beyond, t.past_m) == ("box", True, 1.5)
+    assert instruction_target("Go past the pallet and stop on the other side.").past_m is None
+
+
+def test_the_words_distance_sets_the_goal_past_the_obstacle_and_the_judge_holds_to_it() -> None:
+    from stage1_agent.evaluators.arrival import STATED_TOL_M, judge_arrival
+    from stage1_agent.perception.aim import BEYOND_M, obstacle_depth
+
+    for past in (1.5, 2.5):
+        task = Task("t", f"Walk around the pallet and stop about {past:g} m beyond it.", "g1")
+        intent = parse_instruction(task.instruction)
+        plan = ground_plan(MotionPlan(), intent, task, _image_with_blob(112, _row_for_range(2.0), (111, 83, 54)))
+        assert abs(plan.goal_forward_m - (2.0 + obstacle_depth("pallet") + past)) < 0.35
+        far = 3.0 + obstacle_depth("pallet")
+        assert not judge_arrival(task, _approach_clip(far + past), Prompt("x"), intent).modes
+        # Elsewhere in the stretch a route with no stated distance may end in is now a miss.
+        other = far + (BEYOND_M[1] if past < 2.0 else BEYOND_M[0])
+        assert abs(other - far - past) > STATED_TOL_M
+        assert judge_arrival(task, _approach_clip(other), Prompt("x"), intent).modes
+
+
 def test_route_ends_at_the_last_landmark_named_even_one_no_colour_finds() -> None:
     t = instruction_target("Move past the red door, turn left and head to the nearest table.")
     assert (t.colour, t.kind, t.look) == (None, "table", None)

@@ -306,7 +306,8 @@ def _obstacle(ctx: _Ctx):
     perp = np.array([-d[1], d[0]])
     half = abs(ob.half[0] * d[0]) + abs(ob.half[1] * d[1])
     s = c - d * (half + float(ctx.rng.uniform(1.3, 2.6))) + perp * float(ctx.rng.uniform(-0.2, 0.2))
-    g = c + d * (half + float(ctx.rng.uniform(1.3, 2.6))) + perp * float(ctx.rng.uniform(-0.2, 0.2))
+    past = float(ctx.rng.uniform(1.3, 2.6))  # the goal this far past the far face, stated to the half metre
+    g = c + d * (half + past) + perp * float(ctx.rng.uniform(-0.2, 0.2))
     need = ctx.grid.inflate + 0.12
     if ctx.grid.clearance_at(s) < need or ctx.grid.clearance_at(g) < need:
         return None
@@ -326,14 +327,12 @@ def _obstacle(ctx: _Ctx):
     name = kind_phrase
     near = [lm for lm in ctx.scene.landmarks if lm.kind == "marker" and math.dist(lm.position, g) < 1.2]
     v = ctx.verb
-    if near:
-        tail = f"to {near[0].phrase}"
-    else:
-        tail = "and stop on the other side"
+    said = f"about {round(2.0 * past) / 2.0:g} m beyond it"
+    tail = f"to {near[0].phrase}" if near else f"and stop {said}"
     side = "left" if (path[len(path) // 2] - s) @ perp > 0 else "right"
     text = str(_pick(ctx, [
         f"{v} around {name} {tail}", f"{v} past {name} {tail}", f"go around {name} on the {side} {tail}",
-        f"avoid {name} and {v} on {tail if near else 'beyond it, then stop'}",
+        f"avoid {name} and {v} on {tail if near else said + ', then stop'}",
         f"{v} forward, steer {side} around {name} {tail}",
     ]))
     yaw = _bearing(s, g) + math.radians(float(ctx.rng.uniform(-5, 5)))

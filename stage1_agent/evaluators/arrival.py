@@ -149,7 +149,7 @@ def _judge_from_first_view(task: Task, intent: Intent, target, first_view: First
             return None
         near, depth = seen
         u, normal = np.array([1.0, 0.0]), np.array([0.0, 1.0])
-        lo, hi = near + depth + BEYOND_M[0] - BEYOND_TOL_M, near + depth + BEYOND_M[1] + BEYOND_TOL_M
+        lo, hi = _stretch(near + depth, target)
         final = poses[last, :2]
         along, side = float(final @ u), float(final @ normal)
         goal = u * float(np.clip(along, lo, hi)) + normal * float(np.clip(side, -BEYOND_SIDE_M, BEYOND_SIDE_M))
@@ -247,6 +247,19 @@ STRETCH_TOL_M = 0.1  # a stop this far outside the widened stretch is a miss
 # ... and it may end this far to either side of the line past the obstacle: a route round it ends off the line
 # by about the obstacle's half width, and a floor-read path drifts sideways over the detour.
 BEYOND_SIDE_M = 0.8
+# Where the words say how far past it to stop, the stretch is this far either side of that (with STRETCH_TOL_M, a
+# stop read within 0.8 m arrives): on train and val the judge read true stops up to 0.84 m and false ones from
+# 0.90 m off the stated distance, most true ones within 0.75 m.
+STATED_TOL_M = 0.7
+
+
+def _stretch(far: float, target) -> tuple[float, float]:
+    """Where along the way in a route past an obstacle whose far face is `far` m in may stop: about the
+    distance the words state, else anywhere in the stretch such routes end in (BEYOND_M), widened by what a
+    pixel range can tell."""
+    if target.past_m is not None:
+        return far + target.past_m - STATED_TOL_M, far + target.past_m + STATED_TOL_M
+    return far + BEYOND_M[0] - BEYOND_TOL_M, far + BEYOND_M[1] + BEYOND_TOL_M
 
 
 def _floor_point(pose: np.ndarray, s) -> np.ndarray:
@@ -281,13 +294,12 @@ def _judge_beyond(poses: np.ndarray, per_frame: list, last: int, target) -> Arri
         return v
     k, s = min(track, key=lambda ks: (ks[1].range_m, -ks[0]))
     # The way in is the obstacle's direction as first seen (a close look from beside it sees a side face);
-    # the closest look fixes how far along that line its near face is. The words say only "the other side",
-    # so any stop in the stretch such routes end in (BEYOND_M past the far face, widened by what a pixel
-    # range can tell) arrives; a stop outside it is charged against the stretch's nearer end.
+    # the closest look fixes how far along that line its near face is. A stop outside the stretch the words
+    # allow (`_stretch`) is charged against the stretch's nearer end.
     u = anchor - poses[0, :2]
     u = u / max(float(np.linalg.norm(u)), 1e-6)
     far = float((_floor_point(poses[k], s) - poses[0, :2]) @ u) + obstacle_depth(target.kind or "")
-    lo, hi = far + BEYOND_M[0] - BEYOND_TOL_M, far + BEYOND_M[1] + BEYOND_TOL_M
+    lo, hi = _stretch(far, target)
     final = poses[last, :2] - poses[0, :2]
     along = float(final @ u)
     normal = np.array([-u[1], u[0]])
