@@ -257,6 +257,11 @@ def test_a_task_file_asks_a_sim_task_in_other_words(tmp_path):
     rows = [json.loads(line) for line in out.read_text().splitlines()]
     changed = [r for r in rows if r["instruction"] != r["was"]]
     assert len(changed) >= 40  # nearly every suite instruction has a phrase the rules reword
+    from stage1_agent.intent import stated_past_m
+
+    past = [r for r in changed if stated_past_m(r["was"]) is not None]  # "stop about 2 m beyond it" reworded ...
+    assert past and all(stated_past_m(r["instruction"]) == stated_past_m(r["was"]) for r in past)  # ... keeps its distance
+    assert any("metres" in r["instruction"] for r in past)
     first = changed[0]
     (task,) = load_task_file(_one_row(tmp_path, {"sim_task": first["sim_task"], "instruction": first["instruction"]}))
     assert task.instruction == first["instruction"] == task.sim_task.instruction
