@@ -53,8 +53,7 @@ def normalise_words(text: str) -> str:
 
 
 # "... and stop about 2 m beyond it", "halt one and a half metres past the pallet", "six feet behind it"
-_AMOUNT = {"half a": 0.5, "a": 1.0, "one": 1.0, "a couple of": 2.0, "a couple": 2.0, "two": 2.0, "three": 3.0,
-           "four": 4.0, "five": 5.0, "six": 6.0, "seven": 7.0, "eight": 8.0, "ten": 10.0}
+_AMOUNT = {**_NUMBER_WORDS, "half a": 0.5, "a couple of": 2, "a couple": 2}
 _UNIT_M = {"m": 1.0, "metre": 1.0, "metres": 1.0, "meter": 1.0, "meters": 1.0, "foot": 0.3048, "feet": 0.3048,
            "ft": 0.3048}
 _NUMBER = r"\d+(?:[.,]\d+)?|" + "|".join(sorted((re.escape(k) for k in _AMOUNT), key=len, reverse=True))
@@ -70,7 +69,7 @@ def stated_past_m(instruction: str) -> float | None:
     if m is None:
         return None
     n = m.group("n")
-    value = float(n.replace(",", ".")) if n[0].isdigit() else _AMOUNT[n]
+    value = float(n.replace(",", ".")) if n[0].isdigit() else float(_AMOUNT[n])
     if m.group("half1") or m.group("half2"):
         value += 0.5
     return value * _UNIT_M[m.group("unit")]
