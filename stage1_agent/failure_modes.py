@@ -86,6 +86,7 @@ BY_NAME: dict[str, FailureMode] = {m.name: m for m in TABLE}
 PENALTY: dict[str, float] = {m.name: m.penalty for m in TABLE if m.penalty is not None}
 JUDGED: tuple[str, ...] = tuple(m.name for m in TABLE if m.judged)
 UNVERIFIED = "target_unverified"
+STALLED = "route_stalled"  # the judge read the clip stop well short of its own plan
 BLOCKING: tuple[str, ...] = (UNVERIFIED,)  # judged modes that veto acceptance whatever the mean
 
 

@@ -7,7 +7,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
-from stage1_agent.failure_modes import UNVERIFIED
+from stage1_agent.failure_modes import STALLED, UNVERIFIED
 from stage1_agent.explore import EXPLORE, exploration, look_result, plan_after_look
 from stage1_agent.intent import Intent, parse_instruction
 from stage1_agent.memory import LongTermMemory, MemoryView, ShortTermEntry, ShortTermMemory, load_rules
@@ -57,11 +57,18 @@ class _Best:
     evaluation: Evaluation
 
 
+def _stalled(b: _Best) -> bool:
+    return STALLED in b.evaluation.critique.failure_modes
+
+
 def _returned(search: "_Search") -> tuple[_Best | None, Video | None]:
     """The clip the loop returns: the best, except that a route with no clip passing keeps its first plan's clip
-    unless a later one is as safe and scores REPLACE_FIRST_MARGIN higher."""
+    unless a later one is as safe and scores REPLACE_FIRST_MARGIN higher, or the first stalled (the judge read it
+    stop well short of its plan, as a route that runs into something does) and the best did not."""
     best, first = search.best, search.first
     if search.passed or best is None or first is None or not search.intent.moves:
+        return best, search.best_video
+    if _stalled(first) and not _stalled(best):
         return best, search.best_video
     if first.rank[0] >= best.rank[0] and best.rank[1] < first.rank[1] + REPLACE_FIRST_MARGIN:
         return first, search.first_video

@@ -501,6 +501,13 @@ def test_a_route_with_no_clip_passing_keeps_its_first_plan_unless_a_refinement_s
     judge = ScriptedJudge({"PA": 60.0, "PP": 10.0, "VQ": 95.0}, {"clearance_up": ("PP", 48.0)}, {"PP": ["collision"]})
     result = _loop(judge, k_max=2).run(_task())
     assert not result.passed and result.best_iteration == 2
+    # A first clip the judge read as stalled does not keep its place over a later one that did not stall.
+    judge = ScriptedJudge({"PA": 60.0, "PP": 50.0, "VQ": 95.0}, {"clearance_up": ("PP", 20.0)},
+                          {"PP": ["collision", "route_stalled"], "PA": ["scale_mismatch_short"]})
+    result = _loop(judge, k_max=2).run(_task())
+    assert [r.critique.failure_modes for r in result.iterations] == [["collision", "route_stalled"], ["scale_mismatch_short"]]
+    assert not result.passed and result.best_iteration == 2
+    assert result.iterations[1].scores.mean < result.iterations[0].scores.mean + REPLACE_FIRST_MARGIN
     # A turn in place is judged by the flow's yaw, not a read route length: its best clip is returned.
     judge = ScriptedJudge({"PA": 95.0, "PP": 20.0, "VQ": 95.0}, {"clearance_up": ("PP", 9.0)}, {"PP": ["collision"]})
     turn = Task("t1", "Turn left 90 degrees", "g1", image=np.zeros((8, 8, 3), np.uint8), category="turning")
