@@ -78,7 +78,7 @@ def _past_obstacle(view: ViewMap, target: Target, image: np.ndarray, points: np.
         m = np.asarray(min(marks, key=lambda i: abs(i.bearing_deg)).centre)
         rng = float(np.clip(m @ ahead, lo, hi))
         return ahead * rng, f"{target.label} at {m[0]:.1f}, {m[1]:+.1f} m, beyond the {kind} {near:.2f} m ahead", "depth_around:marker", middle
-    rng = near + depth + target.past_m if target.past_m is not None else 0.5 * (lo + hi)
+    rng = near + depth + target.aim_past_m
     return ahead * rng, f"{kind} {near:.2f} m ahead, {depth:.1f} m deep; goal {rng - near - depth:.1f} m past it", f"depth_beyond:{kind}", middle
 
 

@@ -18,7 +18,7 @@ from stage1_agent.depth_grounding import ground_in_depth, way_off
 from stage1_agent.intent import Intent
 from stage1_agent.perception import camera_for, sight
 from stage1_agent.records import MotionPlan, Task
-from stage1_agent.perception.aim import BEYOND_M, obstacle_depth
+from stage1_agent.perception.aim import obstacle_depth
 from stage1_agent.targets import instruction_target, named_turns, on_route_side, resolve_target, route_side
 from stage1_agent.tasks import first_depth, first_image
 
@@ -81,7 +81,7 @@ def ground_plan(plan: MotionPlan, intent: Intent, task: Task, image: np.ndarray 
                           grounding="; ".join(notes) or "turn from instruction", grounding_method=method)
     if seen is not None and seen.range_m is not None and target.beyond:
         # Past the obstacle: its near face, its depth, then the stretch beyond it, on the same bearing.
-        past = target.past_m if target.past_m is not None else 0.5 * (BEYOND_M[0] + BEYOND_M[1])
+        past = target.aim_past_m
         rng = seen.range_m + obstacle_depth(target.kind or "") + past
         fwd, left = _offset(rng, seen.bearing_deg)
         how = f"{target.label} seen at {seen.bearing_deg:+.0f} deg, {seen.range_m:.2f} m; goal {past:.1f} m past it"

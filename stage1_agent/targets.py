@@ -10,6 +10,7 @@ import numpy as np
 
 from stage1_agent.intent import normalise_words, stated_past_m
 from stage1_agent.perception import PAINT, Camera, door_colour_ahead
+from stage1_agent.perception.aim import BEYOND_M
 
 # Where the robot should stop relative to the landmark's visible floor contact: beyond the near edge
 # of a floor pad (its centre), short of a solid face (shelves, pallets, boxes) by a comfortable standoff.
@@ -41,6 +42,12 @@ class Target:
         if self.face_on:
             return STANDOFF_M["shelf"]
         return STANDOFF_M.get(self.kind or "", 0.3)
+
+    @property
+    def aim_past_m(self) -> float:
+        """How far past the obstacle's far face a route that ends beyond it aims: the distance the words state,
+        else the middle of the stretch such routes end in."""
+        return self.past_m if self.past_m is not None else 0.5 * (BEYOND_M[0] + BEYOND_M[1])
 
     @property
     def look(self) -> str | None:
