@@ -96,7 +96,7 @@ def look_result(task: Task, video: Video, looking: Prompt) -> tuple[MotionPlan, 
         (fwd, left), via, seen, how = found
         return MotionPlan(goal_forward_m=round(fwd, 3), goal_left_m=round(left, 3), distance_m=round(math.hypot(fwd, left), 3),
                           via_m=via, seen_m=seen, grounding=how, grounding_method="path_explored"), how
-    found_turn = turn_to_target(task, video, 1.0 if m.turn_deg >= 0 else -1.0)
+    found_turn = turn_to_target(task, video, 1.0 if m.turn_deg >= 0 else -1.0, m.turn_deg)
     if found_turn is None:
         return None
     return MotionPlan(turn_deg=round(found_turn[0], 1), goal_forward_m=0.0, goal_left_m=0.0, grounding=found_turn[1],
@@ -152,21 +152,31 @@ def goal_from_look(task: Task, video: Video, walked_m: float
                              f"away; goal at {goal[0]:.2f}, {goal[1]:+.2f} m")
 
 
-def turn_to_target(task: Task, video: Video, sign: float) -> tuple[float, str] | None:
-    """(turn in degrees from the start heading, how) that faces the instruction's target, read from an
-    exploring clip's pixels: where the target's paint is seen, plus the flow's yaw up to that frame."""
+SWEEP_READ_RANGE = (0.7, 1.4)  # the sweep's asked turn over the flow's reading, where it is taken as the calibration
+
+
+def turn_to_target(task: Task, video: Video, sign: float, asked_deg: float = 0.0) -> tuple[float, str] | None:
+    """(turn in degrees from the start heading that faces the instruction's target, how), read from an
+    exploring clip's pixels: where the target's paint is seen, plus the flow's yaw up to that frame. With the
+    sweep's `asked_deg`, the flow's heading is put in the units of an ask: times the asked turn over the
+    turn the flow read for the whole sweep (a flow that reads every turn a tenth short, or a generator that
+    turns a tenth less than asked, then cost nothing)."""
     target = instruction_target(task.instruction)
     if not target.look or len(video.frames) < 2:
         return None
     flow = measure_clip(video.frames, video.fps, limits_for(task.embodiment).fovy_deg, yaw_scale=YAW_SCALE.get(task.embodiment, 1.0))
     heading = np.degrees(np.concatenate([[0.0], np.cumsum(flow.series("yaw"))]))  # (T,) + = left
+    gain = abs(asked_deg) / abs(heading[-1]) if abs(heading[-1]) > 1.0 else 0.0
+    if not SWEEP_READ_RANGE[0] <= gain <= SWEEP_READ_RANGE[1]:
+        gain = 1.0
     camera = camera_for(task.embodiment)
     looks = [(k, float(heading[k]), sight_all(video.frames[k], target.look, camera, limit=2, kind=target.kind))
              for k in range(0, len(video.frames), 2)]
-    found = facing_turn(looks, sign)
+    found = facing_turn(looks, sign, target.ordinal)
     if found is None:
         return None
     desired, k = found
+    desired *= gain
     return desired, f"{target.label} seen in the exploring clip's frame {k}, {desired:+.0f} deg round"
 
 

@@ -192,25 +192,28 @@ def test_obstacle_points_leave_out_what_is_overhead():
     assert obstacle_points(pts, 1.5).tolist() == [[2.0, 0.0]]
 
 
-@pytest.mark.parametrize("task_id", ["g1_train_turning_002", "g1_train_turning_005"])
+@pytest.mark.parametrize("task_id", ["g1_train_turning_002", "g1_train_turning_005", "g1_train_turning_004"])
 def test_a_sweep_finds_a_turn_target_i0_does_not_show(task_id):
     from stage1_agent.explore import SWEEP_DEG, exploration, turn_to_target
     from stage1_agent.generators.sim import SimRehearsalGenerator
     from stage1_agent.memory import LongTermMemory, MemoryView, ShortTermMemory
     from stage1_agent.vlms.template import TemplatePrompter
 
-    nav = _by_id(task_id)  # "turn around / face the ... door behind you": 150-180 deg away, out of I_0
+    # "turn around / face the ... door behind you": 150-180 deg away, out of I_0; "the nearest pallet" 126 deg
+    # round, where a farther pallet crosses the image centre first
+    nav = _by_id(task_id)
     task = task_from_nav(nav, with_image=False)
     first = TemplatePrompter().build_prompt(task, "sim", MemoryView("", LongTermMemory(None), ShortTermMemory()))
     sweep = exploration(first, parse_instruction(task.instruction), task)
     assert sweep is not None and abs(sweep.motion.turn_deg) == SWEEP_DEG
     video = SimRehearsalGenerator().generate(task, sweep, seed=0)
-    found = turn_to_target(task, _pixels(video), 1.0 if sweep.motion.turn_deg > 0 else -1.0)
+    found = turn_to_target(task, _pixels(video), 1.0 if sweep.motion.turn_deg > 0 else -1.0, sweep.motion.turn_deg)
     truth = math.degrees(math.atan2(math.sin(nav.goal.yaw - nav.start_pose[3]), math.cos(nav.goal.yaw - nav.start_pose[3])))
-    # Within the task's own yaw tolerance (15 deg) plus what the flow's yaw still errs by per scene after its
-    # calibration (benchmarks/flow_yaw_scale.py: 0.93-1.11 around the median, a few degrees on a 150 deg turn);
-    # the judge's facing check then measures the last frame and refines the rest.
-    assert found is not None and abs(found[0] - truth) < 20.0
+    # Within the task's own yaw tolerance (15 deg): the flow's heading is read in units of the sweep's own ask,
+    # so what the flow errs by per scene (benchmarks/flow_yaw_scale.py: 0.93-1.11) cancels.
+    assert found is not None and abs(found[0] - truth) < 15.0
+    raw = turn_to_target(task, _pixels(video), 1.0 if sweep.motion.turn_deg > 0 else -1.0)
+    assert raw is not None and abs(raw[0]) < abs(found[0])  # the flow alone reads the whole sweep short here
 
 
 def test_a_turn_faces_where_the_target_crossed_the_image_centre():
@@ -231,6 +234,46 @@ def test_a_turn_faces_where_the_target_crossed_the_image_centre():
     assert facing_turn([(0, 0.0, [seen(MIN_ASKED_TURN_DEG - 5.0)]), (2, -40.0, [seen(0.0)])], 1.0) is None
     assert facing_turn([(0, 0.0, [seen(-40.0)])], -1.0) == (-40.0, 0)
     assert facing_turn([(0, 0.0, [seen(10.0)])], 0.0) == (10.0, 0)  # no side asked
+    # past half a turn on the asked side is the other side's
+    assert facing_turn([(0, 0.0, [seen(-40.0)]), (8, -170.0, [seen(-30.0)])], -1.0) == (-40.0, 0)
+
+
+def test_the_nearest_of_several_instances_is_ranked_by_floor_range():
+    from stage1_agent.evaluators.arrival import facing_turn
+    from stage1_agent.perception import Sighting
+
+    def seen(bearing, rng):
+        return Sighting(bearing_deg=bearing, range_m=rng, area_fraction=0.01, bottom_row=100)
+
+    # a far pallet crosses the centre at -55 deg, a nearer one at -120 (seen over three frames), a third at -150
+    looks = [(0, -40.0, [seen(-15.0, 9.2)]), (2, -55.0, [seen(0.0, 9.1)]), (4, -100.0, [seen(-15.0, 3.8)]),
+             (6, -115.0, [seen(-5.0, 3.7), seen(-35.0, 6.0)]), (8, -130.0, [seen(10.0, 3.9)])]
+    assert facing_turn(looks, -1.0) == (-55.0, 2)  # no ordinal: the one nearest the image centre
+    assert facing_turn(looks, -1.0, ordinal=0) == (-120.0, 6)
+    assert facing_turn(looks, -1.0, ordinal=1) == (-150.0, 6)
+    assert facing_turn(looks, -1.0, ordinal=2) == (-55.0, 2)
+    assert facing_turn(looks, -1.0, ordinal=5) == (-55.0, 2)  # fewer seen than the rank: the farthest
+
+
+def test_cardboard_on_a_racks_deck_is_no_pallet_or_stack_of_boxes():
+    from stage1_agent.perception.sighting import top_height
+
+    cam, size = Camera(75.0, 1.2, -12.0), 224
+    f = cam.focal_px(size)
+
+    def row(height_m, ahead_m):  # image row of a point at this height and distance ahead
+        return int(round(size / 2.0 - 0.5 + f * math.tan(math.atan2(cam.height_m - height_m, ahead_m) + math.radians(cam.pitch_deg))))
+
+    img = np.full((size, size, 3), 128, np.uint8)
+    brown = (150, 105, 62)
+    img[row(0.7, 3.0):row(0.0, 3.0) + 1, 40:80] = brown  # a stack 0.7 m high on the floor, 3 m ahead
+    img[row(1.5, 3.0):row(0.93, 3.0) + 1, 150:190] = brown  # goods on the 0.9 m deck of a rack as far
+    found = sorted(sight_all(img, "cardboard", cam), key=lambda s: -s.bearing_deg)
+    assert len(found) == 2 and [round(top_height(s, cam, size), 1) for s in found[:1]] == [0.7]
+    assert top_height(found[1], cam, size) > 2.0
+    for kind in ("box", "pallet"):
+        (s,) = sight_all(img, "cardboard", cam, kind=kind)
+        assert s.bearing_deg > 0  # the stack on the floor, to the left
 
 
 def _pixels(video):

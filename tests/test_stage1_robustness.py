@@ -70,6 +70,21 @@ def test_turn_ends_facing_a_seen_target_and_ignores_one_on_the_wrong_side() -> N
     assert "over_turn" not in wrong_side.modes and "under_turn" not in wrong_side.modes
 
 
+def test_a_turn_short_of_its_target_asks_for_the_residual_on_top_of_what_it_asked() -> None:
+    task = Task("t", "Turn left toward the red marker and hold still.", "g1")
+    intent = parse_instruction(task.instruction)
+    clip = _turn_clip(80.0, blob_at_deg=100.0)  # the clip reads 80 deg turned; the marker sits 20 deg further
+    asked = Prompt("x", motion=MotionPlan(forward=0.0, turn_deg=88.0, goal_forward_m=0.0, goal_left_m=0.0))
+    v = judge_arrival(task, clip, asked, intent)
+    assert "under_turn" in v.modes
+    # the next ask is this one's plus the residual, not the flow's heading (which reads this clip 8 deg short)
+    assert v.measurements["turn_correction_deg"] == pytest.approx(108.0, abs=1.5)
+    refined = apply_refinement(asked, "turn_more", intent, v.measurements)
+    assert refined.motion.turn_deg == pytest.approx(108.0, abs=1.5)
+    unasked = judge_arrival(task, clip, Prompt("x"), intent)  # no turn asked: the heading the pixels read
+    assert unasked.measurements["turn_correction_deg"] == pytest.approx(100.0, abs=1.5)
+
+
 def test_an_uncoloured_door_takes_the_paint_of_the_panel_straight_ahead() -> None:
     img = np.full((224, 224, 3), 128, np.uint8)
     row = _row_for_range(5.0)

@@ -100,7 +100,8 @@ def judge_arrival(task: Task, video: Video, prompt: Prompt, intent: Intent, stri
         sign = float(intent.turn_sign or np.sign(poses[last, 3]) or 1.0)
         looks = [(k, float(np.rad2deg(poses[k, 3])), sight_all(video.frames[k], target.look, cams[k], limit=2,
                                                                 kind=target.kind)) for k in idx]
-        return _judge_turn(poses, looks, last, sign, target.label)
+        asked = prompt.motion.turn_deg if prompt.motion.goal_forward_m == 0 and prompt.motion.goal_left_m == 0 else None
+        return _judge_turn(poses, looks, last, sign, target, asked)
     sightings = []
     for k in idx:
         s = sight(video.frames[k], target.look, cams[k], kind=target.kind)
@@ -310,35 +311,65 @@ def _judge_beyond(poses: np.ndarray, per_frame: list, last: int, target) -> Arri
                         tol_m=STRETCH_TOL_M)
 
 
-MIN_ASKED_TURN_DEG = 30.0  # "turn left toward X": X lies at least this far round on the asked side
+MIN_ASKED_TURN_DEG = 30.0  # "turn left toward X": X lies at least this far round on the asked side ...
+MAX_ASKED_TURN_DEG = 195.0  # ... and at most this far (further round it is on the other side)
 CENTRED_DEG = 20.0  # sightings this close to the image centre are trusted for the bearing (less lens edge)
 MIN_FRACTION = 0.0015  # a blob smaller than this share of the image is too small to be the target
 
 
-def facing_turn(looks: list[tuple[int, float, list[Sighting]]], sign: float) -> tuple[float, int] | None:
+INSTANCE_GAP_DEG = 8.0  # sightings further apart than this in heading (with none between) are two instances
+
+
+def facing_turn(looks: list[tuple[int, float, list[Sighting]]], sign: float,
+                ordinal: int | None = None) -> tuple[float, int] | None:
     """(the turn from the start heading that faces the target, the frame that shows it) from each frame's
     (index, heading in degrees, sightings): the sighting nearest the image centre, the larger on a tie, among
-    those big enough and, where `sign` is not 0, at least MIN_ASKED_TURN_DEG round on the asked side (what
-    was already ahead is not what "turn left toward X" means). A long target (a rack seen along its side)
+    those big enough and, where `sign` is not 0, between MIN_ASKED_TURN_DEG and MAX_ASKED_TURN_DEG round on the
+    asked side (what was already ahead is not what "turn left toward X" means). A long target (a rack seen along its side)
     fills the last frame with paint whose middle is not where it is; where it crossed the image centre is.
-    The sweep that looks for the target and the judge of a turn read it this one way."""
+    With an `ordinal` ("the nearest pallet": 0) the sightings are first grouped into instances by heading and
+    only the instance of that rank by floor range is kept. The sweep that looks for the target and the judge
+    of a turn read it this one way."""
     cands = []
     for k, heading, found in looks:
         for s in found:
             desired = heading + s.bearing_deg
-            if s.area_fraction >= MIN_FRACTION and (not sign or desired * sign >= MIN_ASKED_TURN_DEG):
-                cands.append((abs(s.bearing_deg), -s.area_fraction, desired, k))
+            if s.area_fraction >= MIN_FRACTION and (not sign or MIN_ASKED_TURN_DEG <= desired * sign <= MAX_ASKED_TURN_DEG):
+                cands.append((abs(s.bearing_deg), -s.area_fraction, desired, k, s.range_m))
+    if ordinal is not None:
+        cands = _ranked_instance(cands, ordinal)
     if not cands:
         return None
-    _, _, desired, k = min([c for c in cands if c[0] <= CENTRED_DEG] or cands)
+    _, _, desired, k, _ = min([c for c in cands if c[0] <= CENTRED_DEG] or cands)
     return desired, k
 
 
+def _ranked_instance(cands: list[tuple], ordinal: int) -> list[tuple]:
+    """The sightings of the instance whose nearest floor range ranks `ordinal` (the farthest where fewer are
+    seen); instances are runs of sightings by heading with gaps under INSTANCE_GAP_DEG. Unranged sightings only
+    where none has a range."""
+    ranged = sorted((c for c in cands if c[4] is not None), key=lambda c: c[2])
+    if not ranged:
+        return cands
+    groups: list[list[tuple]] = [[ranged[0]]]
+    for c in ranged[1:]:
+        if c[2] - groups[-1][-1][2] > INSTANCE_GAP_DEG:
+            groups.append([])
+        groups[-1].append(c)
+    groups.sort(key=lambda g: min(c[4] for c in g))
+    return groups[min(ordinal, len(groups) - 1)]
+
+
 def _judge_turn(poses: np.ndarray, looks: list[tuple[int, float, list[Sighting]]], last: int, sign: float,
-                label: str) -> ArrivalVerdict:
+                target, asked_deg: float | None = None) -> ArrivalVerdict:
+    """Whether the clip ends facing the target. The correction it measures (`turn_correction_deg`) is the turn
+    to ask for next: the asked turn plus the residual the pixels show (where the target sits from the last
+    frames), so a flow that reads every turn a tenth short does not repeat the same ask; without an asked
+    turn, the heading read from the flow."""
+    label = target.label
     v = ArrivalVerdict()
     turned = float(np.rad2deg(poses[last, 3]))
-    found = facing_turn(looks, sign)
+    found = facing_turn(looks, sign, target.ordinal)
     if found is None:
         # Never in view (occluded, its paint not showing from here, e.g. a rack faced between its uprights):
         # the turn is judged from the instruction by the flow checks alone; charging a turn error here
@@ -349,7 +380,8 @@ def _judge_turn(poses: np.ndarray, looks: list[tuple[int, float, list[Sighting]]
         return v
     desired, k = found
     residual = desired - turned
-    v.measurements.update(turned_deg=round(turned, 1), turn_correction_deg=round(desired, 1))
+    ask = desired if asked_deg is None else asked_deg + residual
+    v.measurements.update(turned_deg=round(turned, 1), turn_correction_deg=round(ask, 1))
     if abs(residual) > FACING_TOL_DEG:
         mode = "under_turn" if abs(desired) > abs(turned) else "over_turn"
         v.modes[mode] = MISSED_FACING(abs(residual) - FACING_TOL_DEG)

@@ -36,6 +36,10 @@ class Sighting:
 # than the camera); a door frame or a rack rises above it (taller than the camera is high).
 FLOOR_KINDS, TALL_KINDS = ("marker",), ("door", "shelf")
 HORIZON_MARGIN_PX = 2
+# Cardboard that stands on the floor (a pallet's goods, a stack of boxes) tops out under this height when its
+# floor contact is taken as real; goods on a rack's upper decks meet a deck, not the floor, so the same
+# geometry puts their top far higher (about 3 m for the 0.9 m deck).
+LOW_KINDS, LOW_TOP_MAX_M = ("pallet", "box"), 2.0
 
 
 def horizon_row(camera: Camera, size: int) -> float:
@@ -49,7 +53,17 @@ def shape_fits(s: Sighting, kind: str | None, camera: Camera, size: int) -> bool
         return s.top_row > horizon_row(camera, size) + HORIZON_MARGIN_PX
     if kind in TALL_KINDS:
         return s.top_row < horizon_row(camera, size) - HORIZON_MARGIN_PX
+    if kind in LOW_KINDS and s.range_m is not None:
+        return top_height(s, camera, size) <= LOW_TOP_MAX_M
     return True
+
+
+def top_height(s: Sighting, camera: Camera, size: int) -> float:
+    """Height (m) of a blob's top row above the floor, with its bottom row taken as its floor contact."""
+    f = camera.focal_px(size)
+    below = [math.radians(-camera.pitch_deg) + math.atan2(row + 0.5 - size / 2.0, f) for row in (s.bottom_row, s.top_row)]
+    ahead = camera.height_m / math.tan(max(below[0], math.radians(1.0)))
+    return camera.height_m - ahead * math.tan(below[1])
 
 
 def sight_all(image: np.ndarray, look: str, camera: Camera, limit: int = 4, kind: str | None = None) -> list[Sighting]:
