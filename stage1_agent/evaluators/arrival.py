@@ -25,7 +25,7 @@ from actionnav.envs.embodiments import get_embodiment
 from stage1_agent.depth_grounding import ground_in_depth
 from stage1_agent.failure_modes import PENALTY, Graded
 from stage1_agent.perception.aim import BEYOND_M, ViewMap, beyond, obstacle_depth
-from stage1_agent.targets import UNPAINTED, instruction_target, named_turns, on_route_side, resolve_target, route_side
+from stage1_agent.targets import UNPAINTED, Target, instruction_target, named_turns, on_route_side, resolve_target, route_side
 from stage1_agent.intent import Intent
 from stage1_agent.evaluators.registration import FirstViewRegistrar, anchored_path
 from stage1_agent.perception import Camera, Sighting, camera_for, lift, sight, sight_all
@@ -361,7 +361,7 @@ def _ranked_instance(cands: list[tuple], ordinal: int) -> list[tuple]:
 
 
 def _judge_turn(poses: np.ndarray, looks: list[tuple[int, float, list[Sighting]]], last: int, sign: float,
-                target, asked_deg: float | None = None) -> ArrivalVerdict:
+                target: Target, asked_deg: float | None = None) -> ArrivalVerdict:
     """Whether the clip ends facing the target. The correction it measures (`turn_correction_deg`) is the turn
     to ask for next: the asked turn plus the residual the pixels show (where the target sits from the last
     frames), so a flow that reads every turn a tenth short does not repeat the same ask; without an asked
