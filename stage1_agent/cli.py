@@ -13,6 +13,8 @@ from actionnav.envs.tasks import SUITES
 from stage1_agent.config import Stage1Config, add_backend_args
 from stage1_agent.records import EMBODIMENTS, InputError, Task
 
+VARIANT_START = 5_000  # --variants' default seed offset: past the suites and build_sim's variants (the memory warm-up's)
+
 log = logging.getLogger("stage1_agent.cli")
 
 
@@ -31,13 +33,17 @@ def output_problem(out: Path) -> str | None:
 
 
 def _suite_tasks(args: argparse.Namespace) -> list[Task]:
-    from stage1_agent.tasks import load_task_file, sim_suite, unique_ids
+    from stage1_agent.tasks import load_task_file, sim_suite, sim_variants, unique_ids
 
     tasks: list[Task] = []
     if args.tasks:
         tasks += load_task_file(args.tasks)
     for emb in (args.sim_suite or "").split(","):
-        if emb.strip():
+        if not emb.strip():
+            continue
+        if args.variants is not None:
+            tasks += sim_variants(emb.strip(), args.split, args.variants, args.variant_start, with_image=args.with_images)
+        else:
             tasks += sim_suite(emb.strip(), args.split, with_image=args.with_images)
     if not tasks:
         raise InputError("give --tasks FILE and/or --sim-suite g1,drone,wheeled")
@@ -146,6 +152,11 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--sim-suite", help="comma-separated embodiments of the sim task suite")
         p.add_argument("--with-images", action="store_true", help="render each sim task's first frame (for photo generators)")
         p.add_argument("--split", default="train")
+        p.add_argument("--variants", type=int, metavar="N",
+                       help="in place of each --sim-suite suite, N tasks on fresh scene seeds of --split in the suite's "
+                            "category mix (more cases of a failure class; keep to train for tuning)")
+        p.add_argument("--variant-start", type=int, default=VARIANT_START, metavar="K",
+                       help=f"offset of --variants into the split's seed stream (default {VARIANT_START})")
         p.add_argument("--out", type=Path, required=True)
         p.add_argument("--no-resume", action="store_true")
         p.add_argument("--quiet", action="store_true")

@@ -11,7 +11,7 @@ import numpy as np
 from actionnav.envs.embodiments import get_embodiment
 from actionnav.envs.rehearsal import render_route
 from actionnav.envs.sim import NavSim
-from actionnav.envs.tasks import SPLITS, SUITES, NavTask, make_task_suite
+from actionnav.envs.tasks import SPLITS, SUITES, NavTask, make_task_suite, make_task_variants
 from stage1_agent.records import EMBODIMENTS, InputError, Task
 
 
@@ -89,6 +89,17 @@ def task_from_nav(nav_task: NavTask, *, with_image: bool = True) -> Task:
 def sim_suite(embodiment: str, split: str = "train", *, with_image: bool = False) -> list[Task]:
     """The sim suite; first frames are rendered only when asked (photo generators such as `egomotion` need them)."""
     return [task_from_nav(t, with_image=with_image) for t in make_task_suite(embodiment, split)]
+
+
+def sim_variants(embodiment: str, split: str, count: int, start: int, *, with_image: bool = False) -> list[Task]:
+    """`count` tasks beyond the suite on fresh scene seeds of `split` (`make_task_variants`, the suite's category
+    mix), ids `<embodiment>_<split>v<start>_<category>_<index>`: more cases to study a failure class on (on
+    train, so that val and test stay for measuring)."""
+    if count < 1:
+        raise InputError(f"--variants {count}: give a number of tasks of at least 1")
+    if start < 0:
+        raise InputError(f"--variant-start {start}: give an offset of 0 or more into the split's seed stream")
+    return [task_from_nav(t, with_image=with_image) for t in make_task_variants(embodiment, count, split, start=start)]
 
 
 def sim_task_by_id(task_id: str) -> Task:

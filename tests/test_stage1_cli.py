@@ -115,6 +115,9 @@ def test_bad_inputs_get_one_line_and_exit_2(tmp_path, photo_tasks, capsys):
         (["suite", "--tasks", str(tmp_path / "nowhere.jsonl"), "--out", str(tmp_path / "o")], "no such file"),
         (["suite", "--tasks", str(tmp_path / "tasks.jsonl"), "--out", str(tmp_path / "o")], "does not parse"),
         (["suite", "--tasks", str(tmp_path / "blank.jsonl"), "--out", str(tmp_path / "o")], "non-empty 'instruction'"),
+        (["experiment", "--sim-suite", "g1", "--variants", "0", "--out", str(tmp_path / "o")], "at least 1"),
+        (["experiment", "--sim-suite", "g1", "--variants", "4", "--variant-start", "-3", "--out", str(tmp_path / "o")],
+         "0 or more"),
     ]
     for argv, message in cases:
         with pytest.raises(SystemExit) as err:
@@ -241,6 +244,21 @@ def test_a_failing_backend_fails_its_task_only_and_resume_retries_it(tmp_path, p
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["skipped_finished"] == 3 and summary["backend_failed"] == []
     assert (out / "tasks" / "left" / "report.json").exists() and not (out / "tasks" / "left" / "error.json").exists()
+
+
+def test_variants_stand_in_for_the_suite_with_fresh_train_range_tasks():
+    from actionnav.envs.tasks import make_task_suite
+    from stage1_agent.cli import _suite_tasks, build_parser
+
+    args = build_parser().parse_args(["experiment", "--sim-suite", "g1", "--variants", "5", "--variant-start", "77",
+                                      "--out", "x"])
+    tasks = _suite_tasks(args)
+    assert len(tasks) == 5 and all(t.task_id.startswith("g1_trainv77_") for t in tasks)
+    assert len({t.category for t in tasks}) >= 3  # the suite's category mix, interleaved
+    suite = {(t.scene_seed, t.start_pose) for t in make_task_suite("g1", "train")}
+    assert not {(t.sim_task.scene_seed, t.sim_task.start_pose) for t in tasks} & suite  # none of the suite's tasks
+    again = _suite_tasks(args)
+    assert [t.sim_task.start_pose for t in again] == [t.sim_task.start_pose for t in tasks]  # the same draw each run
 
 
 def test_a_task_file_asks_a_sim_task_in_other_words(tmp_path):
