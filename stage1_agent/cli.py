@@ -13,8 +13,6 @@ from actionnav.envs.tasks import SUITES
 from stage1_agent.config import Stage1Config, add_backend_args
 from stage1_agent.records import EMBODIMENTS, InputError, Task
 
-VARIANT_START = 5_000  # --variants' default seed offset: past the suites and build_sim's variants (the memory warm-up's)
-
 log = logging.getLogger("stage1_agent.cli")
 
 
@@ -155,8 +153,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--variants", type=int, metavar="N",
                        help="in place of each --sim-suite suite, N tasks on fresh scene seeds of --split in the suite's "
                             "category mix (more cases of a failure class; keep to train for tuning)")
-        p.add_argument("--variant-start", type=int, default=VARIANT_START, metavar="K",
-                       help=f"offset of --variants into the split's seed stream (default {VARIANT_START})")
+        p.add_argument("--variant-start", type=int, metavar="K",
+                       help="offset of --variants into the split's seed stream (default: the memory warm-up's, "
+                            "`tasks.VARIANT_START`)")
         p.add_argument("--out", type=Path, required=True)
         p.add_argument("--no-resume", action="store_true")
         p.add_argument("--quiet", action="store_true")

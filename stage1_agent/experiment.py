@@ -16,12 +16,11 @@ from typing import Any
 
 import numpy as np
 
-from actionnav.envs.tasks import make_task_variants
 from stage1_agent.config import Stage1Config
 from stage1_agent.explore import EXPLORE
 from stage1_agent.records import Task
 from stage1_agent.runner import MEMORY, run_suite, task_dir
-from stage1_agent.tasks import task_from_nav
+from stage1_agent.tasks import sim_variants
 
 EMB_NAMES = {"g1": "Unitree G1 (humanoid)", "drone": "Drone", "wheeled": "Mobile robot (wheeled)"}
 
@@ -139,13 +138,9 @@ def _plot(curves: dict[str, list[float]], rows: dict[str, dict[str, dict[str, fl
     return True
 
 
-WARMUP_START = 5_000  # seed-stream offset of warm-up tasks: clear of the suites and of build_sim's variants
-
-
 def warmup_tasks(embodiments: list[str], count: int) -> list[Task]:
     """`count` sim tasks per embodiment on fresh train-range scene seeds, none of them in any split's suite."""
-    return [task_from_nav(t, with_image=False) for emb in embodiments
-            for t in make_task_variants(emb, count, split="train", start=WARMUP_START)]
+    return [t for emb in embodiments for t in sim_variants(emb, "train", count)]
 
 
 def _memory_run(cfg: Stage1Config, tasks: list[Task], warmup: list[Task], out: Path, resume: bool,

@@ -16,6 +16,7 @@ from stage1_agent.records import EMBODIMENTS, InputError, Task
 
 
 MIN_IMAGE_SIDE = 32  # pixels: a smaller "photo" holds no route to imagine
+VARIANT_START = 5_000  # seed-stream offset of extra tasks (`sim_variants`): clear of the suites and of build_sim's variants
 
 
 def read_image(path: str | Path) -> np.ndarray:
@@ -91,10 +92,12 @@ def sim_suite(embodiment: str, split: str = "train", *, with_image: bool = False
     return [task_from_nav(t, with_image=with_image) for t in make_task_suite(embodiment, split)]
 
 
-def sim_variants(embodiment: str, split: str, count: int, start: int, *, with_image: bool = False) -> list[Task]:
+def sim_variants(embodiment: str, split: str, count: int, start: int | None = None, *,
+                 with_image: bool = False) -> list[Task]:
     """`count` tasks beyond the suite on fresh scene seeds of `split` (`make_task_variants`, the suite's category
     mix), ids `<embodiment>_<split>v<start>_<category>_<index>`: more cases to study a failure class on (on
-    train, so that val and test stay for measuring)."""
+    train, so that val and test stay for measuring); `start` None: VARIANT_START."""
+    start = VARIANT_START if start is None else start
     if count < 1:
         raise InputError(f"--variants {count}: give a number of tasks of at least 1")
     if start < 0:

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -320,6 +320,16 @@ MIN_FRACTION = 0.0015  # a blob smaller than this share of the image is too smal
 INSTANCE_GAP_DEG = 8.0  # sightings further apart than this in heading (with none between) are two instances
 
 
+class _Look(NamedTuple):
+    """One sighting as a turn reads it; tuples order the most centred first, the larger on a tie."""
+
+    off_centre_deg: float
+    neg_area: float
+    desired_deg: float  # the turn from the start heading that faces it
+    frame: int
+    range_m: float | None
+
+
 def facing_turn(looks: list[tuple[int, float, list[Sighting]]], sign: float,
                 ordinal: int | None = None) -> tuple[float, int] | None:
     """(the turn from the start heading that faces the target, the frame that shows it) from each frame's
@@ -335,28 +345,28 @@ def facing_turn(looks: list[tuple[int, float, list[Sighting]]], sign: float,
         for s in found:
             desired = heading + s.bearing_deg
             if s.area_fraction >= MIN_FRACTION and (not sign or MIN_ASKED_TURN_DEG <= desired * sign <= MAX_ASKED_TURN_DEG):
-                cands.append((abs(s.bearing_deg), -s.area_fraction, desired, k, s.range_m))
+                cands.append(_Look(abs(s.bearing_deg), -s.area_fraction, desired, k, s.range_m))
     if ordinal is not None:
         cands = _ranked_instance(cands, ordinal)
     if not cands:
         return None
-    _, _, desired, k, _ = min([c for c in cands if c[0] <= CENTRED_DEG] or cands)
-    return desired, k
+    best = min([c for c in cands if c.off_centre_deg <= CENTRED_DEG] or cands)
+    return best.desired_deg, best.frame
 
 
-def _ranked_instance(cands: list[tuple], ordinal: int) -> list[tuple]:
+def _ranked_instance(cands: list[_Look], ordinal: int) -> list[_Look]:
     """The sightings of the instance whose nearest floor range ranks `ordinal` (the farthest where fewer are
     seen); instances are runs of sightings by heading with gaps under INSTANCE_GAP_DEG. Unranged sightings only
     where none has a range."""
-    ranged = sorted((c for c in cands if c[4] is not None), key=lambda c: c[2])
+    ranged = sorted((c for c in cands if c.range_m is not None), key=lambda c: c.desired_deg)
     if not ranged:
         return cands
-    groups: list[list[tuple]] = [[ranged[0]]]
+    groups: list[list[_Look]] = [[ranged[0]]]
     for c in ranged[1:]:
-        if c[2] - groups[-1][-1][2] > INSTANCE_GAP_DEG:
+        if c.desired_deg - groups[-1][-1].desired_deg > INSTANCE_GAP_DEG:
             groups.append([])
         groups[-1].append(c)
-    groups.sort(key=lambda g: min(c[4] for c in g))
+    groups.sort(key=lambda g: min(c.range_m for c in g))
     return groups[min(ordinal, len(groups) - 1)]
 
 
