@@ -17,8 +17,8 @@ import numpy as np
 from actionnav.envs.embodiments import get_embodiment
 from stage1_agent.intent import Intent
 from stage1_agent.perception import Camera, lift
-from stage1_agent.perception.aim import BEYOND_M, ViewMap, beyond, corridor_end
-from stage1_agent.perception.instances import Instance, find_instances, low_objects
+from stage1_agent.perception.aim import BEYOND_M, RESOLUTION_M, ViewMap, beyond, corridor_end
+from stage1_agent.perception.instances import RACK_SPACING_M, Instance, find_instances, low_objects
 from stage1_agent.records import MotionPlan, Task
 from stage1_agent.targets import OBSTACLES, Target, named_turns, on_route_side, route_side
 
@@ -32,6 +32,8 @@ STRAIGHT_GOAL_DEG = 9.0  # ... and the spot it stops at, closer still ...
 AHEAD_WEIGHT = 0.3  # ... the nearer the line ahead the better (per metre off it)
 COMFORT_M = {"door": 0.12}  # a doorway is walked into: less room kept than beside a rack or a chair
 LINTEL_SEEN_M = 1.0  # a lintel footprint this long is most of a doorway's (1.36 m): it places the door
+SOLID_KINDS = ("shelf", "object")  # instances whose every seen point stands on the floor beneath it ...
+WALKED_ONTO = ("marker", "door")  # ... unless the words name what a route walks onto or into
 FURNITURE_BEARING_DEG = 25.0  # a straight route's unpainted landmark: the nearest furniture about this close ahead
 
 
@@ -52,6 +54,23 @@ def _pick(found: list[Instance], target: Target, straight: bool, side: int) -> I
     if target.ordinal is not None:
         return sorted(ok, key=lambda i: i.near_m)[min(target.ordinal, len(ok) - 1)]
     return max(ok, key=lambda i: i.pixels)
+
+
+def rack_body(inst: Instance, found: list[Instance]) -> np.ndarray:
+    """(N, 2) floor a solid landmark stands on, for the stop to keep clear of: its own points at every height
+    (a rack's uprights stand on the floor even where a pallet hides their feet), and for a rack the row
+    between it and the other uprights of its paint within RACK_SPACING_M (decks and goods span the gap
+    where depth saw only floor under them)."""
+    pts = [np.asarray(inst.footprint, dtype=np.float64).reshape(-1, 2)]
+    a = np.asarray(inst.centre)
+    for other in found:
+        b = np.asarray(other.centre)
+        gap = float(np.linalg.norm(b - a))
+        if other is inst or other.kind not in SOLID_KINDS or other.top_m < MIN_TOP_M["shelf"] or gap > RACK_SPACING_M:
+            continue
+        pts.append(np.asarray(other.footprint, dtype=np.float64).reshape(-1, 2))
+        pts.append(a + np.linspace(0.0, 1.0, max(2, int(gap / RESOLUTION_M) + 1))[:, None] * (b - a))
+    return np.concatenate(pts)
 
 
 def _plan(plan: MotionPlan, target: Target, goal: np.ndarray, how: str, method: str) -> MotionPlan:
@@ -115,12 +134,15 @@ def ground_in_depth(plan: MotionPlan, intent: Intent, task: Task, target: Target
             centre, near = ahead[0]
             how = f"{noun} taken as the nearest furniture ahead, {near:.2f} m"
     elif target.look:
-        inst = _pick(find_instances(image, points, target.look), target, straight, side)
+        found = find_instances(image, points, target.look)
+        inst = _pick(found, target, straight, side)
         if inst is not None:
             # A door is where its lintel is, when most of the lintel shows (a sliver of it seen past a jamb is not)
             lintel = noun == "door" and inst.upper is not None and inst.upper_span_m >= LINTEL_SEEN_M
             centre = np.asarray(inst.upper if lintel else inst.centre)
             how = f"{target.label} ({inst.kind}, {inst.parts} part(s)) at {inst.centre[0]:.2f}, {inst.centre[1]:+.2f} m"
+            if inst.kind in SOLID_KINDS and noun not in WALKED_ONTO:
+                view = view.with_obstacles(rack_body(inst, found if noun == "shelf" else []))
     elif noun == "corridor_end" and straight:
         centre, how = corridor_end(view, radius, aisle="aisle" in task.instruction.lower())
     if centre is None:

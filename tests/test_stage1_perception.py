@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from actionnav.envs.tasks import NavTask, make_task_suite
-from stage1_agent.depth_grounding import ground_in_depth
+from stage1_agent.depth_grounding import ground_in_depth, rack_body
 from stage1_agent.intent import parse_instruction
 from stage1_agent.perception import Camera, camera_for, lift, sight_all
-from stage1_agent.perception.aim import ViewMap
-from stage1_agent.perception.instances import find_instances, obstacle_points
+from stage1_agent.perception.aim import ViewMap, beyond
+from stage1_agent.perception.instances import Instance, find_instances, obstacle_points
 from stage1_agent.perception.sighting import horizon_row
 from stage1_agent.records import MotionPlan
 from stage1_agent.targets import instruction_target
@@ -94,6 +94,28 @@ def test_a_stopping_spot_keeps_clear_of_what_depth_shows_and_of_its_shadow():
     assert spot is not None and spot[0] < 3.0 - 0.5  # in front of it, not in the shadow behind
     assert view.hit(0.0, 0.25) == pytest.approx(3.0 - 0.25, abs=0.06)
     assert ViewMap(np.zeros((0, 2))).hit(0.0, 0.25) > 10.0
+
+
+def test_a_rack_seen_only_above_a_pallet_still_keeps_the_stop_out_of_its_row():
+    # Two uprights of one rack 3 m apart, 2 m to the right; depth saw the floor between and under them free.
+    up = [np.stack([np.full(10, x) + np.linspace(-0.2, 0.2, 10), np.full(10, -2.0)], axis=1) for x in (4.5, 7.5)]
+    racks = [Instance("blue", "shelf", (x, -2.0), x, 0.4, 2.4, 50, 1, footprint=tuple(map(tuple, u)))
+             for x, u in zip((4.5, 7.5), up, strict=True)]
+    view = ViewMap(np.zeros((0, 2)))
+    assert view.stop_near(np.array([6.0, -2.0]), radius_m=0.3) is not None  # the open map would stop in the rack
+    body = rack_body(racks[0], racks)
+    spot = view.with_obstacles(body).stop_near(np.array([6.0, -2.0]), radius_m=0.3)
+    assert spot is not None and abs(spot[1] + 2.0) >= 0.3 + 0.27 - 0.1  # beside the row, not between the uprights
+    assert view.with_obstacles(np.zeros((0, 2))).clearance.min() == view.clearance.min()
+    far = Instance("blue", "shelf", (12.0, -2.0), 12.0, 0.4, 2.4, 50, 1, footprint=((12.0, -2.0),))
+    assert len(rack_body(racks[0], [racks[0], far])) == len(up[0])  # an upright beyond a rack's spacing is another rack
+
+
+def test_an_obstacle_just_off_the_line_ahead_is_still_what_the_route_goes_beyond():
+    box = np.stack([np.full(8, 2.7), np.linspace(-0.7, -0.1, 8)], axis=1)  # its left edge 0.1 m right of the line
+    near, depth = beyond(ViewMap(box), "box")
+    assert near == pytest.approx(2.75, abs=0.01) and depth == pytest.approx(0.8, abs=0.01)
+    assert beyond(ViewMap(np.stack([np.full(8, 2.7), np.linspace(-1.5, -0.9, 8)], axis=1)), "box") is None
 
 
 def test_no_assumed_back_stands_where_a_ray_passed_low_and_a_door_is_placed_by_its_whole_lintel():

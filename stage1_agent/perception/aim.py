@@ -8,6 +8,7 @@ a goal never lands in what could be the back of a pallet.
 
 from __future__ import annotations
 
+import copy
 import math
 
 import cv2
@@ -23,6 +24,7 @@ SEARCH_M = 2.5  # how far from the landmark's middle a stopping spot may be
 # measured, the other is then the depth the route must pass.
 FOOTPRINT_M = {"pallet": (1.2, 1.0), "box": (0.7, 0.7), "chair": (0.48, 0.48), "table": (0.8, 1.6),
                "cart": (1.0, 0.6), "bed": (0.96, 2.0)}
+BEYOND_LANE_M = 0.3  # half the width of the lane in which an obstacle straight ahead is looked for
 BEYOND_M = (1.3, 2.6)  # "stop on the other side": how far past the far face such a route ends
 AISLE_END_PAST_M = 0.8  # an aisle's end lies this far past the last rack face beside the way
 CORRIDOR_END_SHORT_M = 0.3  # a corridor's end is this far before its far wall
@@ -90,6 +92,23 @@ class ViewMap:
         """`from_points` for a robot: obstacles up to what its body (or its camera) can hit, + HEADROOM_M (a
         door's lintel overhead is no obstacle), with the low-ray rule from its camera's height."""
         return cls.from_points(points, max(body_height_m, camera_height_m) + HEADROOM_M, eye_m=camera_height_m)
+
+    def with_obstacles(self, points: np.ndarray) -> ViewMap:
+        """This map with `points` (N, 2) also taken as obstacles (no shadows): a landmark's footprint where depth
+        shows only its upper part (a rack behind a pallet still stands on the floor)."""
+        out = copy.copy(self)
+        if not len(points):
+            return out
+        ny, nx = self.clearance.shape
+        j, i = self._cells(np.asarray(points, dtype=np.float64))
+        ok = (i >= 0) & (i < ny) & (j >= 0) & (j < nx)
+        free = np.full((ny, nx), 255, np.uint8)
+        free[i[ok], j[ok]] = 0
+        if not ok.any():
+            return out
+        cells = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        out.clearance = np.minimum(self.clearance, np.maximum(cells.astype(np.float64) - 0.5, 0.0) * RESOLUTION_M)
+        return out
 
     def _cells(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ij = np.round((pts - self.origin) / RESOLUTION_M).astype(int)
@@ -175,8 +194,14 @@ def object_ahead(view: ViewMap, half_width_m: float) -> tuple[np.ndarray, float]
 
 def beyond(view: ViewMap, kind: str) -> tuple[float, float] | None:
     """(near face, depth along the way) of the obstacle a route goes past: the first thing depth shows
-    straight ahead, as deep as the kind's footprint turned a little off the way (its mean side, +0.1 m)."""
+    straight ahead, as deep as the kind's footprint turned a little off the way (its mean side, +0.1 m). Where
+    the line straight ahead meets nothing (it passes just by the obstacle's edge), the first thing in a lane
+    of BEYOND_LANE_M either side of it."""
     near = view.hit(0.0, 0.02) + 0.05
+    if near >= 12.0:
+        obs = view.obstacles
+        lane = obs[(obs[:, 0] > 0.0) & (np.abs(obs[:, 1]) < BEYOND_LANE_M), 0]
+        near = float(lane.min()) + 0.05 if len(lane) else near
     if near >= 12.0:
         return None
     return near, obstacle_depth(kind)

@@ -28,6 +28,7 @@ OBSTACLE_Z_M = 0.08  # depth points higher than this are obstacles (up to what t
 UPPER_Z_M = 2.15  # above a door leaf (2.0 m) and its jambs: a door frame's lintel is where the doorway is
 LOW_TOP_M = 1.7  # furniture (chairs, tables, beds, carts, pallets, box stacks) stays below this; walls, racks do not
 MAX_RANGE_M = 15.0
+FOOTPRINT_POINTS = 200  # how many of an instance's points its footprint keeps
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,7 @@ class Instance:
     parts: int = 1  # image blobs merged into it (a rack's uprights)
     upper: tuple[float, float] | None = None  # footprint middle of its parts above head height (a door's lintel)
     upper_span_m: float = 0.0  # how long that footprint is (a whole lintel spans its doorway, 1.2 m and more)
+    footprint: tuple[tuple[float, float], ...] = ()  # a sample of its points on the floor, at every height
 
     @property
     def bearing_deg(self) -> float:
@@ -87,8 +89,10 @@ def _summarise(look: str, pts: np.ndarray, pixels: int, parts: int, solid: np.nd
         ends = row_extent(xy, solid)
         if ends is not None:
             centre = 0.5 * (ends[0] + ends[1])
+    sample = xy[:: max(1, len(xy) // FOOTPRINT_POINTS)]
     return Instance(look, kind, (float(centre[0]), float(centre[1])),
-                    float(np.min(np.linalg.norm(xy, axis=1))), width, top, pixels, parts, upper, span)
+                    float(np.min(np.linalg.norm(xy, axis=1))), width, top, pixels, parts, upper, span,
+                    tuple((round(float(x), 2), round(float(y), 2)) for x, y in sample))
 
 
 def find_instances(image: np.ndarray, points: np.ndarray, look: str) -> list[Instance]:
