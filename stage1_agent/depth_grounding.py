@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 
 from actionnav.envs.embodiments import get_embodiment
@@ -58,19 +59,23 @@ def _pick(found: list[Instance], target: Target, straight: bool, side: int) -> I
 
 def rack_body(inst: Instance, found: list[Instance]) -> np.ndarray:
     """(N, 2) floor a solid landmark stands on, for the stop to keep clear of: its own points at every height
-    (a rack's uprights stand on the floor even where a pallet hides their feet), and for a rack the row
-    between it and the other uprights of its paint within RACK_SPACING_M (decks and goods span the gap
-    where depth saw only floor under them)."""
+    (a rack's uprights stand on the floor even where a pallet hides their feet) and, for a rack, the whole
+    footprint they span with the other uprights of its paint within RACK_SPACING_M (decks and goods stand
+    between them where depth saw only the floor under a deck): the points' convex hull, filled."""
     pts = [np.asarray(inst.footprint, dtype=np.float64).reshape(-1, 2)]
-    a = np.asarray(inst.centre)
     for other in found:
-        b = np.asarray(other.centre)
-        gap = float(np.linalg.norm(b - a))
-        if other is inst or other.kind not in SOLID_KINDS or other.top_m < MIN_TOP_M["shelf"] or gap > RACK_SPACING_M:
-            continue
-        pts.append(np.asarray(other.footprint, dtype=np.float64).reshape(-1, 2))
-        pts.append(a + np.linspace(0.0, 1.0, max(2, int(gap / RESOLUTION_M) + 1))[:, None] * (b - a))
-    return np.concatenate(pts)
+        gap = float(np.linalg.norm(np.asarray(other.centre) - np.asarray(inst.centre)))
+        if other is not inst and other.kind in SOLID_KINDS and other.top_m >= MIN_TOP_M["shelf"] and gap <= RACK_SPACING_M:
+            pts.append(np.asarray(other.footprint, dtype=np.float64).reshape(-1, 2))
+    body = np.concatenate(pts)
+    if not found or len(body) < 3:
+        return body
+    lo = body.min(axis=0)
+    cells = np.round((body - lo) / RESOLUTION_M).astype(np.int32)
+    raster = np.zeros(tuple(cells.max(axis=0)[::-1] + 1), np.uint8)
+    cv2.fillConvexPoly(raster, cv2.convexHull(cells.reshape(-1, 1, 2)), 1)
+    i, j = np.nonzero(raster)
+    return np.concatenate([body, lo + RESOLUTION_M * np.stack([j, i], axis=1)])
 
 
 def _plan(plan: MotionPlan, target: Target, goal: np.ndarray, how: str, method: str) -> MotionPlan:

@@ -302,6 +302,9 @@ CATALOGUE: tuple[Refinement, ...] = (
     # goal sideways only helps where the goal itself was set against the obstacle.
     Refinement("route_around", ("PA",), ("route_stalled",), _unmeasured_block, repeatable=True, primable=False,
                measured=_measured_block, applicable=_has_goal),
+    # ... or, where the route did go the right way round and scraped it (a tracked route cuts its corners),
+    # keeps wider of everything.
+    Refinement("wide_berth", ("PA",), ("route_stalled",), _clearance_up, primable=False, applicable=_has_goal),
     Refinement("shift_goal_left", ("PA",), ("route_stalled",), _shift_goal(1.0), primable=False,
                applicable=_has_goal),
     Refinement("shift_goal_right", ("PA",), ("route_stalled",), _shift_goal(-1.0), primable=False,

@@ -107,8 +107,13 @@ def test_a_rack_seen_only_above_a_pallet_still_keeps_the_stop_out_of_its_row():
     spot = view.with_obstacles(body).stop_near(np.array([6.0, -2.0]), radius_m=0.3)
     assert spot is not None and abs(spot[1] + 2.0) >= 0.3 + 0.27 - 0.1  # beside the row, not between the uprights
     assert view.with_obstacles(np.zeros((0, 2))).clearance.min() == view.clearance.min()
+    # A rack face-on ahead: uprights at its four corners, 2 m apart, and nothing seen between them.
+    corners = tuple((x, y) for x in (5.0, 6.0) for y in (-1.0, 1.0))
+    ahead = Instance("red", "shelf", (5.5, 0.0), 5.0, 2.0, 2.4, 80, 4, footprint=corners)
+    spot = view.with_obstacles(rack_body(ahead, [ahead])).stop_near(np.array([5.5, 0.0]), radius_m=0.3)
+    assert spot is not None and spot[0] <= 5.0 - 0.3 - 0.27 + 0.1  # in front of its face, not inside it
     far = Instance("blue", "shelf", (12.0, -2.0), 12.0, 0.4, 2.4, 50, 1, footprint=((12.0, -2.0),))
-    assert len(rack_body(racks[0], [racks[0], far])) == len(up[0])  # an upright beyond a rack's spacing is another rack
+    assert rack_body(racks[0], [racks[0], far])[:, 0].max() < 5.0  # an upright beyond a rack's spacing is another rack
 
 
 def test_an_obstacle_just_off_the_line_ahead_is_still_what_the_route_goes_beyond():

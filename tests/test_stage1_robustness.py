@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from actionnav.envs.embodiments import get_embodiment
+from actionnav.envs.tasks import PLANNER_CLEARANCE
 from stage1_agent.evaluators.arrival import BLOCK_AHEAD_M, judge_arrival, plan_shortfall
 from stage1_agent.grounding import ground_plan
 from stage1_agent.targets import instruction_target, resolve_target
@@ -126,7 +127,10 @@ def test_stalled_route_is_named_and_only_rerouting_edits_address_it() -> None:
     assert "target_not_seen" not in ev.critique.failure_modes and "scale_mismatch_short" not in ev.critique.failure_modes
     memory = MemoryView(load_rules(), LongTermMemory(None), ShortTermMemory())
     keys = [r.key for r in allowed(task, prompt, "PA", memory, parse_instruction(task.instruction)) if "route_stalled" in r.modes]
-    assert keys == ["route_around", "shift_goal_left", "shift_goal_right"]  # first: go round what stopped it
+    # First go round what stopped it, then keep wider of everything (a tracked route cuts its corners)
+    assert keys == ["route_around", "wide_berth", "shift_goal_left", "shift_goal_right"]
+    wide = apply_refinement(prompt, "wide_berth", parse_instruction(task.instruction))
+    assert wide.motion.clearance_m is not None and wide.motion.clearance_m > PLANNER_CLEARANCE
     radius = get_embodiment("g1").radius
     assert ev.critique.measurements["blocked_at"] == pytest.approx([2.0 + radius + BLOCK_AHEAD_M, 0.0], abs=1e-3)
     left = apply_refinement(prompt, "shift_goal_left", parse_instruction(task.instruction))

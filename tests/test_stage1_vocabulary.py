@@ -69,7 +69,8 @@ def test_every_mode_the_judges_emit_parses_from_a_vlm_reply() -> None:
 
 
 CONDITIONAL = ("fix_turn_direction", "fix_translation", "turn_more", "turn_less", "add_stop", "longer_path",
-               "shorter_path", "route_around", "shift_goal_left", "shift_goal_right", "keep_side", "spread_turn", "no_lateral")
+               "shorter_path", "route_around", "wide_berth", "shift_goal_left", "shift_goal_right", "keep_side", "spread_turn",
+               "no_lateral")
 
 
 @pytest.mark.parametrize(("instruction", "embodiment", "motion", "expected"), [
@@ -79,13 +80,14 @@ CONDITIONAL = ("fix_turn_direction", "fix_translation", "turn_more", "turn_less"
     ("Turn left 90 degrees", "g1", MotionPlan(forward=0.0, turn_deg=-90.0, turn_phase="throughout"),
      ["fix_turn_direction", "turn_more", "turn_less", "add_stop", "longer_path", "shorter_path"]),
     ("Walk to the red door and stop", "g1", MotionPlan(goal_forward_m=4.0, goal_left_m=0.5),
-     ["add_stop", "longer_path", "shorter_path", "route_around", "shift_goal_left", "shift_goal_right"]),
+     ["add_stop", "longer_path", "shorter_path", "route_around", "wide_berth", "shift_goal_left", "shift_goal_right"]),
     ("Walk forward three meters", "wheeled", MotionPlan(lateral=0.3, turn_deg=20.0),
      ["fix_turn_direction", "fix_translation", "turn_more", "turn_less", "add_stop", "longer_path",
       "shorter_path", "spread_turn", "no_lateral"]),
     ("Stay where you are", "drone", MotionPlan(forward=0.0, distance_m=0.0), ["add_stop"]),
     ("Go around the pallet on the left and stop", "g1", MotionPlan(goal_forward_m=5.0, goal_left_m=0.0),
-     ["add_stop", "longer_path", "shorter_path", "route_around", "shift_goal_left", "shift_goal_right", "keep_side"]),
+     ["add_stop", "longer_path", "shorter_path", "route_around", "wide_berth", "shift_goal_left", "shift_goal_right",
+      "keep_side"]),
 ])
 def test_each_edit_says_when_it_applies(instruction: str, embodiment: str, motion: MotionPlan,
                                         expected: list[str]) -> None:
@@ -101,5 +103,5 @@ def test_allowed_offers_the_applicable_edits_aimed_at_the_bottleneck() -> None:
     prompt = Prompt("x", motion=MotionPlan(goal_forward_m=4.0, goal_left_m=0.5))
     memory = MemoryView(load_rules(), LongTermMemory(None), ShortTermMemory())
     keys = [r.key for r in allowed(task, prompt, "PA", memory, parse_instruction(task.instruction))]
-    assert keys == ["add_stop", "longer_path", "shorter_path", "route_around", "shift_goal_left", "shift_goal_right",
-                    "emphasise_motion", "stop_earlier", "reseed"]
+    assert keys == ["add_stop", "longer_path", "shorter_path", "route_around", "wide_berth", "shift_goal_left",
+                    "shift_goal_right", "emphasise_motion", "stop_earlier", "reseed"]
