@@ -66,9 +66,7 @@ class ViewMap:
             j, i = self._cells(pts)
             ok = (i >= 0) & (i < n_y) & (j >= 0) & (j < n_x)
             occ[i[ok], j[ok]] = 1
-        free = np.where(occ > 0, 0, 255).astype(np.uint8)
-        cells = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) if occ.any() else np.full(occ.shape, 1e6)
-        self.clearance = np.maximum(cells.astype(np.float64) - 0.5, 0.0) * RESOLUTION_M
+        self.clearance = _clearance(occ > 0)
 
     @classmethod
     def from_points(cls, points: np.ndarray, top_m: float, eye_m: float | None = None) -> ViewMap:
@@ -97,17 +95,13 @@ class ViewMap:
         """This map with `points` (N, 2) also taken as obstacles (no shadows): a landmark's footprint where depth
         shows only its upper part (a rack behind a pallet still stands on the floor)."""
         out = copy.copy(self)
-        if not len(points):
-            return out
         ny, nx = self.clearance.shape
-        j, i = self._cells(np.asarray(points, dtype=np.float64))
+        j, i = self._cells(np.asarray(points, dtype=np.float64).reshape(-1, 2))
         ok = (i >= 0) & (i < ny) & (j >= 0) & (j < nx)
-        free = np.full((ny, nx), 255, np.uint8)
-        free[i[ok], j[ok]] = 0
-        if not ok.any():
-            return out
-        cells = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-        out.clearance = np.minimum(self.clearance, np.maximum(cells.astype(np.float64) - 0.5, 0.0) * RESOLUTION_M)
+        if ok.any():
+            occ = np.zeros((ny, nx), bool)
+            occ[i[ok], j[ok]] = True
+            out.clearance = np.minimum(self.clearance, _clearance(occ))
         return out
 
     def _cells(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -192,16 +186,21 @@ def object_ahead(view: ViewMap, half_width_m: float) -> tuple[np.ndarray, float]
     return np.array([near, float(np.median(face[:, 1]))]), near
 
 
+def _clearance(occ: np.ndarray) -> np.ndarray:
+    """Each cell's distance (m) to the nearest occupied cell of the boolean grid `occ` (far, where none is)."""
+    free = np.where(occ, 0, 255).astype(np.uint8)
+    cells = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) if occ.any() else np.full(occ.shape, 1e6)
+    return np.maximum(cells.astype(np.float64) - 0.5, 0.0) * RESOLUTION_M
+
+
 def beyond(view: ViewMap, kind: str) -> tuple[float, float] | None:
     """(near face, depth along the way) of the obstacle a route goes past: the first thing depth shows
     straight ahead, as deep as the kind's footprint turned a little off the way (its mean side, +0.1 m). Where
     the line straight ahead meets nothing (it passes just by the obstacle's edge), the first thing in a lane
     of BEYOND_LANE_M either side of it."""
     near = view.hit(0.0, 0.02) + 0.05
-    if near >= 12.0:
-        obs = view.obstacles
-        lane = obs[(obs[:, 0] > 0.0) & (np.abs(obs[:, 1]) < BEYOND_LANE_M), 0]
-        near = float(lane.min()) + 0.05 if len(lane) else near
+    if near >= 12.0 and (lane := object_ahead(view, BEYOND_LANE_M)) is not None:
+        near = lane[1] + 0.05
     if near >= 12.0:
         return None
     return near, obstacle_depth(kind)
