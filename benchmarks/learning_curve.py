@@ -41,6 +41,7 @@ MODES = ("open", "closed")
 TARGETS = {"SR": {"closed": 70.0, "open": 60.0}, "DA": {"closed": 80.0, "open": 80.0},
            "ATE_m": {"closed": 0.3, "open": 0.3}}
 ALL_TASKS = 16  # tasks per category to evaluate: more than any G1 category has, i.e. all of them
+FOLLOW_CLEARANCE_M = 0.3  # a reference route keeping this much room from obstacles leaves a policy room to track it
 
 
 @dataclass(frozen=True)
@@ -115,8 +116,11 @@ def stage1_references(study: Study) -> tuple[dict[str, Path], dict[str, Any]]:
         reports = [json.loads(f.read_text()) for f in sorted((out / "tasks").glob("*/report.json"))]
         # read after the loop has finished: which references the simulator finds reach the goal
         reaching = sorted(r["task_id"] for r in reports if r.get("facts", {}).get("success"))
+        # ... and how close each of those routes passes a solid obstacle (the rehearsal's body clearance)
+        clearance = {r["task_id"]: round(float(r["facts"]["min_clearance"]), 3) for r in reports
+                     if r["task_id"] in reaching and r["facts"].get("min_clearance") is not None}
         stats[split] = {"tasks": len(reports), "passed": sum(bool(r["passed"]) for r in reports),
-                        "reach_goal_in_sim": len(reaching), "reaching": reaching}
+                        "reach_goal_in_sim": len(reaching), "reaching": reaching, "clearance": clearance}
     return {split: out / "dataset" for split, out in outs.items()}, stats
 
 
@@ -125,30 +129,37 @@ def split_by_reference(study: Study, name: str, stats: dict[str, Any],
     """{split/mode: [successes, episodes] where the Stage I reference reaches the goal, and where it does not}.
 
     Tells the policy's errors from the references' own: following a reference that misses the goal fails.
+    Where the references record their clearance, the reaching ones are split again: `clear` keeps at least
+    FOLLOW_CLEARANCE_M from every solid obstacle, `tight` passes closer (a route a policy must follow to
+    within a few centimetres).
     """
     out = {}
     for split in SPLITS:
         reaching = set(stats[split]["reaching"])
+        clearance = stats[split].get("clearance", {})
         for mode in modes:
             # each task's latest run only: an evaluation stopped and run again appends to the same file
             episodes = load_records(study.out / "evals" / f"{name}_{split}_{mode}")
-            out[f"{split}/{mode}"] = {
-                key: [sum(e["success"] > 0 for e in group), len(group)] for key, group in
-                (("reaching", [e for e in episodes if e["task_id"] in reaching]),
-                 ("missing", [e for e in episodes if e["task_id"] not in reaching]))}
+            on = [e for e in episodes if e["task_id"] in reaching]
+            groups = [("reaching", on), ("missing", [e for e in episodes if e["task_id"] not in reaching])]
+            if clearance:
+                groups += [("clear", [e for e in on if clearance.get(e["task_id"], 0.0) >= FOLLOW_CLEARANCE_M]),
+                           ("tight", [e for e in on if clearance.get(e["task_id"], 0.0) < FOLLOW_CLEARANCE_M])]
+            out[f"{split}/{mode}"] = {key: [sum(e["success"] > 0 for e in group), len(group)] for key, group in groups}
     return out
 
 
 def _stage1_table(results: dict[str, Any]) -> str:
     lines = ["| dataset | samples | split | mode | Stage I passed | references reaching the goal (sim, after the loop) "
-             "| SR (%) | successes where the reference reaches the goal | where it does not |",
-             "|---|---:|---|---|---:|---:|---:|---:|---:|"]
+             "| SR (%) | successes where the reference reaches the goal | where it does not "
+             f"| of the reaching: where it keeps {FOLLOW_CLEARANCE_M} m from obstacles | where it passes closer |",
+             "|---|---:|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for point in (p for p in results["points"] if _refs(p) == "stage1"):
         for key, suites in point["eval"].items():
             split, mode = key.split("/")
             st, by = point["stage1"][split], point.get("by_reference", {}).get(key)  # absent until evaluated
-            split_cells = (f"{by['reaching'][0]} / {by['reaching'][1]} | {by['missing'][0]} / {by['missing'][1]}"
-                           if by else "- | -")
+            split_cells = " | ".join(f"{by[k][0]} / {by[k][1]}" if by and k in by else "-"
+                                     for k in ("reaching", "missing", "clear", "tight"))
             lines.append(f"| {point['dataset']} | {point['samples']} | {split} | {mode} | {st['passed']} / {st['tasks']} | "
                          f"{st['reach_goal_in_sim']} / {st['tasks']} | {suites['g1/all']['SR']:.1f} | {split_cells} |")
     return "\n".join(lines) if len(lines) > 2 else ""

@@ -97,7 +97,7 @@ def test_stage1_references_are_imagined_per_split_and_reach_only_their_split(tmp
         for i, passed in enumerate((True, False, True)):
             (out / "tasks" / f"t{i}").mkdir(parents=True)
             (out / "tasks" / f"t{i}" / "report.json").write_text(
-                json.dumps({"task_id": f"t{i}", "passed": passed, "facts": {"success": i == 0}}))
+                json.dumps({"task_id": f"t{i}", "passed": passed, "facts": {"success": i == 0, "min_clearance": 0.1 * i + 0.35}}))
         (out / "dataset" / schema.SIDECAR_FILE).parent.mkdir(parents=True)
         (out / "dataset" / schema.SIDECAR_FILE).write_text("{}")
         return 1.0
@@ -106,7 +106,8 @@ def test_stage1_references_are_imagined_per_split_and_reach_only_their_split(tmp
     refs, stats = learning_curve.stage1_references(study)
     assert sorted(c[c.index("--split") + 1] for c in calls) == ["test", "val"]
     assert all(c[:3] == ["suite", "--sim-suite", "g1"] for c in calls)
-    assert stats == {s: {"tasks": 3, "passed": 2, "reach_goal_in_sim": 1, "reaching": ["t0"]} for s in ("val", "test")}
+    assert stats == {s: {"tasks": 3, "passed": 2, "reach_goal_in_sim": 1, "reaching": ["t0"], "clearance": {"t0": 0.35}}
+                     for s in ("val", "test")}  # clearance: only of the references that reach the goal
     assert learning_curve.stage1_references(study)[0] == refs and len(calls) == 2  # finished splits are not redone
 
     seen = {}
@@ -126,7 +127,11 @@ def test_stage1_references_are_imagined_per_split_and_reach_only_their_split(tmp
     evals = learning_curve.eval_checkpoint(study, "p", tmp_path / "ckpt", ("open", "closed"), references=refs)
     assert seen == {f"p_{s}_{m}": tmp_path / "stage1" / s / "dataset" for s in ("val", "test") for m in ("open", "closed")}
     by = learning_curve.split_by_reference(study, "p", stats)
-    assert by["test/closed"] == {"reaching": [1, 1], "missing": [1, 2]}
+    assert by["test/closed"] == {"reaching": [1, 1], "missing": [1, 2], "clear": [1, 1], "tight": [0, 0]}
+    stats["val"]["clearance"]["t0"] = 0.05  # a route that scrapes past an obstacle counts as tight
+    assert learning_curve.split_by_reference(study, "p", stats)["val/open"]["tight"] == [1, 1]
     point = {**_point(48000, 0.0), "references": "stage1", "stage1": stats, "by_reference": by, "eval": evals}
     rows = learning_curve._stage1_table({"points": [_point(48000, 40.0), point]}).splitlines()
-    assert len(rows) == 2 + 4 and "| g1_450 | 48000 | val | open | 2 / 3 | 1 / 3 | 50.0 | 1 / 1 | 1 / 2 |" in rows
+    assert len(rows) == 2 + 4 and "| g1_450 | 48000 | val | open | 2 / 3 | 1 / 3 | 50.0 | 1 / 1 | 1 / 2 | 1 / 1 | 0 / 0 |" in rows
+    del stats["val"]["clearance"]  # a study saved before references recorded their clearance: no split, no crash
+    assert learning_curve.split_by_reference(study, "p", stats)["val/open"] == {"reaching": [1, 1], "missing": [1, 2]}
