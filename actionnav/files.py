@@ -1,4 +1,5 @@
-"""Files that a crash never leaves half-written: write to a temp file beside the target, then `os.replace`."""
+"""Files that a crash never leaves half-written: write to a temp file beside the target, then `os.replace`;
+and an advisory lock for writers that share one target."""
 
 from __future__ import annotations
 
@@ -7,7 +8,13 @@ import json
 import os
 import tempfile
 from pathlib import Path
+from collections.abc import Iterator
 from typing import Any
+
+try:  # POSIX advisory locks; on other platforms atomic replace alone still prevents corruption
+    import fcntl
+except ImportError:  # pragma: no cover
+    fcntl = None  # type: ignore[assignment]
 
 
 def _umask() -> int:
@@ -32,3 +39,19 @@ def atomic_write_json(path: Path, data: Any, *, indent: int = 1, sort_keys: bool
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+@contextlib.contextmanager
+def locked(path: Path) -> Iterator[None]:
+    """Hold an exclusive advisory lock on `path` (the file `<path>.lock` beside it) for the block: processes that
+    write the same target take turns."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_name(path.name + ".lock"), "a+") as lock:
+        if fcntl is not None:
+            fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            if fcntl is not None:
+                fcntl.flock(lock.fileno(), fcntl.LOCK_UN)

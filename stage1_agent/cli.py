@@ -64,7 +64,7 @@ def cmd_imagine(args: argparse.Namespace) -> int:
 
 def cmd_suite(args: argparse.Namespace) -> int:
     from stage1_agent.dataset import build_goal_dataset
-    from stage1_agent.runner import run_suite, setup_logging, task_dir
+    from stage1_agent.runner import is_done, load_report, run_suite, setup_logging, task_dir
     from stage1_agent.tasks import parse_shard, shard
 
     cfg = Stage1Config.from_args(args)
@@ -75,7 +75,11 @@ def cmd_suite(args: argparse.Namespace) -> int:
     log.info("suite shard %d/%d: %d tasks", index, count, len(tasks))
     outcome = run_suite(cfg, tasks, out, resume=not args.no_resume, progress=not args.quiet)
     if not args.no_dataset:
-        rows = [(task_dir(out, t), r) for t, r in zip(tasks, outcome.reports, strict=True)]
+        # Every finished task of the suite in this folder, in suite order: shards that share the folder then
+        # leave one dataset with all of them, not each its own share; shards in their own folders are merged.
+        mine = {t.task_id: r for t, r in zip(tasks, outcome.reports, strict=True)}
+        rows = [(task_dir(out, t), mine[t.task_id] if t.task_id in mine else load_report(out, t))
+                for t in _suite_tasks(args) if t.task_id in mine or is_done(out, t)]
         n = build_goal_dataset(rows, out / "dataset", repo_id=args.repo_id)
         log.info("wrote %d episodes to %s", n, out / "dataset")
         if args.push_to_hub:

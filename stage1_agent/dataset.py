@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from actionnav import schema
-from actionnav.files import atomic_write_json
+from actionnav.files import atomic_write_json, locked
 from stage1_agent.generators.frames import fit_image
 from stage1_agent.video_io import read_mp4, resample
 
@@ -38,10 +38,25 @@ def _episode_frames(folder: Path, report: dict[str, Any], fps: int, size: int) -
 
 def build_goal_dataset(reports: list[tuple[Path, dict[str, Any]]], root: Path, repo_id: str = "local/stage1_goal_videos",
                        include_failed: bool = True) -> int:
-    """Write (replacing) a dataset at `root` from finished task folders; returns the episode count."""
+    """Write (replacing) a dataset at `root` from finished task folders; returns the episode count.
+
+    Built beside `root` and moved into place when whole, under a lock: a crash leaves the last dataset as it
+    was, and runs that share one output folder (shards of a suite) write it one at a time."""
+    root = Path(root)
+    with locked(root):
+        partial = root.with_name(root.name + ".partial")
+        if partial.exists():
+            shutil.rmtree(partial)  # a build a crash cut short
+        n = _build(reports, partial, repo_id, include_failed)
+        if root.exists():
+            shutil.rmtree(root)
+        partial.rename(root)
+    return n
+
+
+def _build(reports: list[tuple[Path, dict[str, Any]]], root: Path, repo_id: str, include_failed: bool) -> int:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
-    if root.exists():
-        shutil.rmtree(root)
+
     rows = [(f, r) for f, r in reports if r.get("video") and (include_failed or r["passed"])]
     ds = LeRobotDataset.create(repo_id=repo_id, fps=schema.FPS, features=schema.dataset_features(), root=root,
                                robot_type="stage1_goal_video", use_videos=True)

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import json
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -13,13 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from actionnav.files import atomic_write_json
+from actionnav.files import atomic_write_json, locked
 from stage1_agent.records import InputError, TaskOutcome
-
-try:  # POSIX advisory locks; on other platforms atomic replace alone still prevents corruption
-    import fcntl
-except ImportError:  # pragma: no cover
-    fcntl = None  # type: ignore[assignment]
 
 LTM_VERSION = 2  # the format this code writes; a file of a newer one is refused, not misread
 READABLE_VERSIONS = (1, 2)  # v1 files lack the failure-mode tables; they start empty
@@ -129,18 +122,6 @@ def _read_json(path: Path) -> dict[str, Any]:
     base["version"] = LTM_VERSION
     return base
 
-
-@contextlib.contextmanager
-def _locked(path: Path) -> Iterator[None]:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path.with_name(path.name + ".lock"), "a+") as lock:
-        if fcntl is not None:
-            fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            if fcntl is not None:
-                fcntl.flock(lock.fileno(), fcntl.LOCK_UN)
 
 
 
@@ -340,7 +321,7 @@ class LongTermMemory:
         """Merge this process's delta into the file (lock, re-read, add, atomic replace)."""
         if self.path is None or not self._delta:
             return
-        with _locked(self.path):
+        with locked(self.path):
             merged = _read_json(self.path)
             _add_counts(merged, self._delta)
             atomic_write_json(self.path, merged)

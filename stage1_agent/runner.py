@@ -73,6 +73,11 @@ def is_done(out: Path, task: Task) -> bool:
     return (task_dir(out, task) / REPORT).exists()
 
 
+def load_report(out: Path, task: Task) -> dict[str, Any]:
+    """A finished task's report."""
+    return json.loads((task_dir(out, task) / REPORT).read_text())
+
+
 def write_result(out: Path, task: Task, result: LoopResult, cfg: Stage1Config,
                  seconds: float) -> dict[str, Any]:
     folder = task_dir(out, task)
@@ -133,7 +138,7 @@ def imagine_task(loop: ImaginationLoop, task: Task, out: Path,
 def run_task(loop: ImaginationLoop, task: Task, out: Path, cfg: Stage1Config, *,
              resume: bool = True) -> dict[str, Any]:
     if resume and is_done(out, task):
-        return json.loads((task_dir(out, task) / REPORT).read_text())
+        return load_report(out, task)
     result, report = imagine_task(loop, task, out, cfg)
     log.info("%s: %s after %d iteration(s), scores %s", task.task_id, "PASS" if result.passed else "FAIL",
              result.num_iterations, report["scores"])
@@ -168,7 +173,7 @@ def run_suite(cfg: Stage1Config, tasks: list[Task], out: Path, *, resume: bool =
     for task in bar:
         if resume and is_done(out, task):
             skipped += 1
-            reports.append(json.loads((task_dir(out, task) / REPORT).read_text()))
+            reports.append(load_report(out, task))
             continue
         try:
             reports.append(run_task(loop, task, out, cfg, resume=resume))

@@ -158,6 +158,30 @@ def test_suite_shards_resume_dataset_and_merge(tmp_path, photo_tasks):
     assert all({"embodiment", "passed", "scores"} <= set(e) for e in side["episodes"])
 
 
+def test_shards_sharing_one_folder_leave_one_whole_dataset_and_a_crashed_build_loses_nothing(tmp_path, photo_tasks, monkeypatch):
+    from actionnav import schema
+    from stage1_agent import dataset
+
+    out = tmp_path / "suite"
+    for i in range(2):  # both shards write into the same folder
+        assert main(["suite", "--tasks", str(photo_tasks / "tasks.jsonl"), "--out", str(out), "--shard", f"{i}/2", "--quiet",
+                     "--generator", "egomotion"]) == 0
+    side = json.loads((out / "dataset" / schema.SIDECAR_FILE).read_text())
+    assert [e["task_id"] for e in side["episodes"]] == ["straight", "left", "right", "climb"]  # suite order, all of them
+
+    def crash(reports, root, repo_id, include_failed):
+        (root / "meta").mkdir(parents=True)  # a build cut short after it began writing
+        raise OSError("disk full")
+
+    monkeypatch.setattr(dataset, "_build", crash)
+    with pytest.raises(OSError, match="disk full"):
+        main(["suite", "--tasks", str(photo_tasks / "tasks.jsonl"), "--out", str(out), "--quiet", "--generator", "egomotion"])
+    assert json.loads((out / "dataset" / schema.SIDECAR_FILE).read_text()) == side  # the last dataset is untouched
+    monkeypatch.undo()
+    assert main(["suite", "--tasks", str(photo_tasks / "tasks.jsonl"), "--out", str(out), "--quiet", "--generator", "egomotion"]) == 0
+    assert not (out / "dataset.partial").exists() and json.loads((out / "dataset" / schema.SIDECAR_FILE).read_text()) == side
+
+
 @pytest.mark.slow
 def test_experiment_writes_table_and_plot(tmp_path, photo_tasks):
     out = tmp_path / "exp"
