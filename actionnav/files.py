@@ -7,8 +7,8 @@ import contextlib
 import json
 import os
 import tempfile
-from pathlib import Path
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 try:  # POSIX advisory locks; on other platforms atomic replace alone still prevents corruption
