@@ -71,7 +71,8 @@ def cmd_suite(args: argparse.Namespace) -> int:
     out: Path = args.out
     setup_logging(out)
     index, count = parse_shard(args.shard)
-    tasks = shard(_suite_tasks(args), index, count)
+    every = _suite_tasks(args)
+    tasks = shard(every, index, count)
     log.info("suite shard %d/%d: %d tasks", index, count, len(tasks))
     outcome = run_suite(cfg, tasks, out, resume=not args.no_resume, progress=not args.quiet)
     if not args.no_dataset:
@@ -79,7 +80,7 @@ def cmd_suite(args: argparse.Namespace) -> int:
         # leave one dataset with all of them, not each its own share; shards in their own folders are merged.
         mine = {t.task_id: r for t, r in zip(tasks, outcome.reports, strict=True)}
         rows = [(task_dir(out, t), mine[t.task_id] if t.task_id in mine else load_report(out, t))
-                for t in _suite_tasks(args) if t.task_id in mine or is_done(out, t)]
+                for t in every if t.task_id in mine or is_done(out, t)]
         n = build_goal_dataset(rows, out / "dataset", repo_id=args.repo_id)
         log.info("wrote %d episodes to %s", n, out / "dataset")
         if args.push_to_hub:
